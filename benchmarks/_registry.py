@@ -1,0 +1,65 @@
+"""The suite registry: each suite module in `benchmarks/suites/` registers itself."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Suite", "register", "suites", "get"]
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    fn: Callable[[Any], dict]
+    description: str
+    thesis: str = ""  # the thesis figure/table it reproduces
+
+
+_SUITES: dict[str, Suite] = {}
+_DISCOVERED = False
+
+
+def register(name: str, *, description: str, thesis: str = ""):
+    """Decorator: `@register("bridge", description=...)` on `def run(ctx) -> dict`.
+
+    The function returns a dict with any of: `metrics` (name -> number),
+    `table` (list of row dicts, printed and saved), `timings` (name ->
+    {"compile_s", "run_s", ...}), `notes` (list of strings).
+    """
+
+    def deco(fn):
+        if name in _SUITES and _SUITES[name].fn is not fn:
+            raise ValueError(f"benchmark suite {name!r} is registered twice.")
+        _SUITES[name] = Suite(name, fn, description, thesis)
+        return fn
+
+    return deco
+
+
+def _discover() -> None:
+    global _DISCOVERED
+    if _DISCOVERED:
+        return
+    pkg = importlib.import_module("benchmarks.suites")
+
+    for mod in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
+        if not mod.name.startswith("_"):
+            importlib.import_module(f"{pkg.__name__}.{mod.name}")
+    _DISCOVERED = True
+
+
+def suites() -> dict[str, Suite]:
+    """All registered suites, by name (imports `benchmarks/suites/*.py`)."""
+    _discover()
+    return dict(sorted(_SUITES.items()))
+
+
+def get(name: str) -> Suite:
+    all_suites = suites()
+    if name not in all_suites:
+        raise KeyError(f"unknown benchmark suite {name!r}; known: {', '.join(all_suites)}")
+    return all_suites[name]

@@ -1,0 +1,1 @@
+"""Benchmark suites; every public module here is imported and registers its suites."""

@@ -1,0 +1,122 @@
+"""Progress for long jitted loops: run a jitted chunk of N steps, report between chunks.
+
+The work inside a chunk is one jitted call (typically a `lax.scan` over N
+iterations); between chunks the host prints iteration, metrics and ETA with
+tqdm. Output is silent when stderr is not a terminal or when `verbose=False`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
+
+import jax
+import numpy as np
+from tqdm.auto import tqdm
+
+__all__ = ["Progress", "run_chunked"]
+
+State = TypeVar("State")
+
+
+def _fmt(v: Any) -> str:
+    v = float(v)
+    if v != 0 and (abs(v) >= 1e4 or abs(v) < 1e-3):
+        return f"{v:.3e}"
+    return f"{v:.4g}"
+
+
+class Progress:
+    """A progress line (iteration, metrics, ETA) that is quiet off a terminal.
+
+    Example:
+      >>> with Progress(total=100, desc="train", verbose=False) as p:
+      ...     p.update(50, {"loss": 0.1})
+    """
+
+    def __init__(self, total: int, *, desc: str = "", verbose: bool | None = None,
+                 unit: str = "it", initial: int = 0):
+        if verbose is None:
+            verbose = sys.stderr.isatty()
+        self.total = int(total)
+        self.verbose = bool(verbose)
+        self._bar = tqdm(total=self.total, desc=desc, unit=unit, initial=initial,
+                         disable=not self.verbose, dynamic_ncols=True, leave=True)
+        self.n = int(initial)
+        self.start = time.perf_counter()
+
+    def update(self, n: int, metrics: Mapping[str, Any] | None = None) -> None:
+        """Advances by `n` iterations and shows the latest `metrics` (scalars)."""
+        self.n += int(n)
+        if metrics:
+            self._bar.set_postfix({k: _fmt(v) for k, v in metrics.items()}, refresh=False)
+        self._bar.update(int(n))
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def close(self) -> None:
+        self._bar.close()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def run_chunked(
+    chunk_fn: Callable[[State, int], tuple[State, Mapping[str, jax.Array]]],
+    state: State,
+    num_steps: int,
+    *,
+    chunk_size: int,
+    desc: str = "",
+    verbose: bool | None = None,
+    start_step: int = 0,
+    callback: Callable[[int, State, Mapping[str, np.ndarray]], None] | None = None,
+) -> tuple[State, dict[str, np.ndarray]]:
+    """Runs `num_steps` steps as jitted chunks, reporting progress between chunks.
+
+    Args:
+      chunk_fn: `chunk_fn(state, n) -> (state, metrics)` running `n` steps, where
+        each metric has a leading axis `[n]` (one value per step). It is called
+        with `n = chunk_size` except possibly for the last chunk, so at most two
+        shapes are compiled.
+      state: initial state (any pytree).
+      num_steps: total number of steps to run from `start_step`.
+      chunk_size: steps per jitted call (> 0).
+      desc: label of the progress line.
+      verbose: show progress (default: only when stderr is a terminal).
+      start_step: step count already done (for resumed runs).
+      callback: called after every chunk as `callback(step, state, metrics)`
+        (e.g. to checkpoint).
+
+    Returns:
+      `(state, history)` where `history[name]` is `[num_steps]` of per-step metrics.
+    """
+    if chunk_size <= 0:
+        raise ValueError(f"run_chunked: `chunk_size` must be positive, got {chunk_size}.")
+    if num_steps < 0:
+        raise ValueError(f"run_chunked: `num_steps` must be >= 0, got {num_steps}.")
+    history: dict[str, list[np.ndarray]] = {}
+    done = 0
+    with Progress(start_step + num_steps, desc=desc, verbose=verbose,
+                  initial=start_step) as bar:
+        for _ in range(math.ceil(num_steps / chunk_size)):
+            n = min(chunk_size, num_steps - done)
+            state, metrics = chunk_fn(state, n)
+            metrics = jax.device_get(metrics)
+            for k, v in metrics.items():
+                history.setdefault(k, []).append(np.asarray(v).reshape(n, -1).squeeze(-1)
+                                                 if np.ndim(v) else np.full(n, v))
+            done += n
+            bar.update(n, {k: np.asarray(v).reshape(n, -1)[-1].mean()
+                           for k, v in metrics.items()})
+            if callback is not None:
+                callback(start_step + done, state, metrics)
+    return state, {k: np.concatenate(v) for k, v in history.items()}
