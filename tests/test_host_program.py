@@ -1,0 +1,118 @@
+"""Tests of the host-program bridge (`jaxabs.host_program`)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxabs
+from jaxabs.testing import check_jit_vmap
+
+
+class Recorder:
+    """A numpy program that records the shapes it is called with."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, s):
+        self.calls.append(s.shape)
+        return (s.sum(axis=-1, keepdims=True) * 2).astype(np.float32)
+
+
+def test_eager_and_jit_match_numpy():
+    rec = Recorder()
+    prog = jaxabs.host_program(rec, (1,), jnp.float32)
+    x = jnp.arange(12.0).reshape(4, 3)
+    expected = np.asarray(x).sum(-1, keepdims=True) * 2
+    np.testing.assert_allclose(prog(x), expected)
+    np.testing.assert_allclose(jax.jit(prog)(x), expected)
+    assert prog.name == "Recorder" and "action_shape=(1,)" in repr(prog)
+
+
+def test_one_host_call_per_step_for_whole_batch_under_scan_and_vmap():
+    rec = Recorder()
+    prog = jaxabs.host_program(rec, (1,), jnp.float32)
+
+    def rollout(x0):  # x0 [B, 3]
+        def body(x, _):
+            a = prog(x)
+            return x + 0.1 * a, a[:, 0]
+
+        return jax.lax.scan(body, x0, None, length=5)
+
+    x0 = jnp.ones((3, 8, 3))  # vmapped over 3 seeds of 8 envs
+    xs, actions = jax.jit(jax.vmap(rollout))(x0)
+    assert actions.shape == (3, 5, 8)
+    # 5 steps -> 5 host calls, each with all 3 * 8 = 24 envs flattened into one batch.
+    assert rec.calls == [(24, 3)] * 5
+    # Same numbers as the unbatched rollout of each seed.
+    rec.calls.clear()
+    for i in range(3):
+        np.testing.assert_allclose(rollout(x0[i])[1], actions[i], rtol=1e-6)
+
+
+def test_matches_pure_jax_program_jit_vmap_no_recompile():
+    K = np.array([[-1.0, -2.25, -30.74, -7.07]], np.float32)
+    prog = jaxabs.host_program(lambda s: -(s @ K.T), (1,), jnp.float32, name="lqr")
+    keys = jax.random.split(jax.random.key(1), 3)
+    args = [(jax.random.normal(k, (5, 4)),) for k in keys]
+    check_jit_vmap(prog, args)
+    np.testing.assert_allclose(prog(args[0][0]), -(np.asarray(args[0][0]) @ K.T), rtol=1e-6)
+
+
+def test_no_gradient_flows_into_program():
+    prog = jaxabs.host_program(lambda s: s.astype(np.float32), (2,), jnp.float32)
+    g = jax.grad(lambda x: (prog(x) * x).sum())(jnp.ones((3, 2)))
+    # d/dx [stop_gradient(x) * x] = stop_gradient(x) = 1
+    np.testing.assert_allclose(g, np.ones((3, 2)))
+
+
+def test_integer_actions():
+    prog = jaxabs.host_program(lambda s: (s[:, 0] > 0).astype(np.int32), (), jnp.int32,
+                               name="bang")
+    out = jax.jit(prog)(jnp.array([[1.0], [-1.0]]))
+    assert out.dtype == jnp.int32
+    np.testing.assert_array_equal(out, [1, 0])
+
+
+def test_wrong_shape_names_program_and_shapes():
+    prog = jaxabs.host_program(lambda s: np.zeros((s.shape[0], 3), np.float32), (1,),
+                               jnp.float32, name="bad_shape")
+    with pytest.raises(Exception, match=r"bad_shape.*shape \(4, 3\), expected \(4, 1\)"):
+        jax.block_until_ready(jax.jit(prog)(jnp.zeros((4, 2))))
+
+
+def test_wrong_dtype_is_an_error_unless_cast_allowed():
+    prog = jaxabs.host_program(lambda s: np.zeros((s.shape[0], 1)), (1,), jnp.float32,
+                               name="f64")
+    with pytest.raises(Exception, match=r"f64.*dtype float64, expected float32"):
+        jax.block_until_ready(prog(jnp.zeros((2, 2))))
+    lenient = jaxabs.host_program(lambda s: np.ones((s.shape[0], 1)), (1,), jnp.float32,
+                                  strict_dtype=False)
+    np.testing.assert_allclose(lenient(jnp.zeros((2, 2))), np.ones((2, 1)))
+
+
+def test_exception_inside_program_is_reported_with_its_name():
+    def broken(s):
+        raise KeyError("no such symbol")
+
+    prog = jaxabs.host_program(broken, (1,), jnp.float32)
+    with pytest.raises(Exception, match=r"host program 'broken' raised KeyError"):
+        jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
+
+
+def test_bad_arguments():
+    with pytest.raises(TypeError, match="fn"):
+        jaxabs.host_program(3, (1,), jnp.float32)
+    with pytest.raises(TypeError, match="action_shape"):
+        jaxabs.host_program(lambda s: s, 5, jnp.float32)
+    prog = jaxabs.host_program(lambda s: s, (), jnp.float32)
+    with pytest.raises(ValueError, match="batch axis"):
+        prog(jnp.float32(1.0))
+
+
+def test_perceptor_reexports_bridge():
+    from jaxabs import perceptor as pc
+
+    assert pc.host_program is jaxabs.host_program
