@@ -9,5 +9,4 @@ from benchmarks._harness import format_table as format_table
 from benchmarks._harness import time_jitted as time_jitted
 from benchmarks._registry import register as register
 
-
 __all__ = ["Context", "format_table", "register", "time_jitted"]

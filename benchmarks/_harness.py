@@ -26,8 +26,13 @@ def environment() -> dict[str, Any]:
 
     devices = jax.devices()
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=10,
+        ).stdout.strip()
     except Exception:
         commit = ""
     return {
@@ -40,7 +45,7 @@ def environment() -> dict[str, Any]:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "git_commit": commit or "unknown",
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
 
 
@@ -50,8 +55,13 @@ def _block(x):
     return jax.block_until_ready(x)
 
 
-def time_jitted(fn: Callable, *args, repeats: int = 3, min_time: float = 0.05,
-                static_argnums: Sequence[int] = ()) -> tuple[Any, dict[str, float]]:
+def time_jitted(
+    fn: Callable,
+    *args,
+    repeats: int = 3,
+    min_time: float = 0.05,
+    static_argnums: Sequence[int] = (),
+) -> tuple[Any, dict[str, float]]:
     """Compiles `jax.jit(fn)` for `args`, then times the compiled call.
 
     Returns `(output, {"compile_s", "run_s", "runs"})` where `run_s` is the best
@@ -141,7 +151,10 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
         cols += [c for c in r if c not in cols]
     cells = [[_cell(r.get(c, "")) for c in cols] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
-    line = lambda vals: "| " + " | ".join(v.ljust(w) for v, w in zip(vals, widths)) + " |"
+
+    def line(vals):
+        return "| " + " | ".join(v.ljust(w) for v, w in zip(vals, widths, strict=True)) + " |"
+
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
     return "\n".join([line(cols), sep, *(line(r) for r in cells)])
 
@@ -171,8 +184,10 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True) -> dic
     path = Path(out_dir) / f"{suite.name}.json"
     path.write_text(json.dumps(_jsonable(record), indent=2) + "\n")
     env = record["environment"]
-    print(f"\n## {suite.name} ({'quick' if quick else 'full'}; {env['device_kind']} x"
-          f"{env['device_count']}, {env['cpu_count']} CPUs; {wall:.1f} s)")
+    print(
+        f"\n## {suite.name} ({'quick' if quick else 'full'}; {env['device_kind']} x"
+        f"{env['device_count']}, {env['cpu_count']} CPUs; {wall:.1f} s)"
+    )
     if record["table"]:
         print(format_table(record["table"]))
     for k, v in record["metrics"].items():

@@ -23,8 +23,9 @@ T = TypeVar("T")
 _SUFFIX = ".msgpack"
 
 
-def save_checkpoint(path: str | os.PathLike, tree: Any, *, step: int = 0,
-                    meta: dict[str, Any] | None = None) -> Path:
+def save_checkpoint(
+    path: str | os.PathLike, tree: Any, *, step: int = 0, meta: dict[str, Any] | None = None
+) -> Path:
     """Writes `tree` to `path` atomically (temporary file, fsync, rename).
 
     Args:
@@ -58,12 +59,15 @@ def _leaf_check(target: Any, restored: Any, path: Path) -> None:
     t_leaves, t_def = jax.tree_util.tree_flatten(target)
     r_leaves, r_def = jax.tree_util.tree_flatten(restored)
     if t_def != r_def:
-        raise ValueError(f"checkpoint {path}: tree structure {r_def} does not match the "
-                         f"target's {t_def}.")
+        raise ValueError(
+            f"checkpoint {path}: tree structure {r_def} does not match the target's {t_def}."
+        )
     for i, (t, r) in enumerate(zip(t_leaves, r_leaves, strict=True)):
         if np.shape(t) != np.shape(r):
-            raise ValueError(f"checkpoint {path}: leaf {i} has shape {np.shape(r)}, the target "
-                             f"expects {np.shape(t)}.")
+            raise ValueError(
+                f"checkpoint {path}: leaf {i} has shape {np.shape(r)}, the target "
+                f"expects {np.shape(t)}."
+            )
 
 
 def restore_checkpoint(path: str | os.PathLike, target: T) -> tuple[T, int, dict[str, Any]]:
@@ -96,7 +100,9 @@ def restore_checkpoint(path: str | os.PathLike, target: T) -> tuple[T, int, dict
     _leaf_check(target, tree, path)
     tree = jax.tree_util.tree_map(
         lambda t, r: np.asarray(r, dtype=np.asarray(t).dtype) if hasattr(t, "dtype") else r,
-        target, tree)
+        target,
+        tree,
+    )
     return tree, int(payload.get("step", 0)), dict(payload.get("meta", {}))
 
 
@@ -107,7 +113,7 @@ def latest_checkpoint(directory: str | os.PathLike, prefix: str = "ckpt_") -> Pa
         return None
     best, best_step = None, -1
     for p in directory.glob(f"{prefix}*{_SUFFIX}"):
-        digits = p.name[len(prefix):-len(_SUFFIX)]
+        digits = p.name[len(prefix) : -len(_SUFFIX)]
         if digits.isdigit() and int(digits) > best_step:
             best, best_step = p, int(digits)
     return best

@@ -42,13 +42,13 @@ class HostProgram:
     """
 
     def __init__(
-            self,
-            fn: Callable[[np.ndarray], Any],
-            action_shape: tuple[int, ...],
-            action_dtype: Any,
-            *,
-            name: str | None = None,
-            strict_dtype: bool = True,
+        self,
+        fn: Callable[[np.ndarray], Any],
+        action_shape: tuple[int, ...],
+        action_dtype: Any,
+        *,
+        name: str | None = None,
+        strict_dtype: bool = True,
     ):
         if not callable(fn):
             raise TypeError(f"host_program: `fn` must be callable, got {type(fn).__name__}.")
@@ -56,7 +56,7 @@ class HostProgram:
             action_shape = tuple(int(d) for d in action_shape)
         except TypeError as e:
             raise TypeError(
-                    f"host_program: `action_shape` must be a tuple of ints, got {action_shape!r}."
+                f"host_program: `action_shape` must be a tuple of ints, got {action_shape!r}."
             ) from e
         if any(d < 0 for d in action_shape):
             raise ValueError(f"host_program: `action_shape` has a negative size: {action_shape}.")
@@ -68,8 +68,10 @@ class HostProgram:
         functools.update_wrapper(self, fn, updated=())
 
     def __repr__(self) -> str:
-        return (f"HostProgram({self.name!r}, action_shape={self.action_shape}, "
-                        f"action_dtype={self.action_dtype.name})")
+        return (
+            f"HostProgram({self.name!r}, action_shape={self.action_shape}, "
+            f"action_dtype={self.action_dtype.name})"
+        )
 
     # Host side -----------------------------------------------------------------
 
@@ -83,23 +85,24 @@ class HostProgram:
             out = self.fn(flat)
         except Exception as e:  # Re-raised with the program's name; the cause is kept.
             raise HostProgramError(
-                    f"host program {self.name!r} raised {type(e).__name__}: {e} "
-                    f"(called with symbols of shape {flat.shape}, dtype {flat.dtype})"
+                f"host program {self.name!r} raised {type(e).__name__}: {e} "
+                f"(called with symbols of shape {flat.shape}, dtype {flat.dtype})"
             ) from e
         out = np.asarray(out)
         expected = (n, *self.action_shape)
         if out.shape != expected:
             raise HostProgramError(
-                    f"host program {self.name!r} returned actions of shape {out.shape}, expected "
-                    f"{expected} (batch {n} x action_shape {self.action_shape}) for symbols of shape "
-                    f"{flat.shape}."
+                f"host program {self.name!r} returned actions of shape {out.shape}, expected "
+                f"{expected} (batch {n} x action_shape {self.action_shape}) for symbols of shape "
+                f"{flat.shape}."
             )
         if out.dtype != self.action_dtype:
             if self.strict_dtype or not np.can_cast(out.dtype, self.action_dtype, "same_kind"):
                 raise HostProgramError(
-                        f"host program {self.name!r} returned dtype {out.dtype}, expected "
-                        f"{self.action_dtype} (return np.asarray(actions, dtype={self.action_dtype.name!r}) "
-                        f"or pass strict_dtype=False to allow a same-kind cast)."
+                    f"host program {self.name!r} returned dtype {out.dtype}, expected "
+                    f"{self.action_dtype} (return "
+                    f"np.asarray(actions, dtype={self.action_dtype.name!r}) "
+                    f"or pass strict_dtype=False to allow a same-kind cast)."
                 )
             out = out.astype(self.action_dtype)
         return out.reshape((*lead, *self.action_shape))
@@ -118,26 +121,27 @@ class HostProgram:
         symbols = jnp.asarray(symbols)
         if symbols.ndim < 1:
             raise ValueError(
-                    f"host program {self.name!r}: `symbols` needs a leading batch axis [B, ...], got a "
-                    f"scalar.")
+                f"host program {self.name!r}: `symbols` needs a leading batch axis [B, ...], got a "
+                f"scalar."
+            )
         symbols = jax.lax.stop_gradient(symbols)
         symbol_shape = tuple(symbols.shape[1:])
         result = jax.ShapeDtypeStruct((symbols.shape[0], *self.action_shape), self.action_dtype)
         return jax.pure_callback(
-                functools.partial(self._host_call, symbol_shape=symbol_shape),
-                result,
-                symbols,
-                vmap_method="expand_dims",
+            functools.partial(self._host_call, symbol_shape=symbol_shape),
+            result,
+            symbols,
+            vmap_method="expand_dims",
         )
 
 
 def host_program(
-        fn: Callable[[np.ndarray], Any],
-        action_shape: tuple[int, ...],
-        action_dtype: Any = jnp.float32,
-        *,
-        name: str | None = None,
-        strict_dtype: bool = True,
+    fn: Callable[[np.ndarray], Any],
+    action_shape: tuple[int, ...],
+    action_dtype: Any = jnp.float32,
+    *,
+    name: str | None = None,
+    strict_dtype: bool = True,
 ) -> HostProgram:
     """Wraps a Python callable as a task program usable under jit/vmap/scan.
 

@@ -37,14 +37,28 @@ class Progress:
       ...     p.update(50, {"loss": 0.1})
     """
 
-    def __init__(self, total: int, *, desc: str = "", verbose: bool | None = None,
-                 unit: str = "it", initial: int = 0):
+    def __init__(
+        self,
+        total: int,
+        *,
+        desc: str = "",
+        verbose: bool | None = None,
+        unit: str = "it",
+        initial: int = 0,
+    ):
         if verbose is None:
             verbose = sys.stderr.isatty()
         self.total = int(total)
         self.verbose = bool(verbose)
-        self._bar = tqdm(total=self.total, desc=desc, unit=unit, initial=initial,
-                         disable=not self.verbose, dynamic_ncols=True, leave=True)
+        self._bar = tqdm(
+            total=self.total,
+            desc=desc,
+            unit=unit,
+            initial=initial,
+            disable=not self.verbose,
+            dynamic_ncols=True,
+            leave=True,
+        )
         self.n = int(initial)
         self.start = time.perf_counter()
 
@@ -105,18 +119,17 @@ def run_chunked(
         raise ValueError(f"run_chunked: `num_steps` must be >= 0, got {num_steps}.")
     history: dict[str, list[np.ndarray]] = {}
     done = 0
-    with Progress(start_step + num_steps, desc=desc, verbose=verbose,
-                  initial=start_step) as bar:
+    with Progress(start_step + num_steps, desc=desc, verbose=verbose, initial=start_step) as bar:
         for _ in range(math.ceil(num_steps / chunk_size)):
             n = min(chunk_size, num_steps - done)
             state, metrics = chunk_fn(state, n)
             metrics = jax.device_get(metrics)
             for k, v in metrics.items():
-                history.setdefault(k, []).append(np.asarray(v).reshape(n, -1).squeeze(-1)
-                                                 if np.ndim(v) else np.full(n, v))
+                history.setdefault(k, []).append(
+                    np.asarray(v).reshape(n, -1).squeeze(-1) if np.ndim(v) else np.full(n, v)
+                )
             done += n
-            bar.update(n, {k: np.asarray(v).reshape(n, -1)[-1].mean()
-                           for k, v in metrics.items()})
+            bar.update(n, {k: np.asarray(v).reshape(n, -1)[-1].mean() for k, v in metrics.items()})
             if callback is not None:
                 callback(start_step + done, state, metrics)
     return state, {k: np.concatenate(v) for k, v in history.items()}

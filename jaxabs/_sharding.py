@@ -57,13 +57,18 @@ def shard_batch(tree: Any, mesh: Mesh | None = None, *, axis_name: str = "batch"
     leaves = jax.tree_util.tree_leaves(tree)
     sizes = {int(np.shape(x)[0]) if np.ndim(x) else None for x in leaves}
     if None in sizes:
-        raise ValueError("shard_batch: every leaf of `tree` needs a leading batch axis; got a "
-                         "scalar.")
+        raise ValueError(
+            "shard_batch: every leaf of `tree` needs a leading batch axis; got a scalar."
+        )
     if len(sizes) > 1:
-        raise ValueError(f"shard_batch: leaves of `tree` have different batch sizes {sorted(sizes)}.")
+        raise ValueError(
+            f"shard_batch: leaves of `tree` have different batch sizes {sorted(sizes)}."
+        )
     n_dev = mesh.shape[axis_name]
     if sizes and next(iter(sizes)) % n_dev:
-        raise ValueError(f"shard_batch: batch size {next(iter(sizes))} is not divisible by the "
-                         f"{n_dev} devices of axis {axis_name!r}; pad it with pad_batch().")
+        raise ValueError(
+            f"shard_batch: batch size {next(iter(sizes))} is not divisible by the "
+            f"{n_dev} devices of axis {axis_name!r}; pad it with pad_batch()."
+        )
     sharding = NamedSharding(mesh, PartitionSpec(axis_name))
     return jax.device_put(tree, sharding)

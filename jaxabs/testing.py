@@ -17,8 +17,9 @@ import numpy as np
 __all__ = ["check_jit_vmap", "TraceCounter", "assert_trees_close"]
 
 
-def assert_trees_close(a: Any, b: Any, *, rtol: float = 1e-5, atol: float = 1e-6,
-                       what: str = "") -> None:
+def assert_trees_close(
+    a: Any, b: Any, *, rtol: float = 1e-5, atol: float = 1e-6, what: str = ""
+) -> None:
     """Asserts two pytrees have the same structure and allclose leaves."""
     la, da = jax.tree_util.tree_flatten(a)
     lb, db = jax.tree_util.tree_flatten(b)
@@ -78,19 +79,23 @@ def check_jit_vmap(
     jitted = jax.jit(counter)
     eager = [fn(*args) for args in args_list]
     for i, args in enumerate(args_list):
-        assert_trees_close(jitted(*args), eager[i], rtol=rtol, atol=atol,
-                           what=f"jit vs eager, call {i}")
+        assert_trees_close(
+            jitted(*args), eager[i], rtol=rtol, atol=atol, what=f"jit vs eager, call {i}"
+        )
     assert counter.count == 1, (
         f"jitted function was traced {counter.count} times for {len(args_list)} calls of the "
-        f"same shapes: something recompiles (weak types, Python scalars, closures).")
+        f"same shapes: something recompiles (weak types, Python scalars, closures)."
+    )
     if not check_vmap:
         return
     n_args = len(args_list[0])
     axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * n_args
     stacked = tuple(
-        args_list[0][j] if axes[j] is None
+        args_list[0][j]
+        if axes[j] is None
         else jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[a[j] for a in args_list])
-        for j in range(n_args))
+        for j in range(n_args)
+    )
     batched = jax.vmap(fn, in_axes=tuple(axes))(*stacked)
     expected = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *eager)
     assert_trees_close(batched, expected, rtol=rtol, atol=atol, what="vmap vs stacked eager")

@@ -69,27 +69,27 @@ def test_no_gradient_flows_into_program():
 
 
 def test_integer_actions():
-    prog = jaxabs.host_program(lambda s: (s[:, 0] > 0).astype(np.int32), (), jnp.int32,
-                               name="bang")
+    prog = jaxabs.host_program(lambda s: (s[:, 0] > 0).astype(np.int32), (), jnp.int32, name="bang")
     out = jax.jit(prog)(jnp.array([[1.0], [-1.0]]))
     assert out.dtype == jnp.int32
     np.testing.assert_array_equal(out, [1, 0])
 
 
 def test_wrong_shape_names_program_and_shapes():
-    prog = jaxabs.host_program(lambda s: np.zeros((s.shape[0], 3), np.float32), (1,),
-                               jnp.float32, name="bad_shape")
+    prog = jaxabs.host_program(
+        lambda s: np.zeros((s.shape[0], 3), np.float32), (1,), jnp.float32, name="bad_shape"
+    )
     with pytest.raises(Exception, match=r"bad_shape.*shape \(4, 3\), expected \(4, 1\)"):
         jax.block_until_ready(jax.jit(prog)(jnp.zeros((4, 2))))
 
 
 def test_wrong_dtype_is_an_error_unless_cast_allowed():
-    prog = jaxabs.host_program(lambda s: np.zeros((s.shape[0], 1)), (1,), jnp.float32,
-                               name="f64")
+    prog = jaxabs.host_program(lambda s: np.zeros((s.shape[0], 1)), (1,), jnp.float32, name="f64")
     with pytest.raises(Exception, match=r"f64.*dtype float64, expected float32"):
         jax.block_until_ready(prog(jnp.zeros((2, 2))))
-    lenient = jaxabs.host_program(lambda s: np.ones((s.shape[0], 1)), (1,), jnp.float32,
-                                  strict_dtype=False)
+    lenient = jaxabs.host_program(
+        lambda s: np.ones((s.shape[0], 1)), (1,), jnp.float32, strict_dtype=False
+    )
     np.testing.assert_allclose(lenient(jnp.zeros((2, 2))), np.ones((2, 1)))
 
 

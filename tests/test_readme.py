@@ -24,6 +24,12 @@ def test_readme_example_runs(index, tmp_path):
     script = tmp_path / f"example_{index}.py"
     script.write_text(BLOCKS[index])
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                         cwd=tmp_path, env=env, timeout=300)
+    res = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=300,
+    )
     assert res.returncode == 0, f"README example {index} failed:\n{BLOCKS[index]}\n{res.stderr}"

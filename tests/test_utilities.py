@@ -33,13 +33,21 @@ def _state():
 
 
 def test_run_chunked_runs_all_steps_and_collects_history():
-    counter = TraceCounter(lambda s, n: jax.lax.scan(
-        lambda c, _: (c + 1, {"value": c.astype(jnp.float32)}), s, None, length=n))
+    counter = TraceCounter(
+        lambda s, n: jax.lax.scan(
+            lambda c, _: (c + 1, {"value": c.astype(jnp.float32)}), s, None, length=n
+        )
+    )
     chunk = jax.jit(counter, static_argnums=1)
     calls = []
-    state, hist = jaxabs.run_chunked(chunk, jnp.zeros([], jnp.int32), 10, chunk_size=4,
-                                     verbose=False,
-                                     callback=lambda step, s, m: calls.append(int(step)))
+    state, hist = jaxabs.run_chunked(
+        chunk,
+        jnp.zeros([], jnp.int32),
+        10,
+        chunk_size=4,
+        verbose=False,
+        callback=lambda step, s, m: calls.append(int(step)),
+    )
     assert int(state) == 10
     np.testing.assert_array_equal(hist["value"], np.arange(10))
     assert calls == [4, 8, 10]
@@ -49,8 +57,15 @@ def test_run_chunked_runs_all_steps_and_collects_history():
 def test_run_chunked_resume_counts_from_start_step():
     chunk = jax.jit(lambda s, n: (s + n, {"x": jnp.zeros(n)}), static_argnums=1)
     steps = []
-    jaxabs.run_chunked(chunk, 0, 5, chunk_size=5, verbose=False, start_step=20,
-                       callback=lambda step, s, m: steps.append(step))
+    jaxabs.run_chunked(
+        chunk,
+        0,
+        5,
+        chunk_size=5,
+        verbose=False,
+        start_step=20,
+        callback=lambda step, s, m: steps.append(step),
+    )
     assert steps == [25]
 
 
@@ -82,10 +97,10 @@ def test_checkpoint_roundtrip_namedtuple_optimizer_state(tmp_path):
     state, opt = _state()
     grads = jax.tree_util.tree_map(jnp.ones_like, state.params)
     updates, opt_state = opt.update(grads, state.opt_state)
-    state = TrainState(optax.apply_updates(state.params, updates), opt_state,
-                       jnp.array(7, jnp.int32))
-    path = jaxabs.save_checkpoint(tmp_path / "ckpt_7.msgpack", state, step=7,
-                                  meta={"note": "x"})
+    state = TrainState(
+        optax.apply_updates(state.params, updates), opt_state, jnp.array(7, jnp.int32)
+    )
+    path = jaxabs.save_checkpoint(tmp_path / "ckpt_7.msgpack", state, step=7, meta={"note": "x"})
     template, _ = _state()
     restored, step, meta = jaxabs.restore_checkpoint(path, template)
     assert step == 7 and meta == {"note": "x"}
@@ -165,13 +180,21 @@ def test_shard_batch_on_four_fake_devices_gives_unsharded_numbers():
         out = f(xs)
         padded, n = jaxabs.pad_batch(x[:6], 4)
         out6 = f(jaxabs.shard_batch(padded))[:n]
+        err6 = np.abs(np.asarray(out6) - np.asarray(f(x[:6]))).max()
         print(json.dumps({"max_err": float(np.abs(np.asarray(out) - ref).max()),
-                          "max_err6": float(np.abs(np.asarray(out6) - np.asarray(f(x[:6]))).max())}))
+                          "max_err6": float(err6)}))
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env,
-                         timeout=120, cwd=Path(__file__).parent)
+    env = dict(
+        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        cwd=Path(__file__).parent,
+    )
     assert res.returncode == 0, res.stderr
     import json
 

@@ -42,8 +42,11 @@ def _rollout(program):
     return run
 
 
-@register("bridge", description="host-program (pure_callback) overhead per step vs pure JAX, "
-          "200-step jitted scan", thesis="sec. 4.3 (black-box programs)")
+@register(
+    "bridge",
+    description="host-program (pure_callback) overhead per step vs pure JAX, 200-step jitted scan",
+    thesis="sec. 4.3 (black-box programs)",
+)
 def run(ctx):
     host = jaxabs.host_program(_numpy_lqr, (1,), jnp.float32, name="numpy_lqr")
     K = jnp.asarray(_K)
@@ -54,19 +57,20 @@ def run(ctx):
         x0 = jax.random.normal(jax.random.key(b), (b, 4), jnp.float32) * 0.05
         out_p, t_p = ctx.time_jitted(_rollout(pure), x0, repeats=repeats, min_time=min_time)
         out_h, t_h = ctx.time_jitted(_rollout(host), x0, repeats=repeats, min_time=min_time)
-        np.testing.assert_allclose(np.asarray(out_h[1]), np.asarray(out_p[1]), rtol=1e-4,
-                                   atol=1e-6)
+        np.testing.assert_allclose(np.asarray(out_h[1]), np.asarray(out_p[1]), rtol=1e-4, atol=1e-6)
         per_p, per_h = t_p["run_s"] / STEPS, t_h["run_s"] / STEPS
-        rows.append({
-            "batch": b,
-            "pure_us_per_step": per_p * 1e6,
-            "host_us_per_step": per_h * 1e6,
-            "overhead_us_per_step": (per_h - per_p) * 1e6,
-            "host/pure": per_h / per_p,
-            "host_env_steps_per_s": b / per_h,
-            "compile_pure_s": t_p["compile_s"],
-            "compile_host_s": t_h["compile_s"],
-        })
+        rows.append(
+            {
+                "batch": b,
+                "pure_us_per_step": per_p * 1e6,
+                "host_us_per_step": per_h * 1e6,
+                "overhead_us_per_step": (per_h - per_p) * 1e6,
+                "host/pure": per_h / per_p,
+                "host_env_steps_per_s": b / per_h,
+                "compile_pure_s": t_p["compile_s"],
+                "compile_host_s": t_h["compile_s"],
+            }
+        )
         timings[f"B{b}"] = {"pure": t_p, "host": t_h}
         ctx.log(f"B={b}: pure {per_p * 1e6:.1f} us/step, host {per_h * 1e6:.1f} us/step")
 
@@ -93,6 +97,8 @@ def run(ctx):
             "overhead_us_per_step_B1": rows[0]["overhead_us_per_step"],
             "host_over_pure_B1024": big["host/pure"],
         },
-        "notes": ["one host call per step for the whole batch (vmap_method='expand_dims'); "
-                  "host and pure outputs checked equal"],
+        "notes": [
+            "one host call per step for the whole batch (vmap_method='expand_dims'); "
+            "host and pure outputs checked equal"
+        ],
     }

@@ -16,8 +16,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "benchmarks", *args], capture_output=True,
-                          text=True, cwd=ROOT, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "benchmarks", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
 
 
 def test_registry_has_bridge_and_unknown_is_clear():
@@ -49,8 +54,9 @@ def test_run_suite_writes_record_with_environment(tmp_path, capsys):
         _, t = ctx.time_jitted(lambda x: x * 2, jnp.ones(3), repeats=1, min_time=0.0)
         return {"table": [{"a": 1, "b": 0.5}], "metrics": {"m": 2.0}, "timings": {"f": t}}
 
-    record = run_suite(Suite("dummy", fn, "a test suite"), quick=True, out_dir=tmp_path,
-                       verbose=False)
+    record = run_suite(
+        Suite("dummy", fn, "a test suite"), quick=True, out_dir=tmp_path, verbose=False
+    )
     data = json.loads((tmp_path / "dummy.json").read_text())
     assert data == json.loads(json.dumps(record))
     for k in ("jax", "jaxlib", "device_kind", "device_count", "cpu_count", "git_commit"):
@@ -64,8 +70,12 @@ def test_run_suite_writes_record_with_environment(tmp_path, capsys):
 
 def test_run_suite_rejects_unknown_keys(tmp_path):
     with pytest.raises(ValueError, match="unknown keys"):
-        run_suite(Suite("bad", lambda ctx: {"metrix": {}}, ""), quick=True, out_dir=tmp_path,
-                  verbose=False)
+        run_suite(
+            Suite("bad", lambda ctx: {"metrix": {}}, ""),
+            quick=True,
+            out_dir=tmp_path,
+            verbose=False,
+        )
 
 
 def test_time_jitted_returns_output_and_separates_compile():
