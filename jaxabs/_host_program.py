@@ -13,6 +13,7 @@ References: thesis sec. 4.3 (the program as a non-differentiable black box).
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
 from collections.abc import Callable
@@ -49,6 +50,8 @@ class HostProgram:
         *,
         name: str | None = None,
         strict_dtype: bool = True,
+        allow_nonfinite: bool = False,
+        timeout: float | None = None,
     ):
         if not callable(fn):
             raise TypeError(f"host_program: `fn` must be callable, got {type(fn).__name__}.")
@@ -64,7 +67,13 @@ class HostProgram:
         self.action_shape = action_shape
         self.action_dtype = jnp.dtype(action_dtype)
         self.name = name or getattr(fn, "__name__", type(fn).__name__)
+        if timeout is not None and not (float(timeout) > 0):
+            raise ValueError(f"host_program: `timeout` must be > 0 seconds or None, got {timeout}.")
         self.strict_dtype = strict_dtype
+        self.allow_nonfinite = allow_nonfinite
+        self.timeout = None if timeout is None else float(timeout)
+        self.calls = 0  # host calls made so far (for diagnostics and tests)
+        self._executor = None
         functools.update_wrapper(self, fn, updated=())
 
     def __repr__(self) -> str:
@@ -81,12 +90,19 @@ class HostProgram:
         lead = symbols.shape[: symbols.ndim - len(symbol_shape)]
         n = math.prod(lead)
         flat = symbols.reshape((n, *symbol_shape))
+        self.calls += 1
+        call = self.calls
         try:
-            out = self.fn(flat)
+            out = self._run(flat)
+        except concurrent.futures.TimeoutError as e:
+            raise HostProgramError(
+                f"host program {self.name!r} did not return within {self.timeout} s (call {call}, "
+                f"symbols of shape {flat.shape}); it is left running in a worker thread."
+            ) from e
         except Exception as e:  # Re-raised with the program's name; the cause is kept.
             raise HostProgramError(
                 f"host program {self.name!r} raised {type(e).__name__}: {e} "
-                f"(called with symbols of shape {flat.shape}, dtype {flat.dtype})"
+                f"(call {call}, symbols of shape {flat.shape}, dtype {flat.dtype})"
             ) from e
         out = np.asarray(out)
         expected = (n, *self.action_shape)
@@ -105,7 +121,33 @@ class HostProgram:
                     f"or pass strict_dtype=False to allow a same-kind cast)."
                 )
             out = out.astype(self.action_dtype)
+        if not self.allow_nonfinite and np.issubdtype(out.dtype, np.inexact):
+            bad = ~np.isfinite(out)
+            if bad.any():
+                rows = np.flatnonzero(bad.reshape(n, -1).any(axis=1))
+                raise HostProgramError(
+                    f"host program {self.name!r} returned non-finite actions (NaN/inf) for "
+                    f"{rows.size} of {n} batch rows (first: row {rows[0]}, symbols "
+                    f"{flat[rows[0]].tolist()}) in call {call}; pass allow_nonfinite=True to "
+                    f"accept them."
+                )
         return out.reshape((*lead, *self.action_shape))
+
+    def _run(self, flat: np.ndarray) -> Any:
+        if self.timeout is None:
+            return self.fn(flat)
+        if self._executor is None:
+            self._executor = concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix=f"host_program-{self.name}"
+            )
+        future = self._executor.submit(self.fn, flat)
+        try:
+            return future.result(timeout=self.timeout)
+        except concurrent.futures.TimeoutError:
+            # The hung worker cannot be killed; give later calls a fresh one.
+            self._executor.shutdown(wait=False)
+            self._executor = None
+            raise
 
     # Device side ---------------------------------------------------------------
 
@@ -142,6 +184,8 @@ def host_program(
     *,
     name: str | None = None,
     strict_dtype: bool = True,
+    allow_nonfinite: bool = False,
+    timeout: float | None = None,
 ) -> HostProgram:
     """Wraps a Python callable as a task program usable under jit/vmap/scan.
 
@@ -153,6 +197,9 @@ def host_program(
         name: name used in error messages (default: `fn.__name__`).
         strict_dtype: if True (default), `fn` must return exactly `action_dtype`;
             if False a same-kind cast (e.g. float64 -> float32) is allowed.
+        allow_nonfinite: if False (default), NaN/inf in float actions is an error.
+        timeout: seconds one call may take before it fails with `HostProgramError`
+            (None: no limit). A timed-out call keeps running in its worker thread.
 
     Returns:
         A `HostProgram`, callable as `program(symbols[B, *S]) -> actions[B, *A]`.
@@ -167,4 +214,12 @@ def host_program(
     References:
         Thesis sec. 4.3; eq. 50 (the LQR program).
     """
-    return HostProgram(fn, action_shape, action_dtype, name=name, strict_dtype=strict_dtype)
+    return HostProgram(
+        fn,
+        action_shape,
+        action_dtype,
+        name=name,
+        strict_dtype=strict_dtype,
+        allow_nonfinite=allow_nonfinite,
+        timeout=timeout,
+    )

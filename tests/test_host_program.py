@@ -116,3 +116,45 @@ def test_perceptor_reexports_bridge():
     from jaxabs import perceptor as pc
 
     assert pc.host_program is jaxabs.host_program
+
+
+def test_nonfinite_actions_are_an_error_naming_the_row():
+    def nan_on_negative(s):
+        return np.where(s[:, :1] < 0, np.nan, s[:, :1]).astype(np.float32)
+
+    prog = jaxabs.host_program(nan_on_negative, (1,), jnp.float32)
+    np.testing.assert_allclose(prog(jnp.ones((2, 2))), np.ones((2, 1)))
+    with pytest.raises(Exception, match=r"nan_on_negative.*non-finite.*1 of 3 batch rows.*row 2"):
+        jax.block_until_ready(prog(jnp.array([[1.0, 0], [2, 0], [-1, 0]])))
+    lenient = jaxabs.host_program(nan_on_negative, (1,), jnp.float32, allow_nonfinite=True)
+    assert np.isnan(np.asarray(lenient(jnp.array([[-1.0, 0]])))).all()
+
+
+def test_hanging_program_times_out_with_clear_error():
+    import threading
+
+    release = threading.Event()
+
+    def hang(s):
+        release.wait(5.0)
+        return np.zeros((s.shape[0], 1), np.float32)
+
+    prog = jaxabs.host_program(hang, (1,), jnp.float32, timeout=0.2)
+    try:
+        with pytest.raises(Exception, match=r"'hang' did not return within 0.2 s \(call 1"):
+            jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
+    finally:
+        release.set()
+    fast = jaxabs.host_program(
+        lambda s: np.zeros((s.shape[0], 1), np.float32), (1,), jnp.float32, timeout=5.0
+    )
+    np.testing.assert_array_equal(fast(jnp.zeros((3, 2))), np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="timeout"):
+        jaxabs.host_program(hang, (1,), jnp.float32, timeout=0)
+
+
+def test_call_counter_counts_host_calls():
+    prog = jaxabs.host_program(lambda s: s[:, :1].astype(np.float32), (1,), jnp.float32)
+    f = jax.jit(lambda x: jax.lax.scan(lambda c, _: (c + 1, prog(c)), x, None, length=7)[1])
+    f(jnp.ones((4, 2)))
+    assert prog.calls == 7
