@@ -7,7 +7,10 @@ For each value v the model (and guide) are `condition`ed on `site = v`, so
 term of the weight), and `p(site = v | x) = Z_v / sum_u Z_u`. Each value is a
 separate `Importance` run with a concrete value, so the model's structure may
 change shape with v (e.g. `w ~ N(0, I_{m+1})`, as in the thesis's Anglican
-query of A.3.4); it compiles once per value.
+query of A.3.4); it compiles once per value. With `vectorized=True` the value
+is a traced array instead and all values run in one jitted `vmap` (one
+compile; the model must then use the value only through array operations,
+e.g. masks, as `curve_fitting_model` does).
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ class EnumeratedResult(NamedTuple):
 
 def enumerate_site(key: jax.Array, model: Callable, site: str, values: Sequence, *args,
                    guide: Callable | None = None, num_samples: int,
-                   batch_size: int | None = None, **kwargs) -> EnumeratedResult:
+                   batch_size: int | None = None, vectorized: bool = False,
+                   **kwargs) -> EnumeratedResult:
     """Enumerates `site` over `values`, importance sampling the other latents per value.
 
     Args:
@@ -52,6 +56,8 @@ def enumerate_site(key: jax.Array, model: Callable, site: str, values: Sequence,
       *args, **kwargs: the model's arguments.
       guide: optional guide for the remaining latents (conditioned the same way).
       num_samples, batch_size: as for `Importance`, per value.
+      vectorized: run all values in one jitted vmap with the value traced
+        (fixed-structure models only; see the module docstring).
 
     Returns:
       `EnumeratedResult`; `exp(log_probs)` is the posterior over the site.
@@ -61,16 +67,19 @@ def enumerate_site(key: jax.Array, model: Callable, site: str, values: Sequence,
         raise ValueError(f"enumerate_site: `values` must be a non-empty 1D sequence; got shape "
                          f"{values.shape}.")
     keys = jax.random.split(_as_key_array(key), values.shape[0])
-    results = []
-    for i, v in enumerate(values):
-        data = {site: v}
-        cond_guide = None if guide is None else handlers.condition(guide, data=data)
-        imp = Importance(handlers.condition(model, data=data), cond_guide,
-                         num_samples=num_samples, batch_size=batch_size)
-        res = imp.run(keys[i], *args, **kwargs)
-        if site in res.samples:
-            raise ValueError(f"enumerate_site: site {site!r} is still latent after conditioning.")
-        results.append(res)
+    if vectorized:
+        results = _run_vectorized(keys, model, guide, site, values, args, kwargs,
+                                  num_samples=num_samples, batch_size=batch_size)
+    else:
+        results = []
+        for i, v in enumerate(values):
+            data = {site: v}
+            cond_guide = None if guide is None else handlers.condition(guide, data=data)
+            imp = Importance(handlers.condition(model, data=data), cond_guide,
+                             num_samples=num_samples, batch_size=batch_size)
+            results.append(imp.run(keys[i], *args, **kwargs))
+    if site in results[0].samples:
+        raise ValueError(f"enumerate_site: site {site!r} is still latent after conditioning.")
     log_z = jnp.stack([r.log_evidence for r in results])
     se = jnp.stack([r.log_evidence_stderr for r in results])
     total = logsumexp(log_z)
@@ -84,3 +93,21 @@ def enumerate_site(key: jax.Array, model: Callable, site: str, values: Sequence,
         log_evidence_stderr=jnp.sqrt(jnp.sum(rel * jnp.square(se))),
         results=tuple(results),
     )
+
+
+def _conditioned_on_first_arg(fn: Callable, site: str) -> Callable:
+    def conditioned(value, *args, **kwargs):
+        with handlers.condition(data={site: value}):
+            return fn(*args, **kwargs)
+
+    return conditioned
+
+
+def _run_vectorized(keys, model, guide, site, values, args, kwargs, *, num_samples,
+                    batch_size) -> list[ImportanceResult]:
+    cond_guide = None if guide is None else _conditioned_on_first_arg(guide, site)
+    imp = Importance(_conditioned_on_first_arg(model, site), cond_guide,
+                     num_samples=num_samples, batch_size=batch_size)
+    draw = jax.jit(jax.vmap(lambda k, v: imp.draw(k, v, *args, **kwargs)))
+    stacked = draw(keys, jnp.asarray(values))
+    return [jax.tree_util.tree_map(lambda x, i=i: x[i], stacked) for i in range(values.shape[0])]

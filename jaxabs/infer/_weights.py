@@ -171,7 +171,8 @@ def resample_indices(key: jax.Array, log_normalized_weights: jax.Array, num_draw
     """
     log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights")
     if not isinstance(num_draws, int) or num_draws < 1:
-        raise ValueError(f"resample_indices: `num_draws` must be a positive int; got {num_draws!r}.")
+        raise ValueError(f"resample_indices: `num_draws` must be a positive int; got "
+                         f"{num_draws!r}.")
     if method == "multinomial":
         return jax.random.categorical(key, log_p, shape=(num_draws,)).astype(jnp.int32)
     if method != "systematic":

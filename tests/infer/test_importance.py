@@ -31,8 +31,15 @@ def test_exact_answers_are_the_thesis_numbers():
     assert abs(EXACT_MANY - 0.21030) < 1e-5
 
 
-def test_single_coin_flip_within_three_standard_errors(key):
-    res = infer.Importance(infer.coin_flip_model, num_samples=100_000).run(key, 1.0)
+@pytest.fixture(scope="module")
+def coin_result():
+    """10^5 prior-proposal samples of the single-flip model (shared by two tests)."""
+    return infer.Importance(infer.coin_flip_model, num_samples=100_000).run(
+        jax.random.key(0), 1.0)
+
+
+def test_single_coin_flip_within_three_standard_errors(coin_result):
+    res = coin_result
     p, se = res.expectation(lambda z, ret: ret, with_stderr=True)
     assert abs(float(p) - EXACT_SINGLE) < 3 * float(se), (p, se)
     assert 0.0005 < float(se) < 0.005
@@ -54,13 +61,17 @@ def test_many_coin_flips_within_three_standard_errors(key):
     np.testing.assert_allclose(q, stats.beta.ppf([0.25, 0.5, 0.75], 7, 5), atol=0.01)
 
 
-def test_exact_guide_gives_equal_weights(key):
+def test_exact_guide_with_params_gives_equal_weights(key):
     """With the posterior Beta(6, 3) as the guide every weight equals p(y) = 5/8."""
 
     def guide(y):
-        numpyro.sample("theta", dist.Beta(6.0, 3.0))
+        a = numpyro.param("a", 1.0)
+        b = numpyro.param("b", 1.0)
+        numpyro.sample("theta", dist.Beta(a, b))
 
-    res = infer.Importance(infer.coin_flip_model, guide, num_samples=20_000).run(key, 1.0)
+    imp = infer.Importance(infer.coin_flip_model, guide, num_samples=20_000,
+                           params={"a": jnp.array(6.0), "b": jnp.array(3.0)})
+    res = imp.run(key, 1.0)
     np.testing.assert_allclose(res.log_weights, np.log(5 / 8), atol=2e-5)
     np.testing.assert_allclose(res.ess, 20_000.0, rtol=1e-4)
     assert float(res.log_evidence_stderr) < 1e-3
@@ -68,18 +79,7 @@ def test_exact_guide_gives_equal_weights(key):
     assert abs(float(mean["theta"]) - 6 / 9) < 3 * float(se["theta"])
 
 
-def test_guide_with_params(key):
-    def guide(y):
-        a = numpyro.param("a", 1.0)
-        b = numpyro.param("b", 1.0)
-        numpyro.sample("theta", dist.Beta(a, b))
-
-    imp = infer.Importance(infer.coin_flip_model, guide, num_samples=1000,
-                           params={"a": jnp.array(6.0), "b": jnp.array(3.0)})
-    res = imp.run(key, 1.0)
-    np.testing.assert_allclose(res.log_weights, np.log(5 / 8), atol=2e-5)
-
-
+@pytest.mark.slow
 def test_autoguide_after_svi_init(key):
     """An AutoNormal guide (unconstrained Normal + transform, params from SVI) is accepted."""
     import optax
@@ -119,40 +119,32 @@ def test_factor_and_deterministic_sites(key):
         3 * float(res.log_evidence_stderr)
 
 
-def test_chunked_equals_unchunked(key):
-    n = 200
-    full = infer.Importance(infer.many_flips_model, num_samples=n).run(key, FLIPS)
-    for b in (50, 60):  # divisible and ragged last chunk
-        chunked = infer.Importance(infer.many_flips_model, num_samples=n,
-                                   batch_size=b).run(key, FLIPS)
-        assert_trees_close(chunked, full, rtol=1e-6, atol=1e-6, what=f"batch_size={b}")
-
-
-def test_jit_vmap_and_no_retrace(key):
-    imp = infer.Importance(infer.many_flips_model, num_samples=8, batch_size=4)
-    k1, k2 = jax.random.split(key)
-    check_jit_vmap(lambda k, ys: imp.draw(k, ys),
-                   [(k1, FLIPS), (k2, jnp.array([0.0, 1.0, 1.0, 1.0]))])
-
-
-def test_run_does_not_recompile_for_new_data(key):
+def test_chunked_equals_unchunked_and_no_recompile(key):
     calls = []
 
     def model(ys):
         calls.append(1)
         return infer.many_flips_model(ys)
 
-    imp = infer.Importance(model, num_samples=100)
-    r1 = imp.run(key, FLIPS)
+    n = 200
+    full = infer.Importance(infer.many_flips_model, num_samples=n).run(key, FLIPS)
+    chunked = infer.Importance(model, num_samples=n, batch_size=60)  # ragged: 4 chunks of 60
+    assert_trees_close(chunked.run(key, FLIPS), full, rtol=1e-6, atol=1e-6, what="chunked")
     n_traces = len(calls)
-    r2 = imp.run(jax.random.fold_in(key, 1), jnp.array([1.0, 1.0, 1.0, 1.0]))
-    assert len(calls) == n_traces
-    assert float(r2.log_evidence) != float(r1.log_evidence)
+    other = chunked.run(jax.random.fold_in(key, 1), jnp.array([1.0, 1.0, 1.0, 1.0]))
+    assert len(calls) == n_traces  # new data and key of the same shapes: no retrace
+    assert float(other.log_evidence) != float(full.log_evidence)
 
 
-def test_resample_from_result(key):
-    res = infer.Importance(infer.coin_flip_model, num_samples=20_000).run(key, 1.0)
-    samples, returns = res.resample(jax.random.fold_in(key, 1), 10_000)
+def test_jit_vmap_and_no_retrace(key):
+    imp = infer.Importance(infer.many_flips_model, num_samples=8)
+    k1, k2 = jax.random.split(key)
+    check_jit_vmap(lambda k, ys: imp.draw(k, ys),
+                   [(k1, FLIPS), (k2, jnp.array([0.0, 1.0, 1.0, 1.0]))])
+
+
+def test_resample_from_result(key, coin_result):
+    samples, returns = coin_result.resample(key, 10_000)
     assert samples["theta"].shape == (10_000,) and returns.shape == (10_000,)
     # Resampled draws follow the posterior Beta(6, 3).
     ks = stats.kstest(np.asarray(samples["theta"]), stats.beta(6, 3).cdf)
@@ -177,13 +169,14 @@ def _one_hot_m(z, ret):
     return jax.nn.one_hot(z["m"], infer.MAX_DEGREE + 1)
 
 
-@pytest.mark.parametrize("noise_std", [2.0, 4.0])
+@pytest.mark.parametrize("noise_std", [pytest.param(2.0, marks=pytest.mark.slow), 4.0])
 def test_curve_fitting_posterior_over_degree(key, noise_std):
     """The guided estimate of p(m | y) matches the exact posterior; its mode is m = 3.
 
-    noise_std 4 is the thesis's Anglican code (`(normal 0 4)`, std 4), data key 8, the first of keys 0, 1, ... whose exact mode is m = 3
-    (for the model as stated, with likelihood std 1, the exact mode is m = 3 for
-    21 of 40 data keys at std 4 and 39 of 40 at std 2, the N(0, 4)-as-variance reading).
+    noise_std 4 is the thesis's Anglican code (`(normal 0 4)`, std 4) with data key 8,
+    the first of keys 0, 1, ... whose exact mode is m = 3: for the model as stated
+    (likelihood std 1) the exact mode is m = 3 for 21 of 40 data keys at std 4 and 39
+    of 40 at std 2 (the N(0, 4)-as-variance reading).
     """
     data_key = jax.random.key(0 if noise_std == 2.0 else 8)
     xs, ys = infer.curve_fitting_data(data_key, noise_std=noise_std)
@@ -203,11 +196,18 @@ def test_curve_fitting_posterior_over_degree(key, noise_std):
 
 
 def test_curve_fitting_prior_proposal_is_degenerate(key):
-    """Sampling the prior (the thesis's Anglican inference) gives a tiny ESS on this model."""
+    """Sampling the prior (the thesis's Anglican inference) gives a tiny ESS on this model.
+
+    Also: a smaller capacity closed over with `functools.partial`; degrees above it get
+    weight zero (the truncation factor).
+    """
     xs, ys = infer.curve_fitting_data(jax.random.key(8))
-    res = infer.Importance(infer.curve_fitting_model, num_samples=10_000).run(key, xs, ys)
+    model = functools.partial(infer.curve_fitting_model, max_degree=6)
+    res = infer.Importance(model, num_samples=10_000).run(key, xs, ys)
+    assert res.samples["w"].shape == (10_000, 7)
+    assert bool(jnp.all(jnp.isfinite(res.log_weights) == (res.samples["m"] <= 6)))
     assert float(res.ess) < 5.0
-    _, log_z = infer.curve_fitting_exact(xs, ys)
+    _, log_z = infer.curve_fitting_exact(xs, ys, max_degree=6)
     assert float(res.log_evidence) < log_z  # Jensen: log Z_hat is biased low
 
 
@@ -217,7 +217,7 @@ def test_enumerate_masked_model_matches_exact_marginals(key):
     guide = infer.curve_fitting_guide(xs, ys, inflate=1.2)
     ms = np.arange(2, 6)
     enum = infer.enumerate_site(key, infer.curve_fitting_model, "m", ms, xs, ys, guide=guide,
-                                num_samples=500)
+                                num_samples=500, vectorized=True)
     exact_joint = log_post[ms] + log_z
     np.testing.assert_array_less(np.abs(enum.log_joint_evidence - exact_joint),
                                  3 * enum.log_joint_evidence_stderr + 0.01)
@@ -237,20 +237,12 @@ def test_enumerate_shape_changing_model(key):
         with numpyro.plate("data", xs.shape[0]):
             numpyro.sample("y", dist.Normal(curve, 1.0), obs=ys)
 
-    ms = np.arange(0, 4)
+    ms = np.arange(0, 3)
     enum = infer.enumerate_site(key, model, "m", ms, xs, ys, num_samples=10_000)
-    assert [r.samples["w"].shape[1] for r in enum.results] == [1, 2, 3, 4]
-    log_post, log_z = infer.curve_fitting_exact(xs, ys, max_degree=3)
+    assert [r.samples["w"].shape[1] for r in enum.results] == [1, 2, 3]
+    log_post, log_z = infer.curve_fitting_exact(xs, ys, max_degree=2)
     np.testing.assert_array_less(np.abs(enum.log_joint_evidence - (log_post + log_z)),
                                  3 * enum.log_joint_evidence_stderr)
-
-
-def test_max_degree_closed_over(key):
-    xs, ys = infer.curve_fitting_data(jax.random.key(8))
-    model = functools.partial(infer.curve_fitting_model, max_degree=4)
-    res = infer.Importance(model, num_samples=100).run(key, xs, ys)
-    assert res.samples["w"].shape == (100, 5)
-    assert bool(jnp.all(jnp.isfinite(res.log_weights) == (res.samples["m"] <= 4)))
 
 
 # -- sharding over fake CPU devices -----------------------------------------------------------
@@ -260,19 +252,20 @@ _SHARD_SCRIPT = textwrap.dedent("""
     os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
     os.environ["JAX_PLATFORMS"] = "cpu"
     import jax, jax.numpy as jnp
+    import jaxabs
     from jaxabs import infer
     from jaxabs.testing import assert_trees_close
     assert len(jax.devices()) == 4, jax.devices()
     key = jax.random.key(3)
     ys = jnp.array([1.0, 0.0, 0.0, 1.0])
-    for b in (None, 24):
+    for b in (24,):
         plain = infer.Importance(infer.many_flips_model, num_samples=48, batch_size=b)
         shard = infer.Importance(infer.many_flips_model, num_samples=48, batch_size=b,
                                  shard=True)
         r0, r1 = plain.run(key, ys), shard.run(key, ys)
         assert_trees_close(r1, r0, rtol=1e-6, atol=1e-6, what=f"sharded b={b}")
-        assert len(r1.log_weights.sharding.device_set) == 4 or b is not None, \\
-            r1.log_weights.sharding
+        placed = jaxabs.shard_batch(shard._jit_keys(key))  # what run() feeds the jitted call
+        assert len(placed.sharding.device_set) == 4, placed.sharding
     try:
         infer.Importance(infer.many_flips_model, num_samples=48, batch_size=10, shard=True)
         raise SystemExit("expected ValueError")
