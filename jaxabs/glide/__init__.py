@@ -1,3 +1,76 @@
-"""GLIDE (thesis ch. 3): grounding plan symbols to locations and appearances from eye tracking."""
+"""GLIDE (thesis ch. 3): grounding plan symbols to locations and appearances from eye tracking.
 
-__all__: list[str] = []
+Pipeline: gaze pixels + head poses -> 3D fixations by ray casting (`ray_to_plane`, AprilTag
+calibration of an up-to-scale SLAM trajectory) -> plans (`enumerate_plans`) -> segmentation of
+the fixation program (`infer_segments`: the thesis's importance sampling, the exact DP, or the
+better-specified mixture model) -> item locations (`localise`) -> appearances and a detector
+(`learn_instances`). `simulate` is a synthetic demonstrator with ground truth.
+
+Example:
+  >>> import jax
+  >>> from jaxabs import glide
+  >>> demo = glide.simulate(jax.random.key(0))
+  >>> seg = glide.infer_segments(demo.fixations, demo.plans, key=jax.random.key(1),
+  ...                            num_samples=10_000, lambda_m=90.0, lambda_s=0.9, d_max=1.2)
+  >>> locations = glide.localise(demo.fixations, seg)
+"""
+
+from jaxabs.glide._dp import ChainResult as ChainResult
+from jaxabs.glide._dp import SegmentScores as SegmentScores
+from jaxabs.glide._dp import chain_forward_backward as chain_forward_backward
+from jaxabs.glide._dp import chain_sample as chain_sample
+from jaxabs.glide._dp import chain_viterbi as chain_viterbi
+from jaxabs.glide._dp import thesis_scores as thesis_scores
+from jaxabs.glide._geometry import SlamCalibration as SlamCalibration
+from jaxabs.glide._geometry import TagPose as TagPose
+from jaxabs.glide._geometry import apply_similarity as apply_similarity
+from jaxabs.glide._geometry import calibrate_slam as calibrate_slam
+from jaxabs.glide._geometry import detect_tag_poses as detect_tag_poses
+from jaxabs.glide._geometry import look_at as look_at
+from jaxabs.glide._geometry import project_points as project_points
+from jaxabs.glide._geometry import ray_to_plane as ray_to_plane
+from jaxabs.glide._geometry import tag_object_points as tag_object_points
+from jaxabs.glide._geometry import umeyama as umeyama
+from jaxabs.glide._infer import MixtureConfig as MixtureConfig
+from jaxabs.glide._infer import Rates as Rates
+from jaxabs.glide._infer import Segmentation as Segmentation
+from jaxabs.glide._infer import density_peaks as density_peaks
+from jaxabs.glide._infer import fit_rates as fit_rates
+from jaxabs.glide._infer import infer_segments as infer_segments
+from jaxabs.glide._infer import labels_from_cuts as labels_from_cuts
+from jaxabs.glide._instances import Appearance as Appearance
+from jaxabs.glide._instances import InstanceModels as InstanceModels
+from jaxabs.glide._instances import learn_instances as learn_instances
+from jaxabs.glide._localise import fit_diagonal_normal as fit_diagonal_normal
+from jaxabs.glide._localise import localise as localise
+from jaxabs.glide._model import cuts_from_proportions as cuts_from_proportions
+from jaxabs.glide._model import fixation_model as fixation_model
+from jaxabs.glide._model import pair_prefix as pair_prefix
+from jaxabs.glide._model import segmentation_loglik as segmentation_loglik
+from jaxabs.glide._pipeline import calibrate_from_tags as calibrate_from_tags
+from jaxabs.glide._pipeline import camera_pose_from_tags as camera_pose_from_tags
+from jaxabs.glide._pipeline import fixations_from_gaze as fixations_from_gaze
+from jaxabs.glide._planner import BUILDING_AREA as BUILDING_AREA
+from jaxabs.glide._planner import Plan as Plan
+from jaxabs.glide._planner import TowerTask as TowerTask
+from jaxabs.glide._planner import cube_location as cube_location
+from jaxabs.glide._planner import enumerate_plans as enumerate_plans
+from jaxabs.glide._planner import location_group as location_group
+from jaxabs.glide._planner import plan_log_prior as plan_log_prior
+from jaxabs.glide._simulate import Demo as Demo
+from jaxabs.glide._simulate import DemoConfig as DemoConfig
+from jaxabs.glide._simulate import SceneConfig as SceneConfig
+from jaxabs.glide._simulate import simulate as simulate
+
+__all__ = [
+    "Appearance", "BUILDING_AREA", "ChainResult", "Demo", "DemoConfig", "InstanceModels",
+    "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
+    "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
+    "calibrate_slam", "camera_pose_from_tags", "chain_forward_backward", "chain_sample",
+    "chain_viterbi", "cube_location", "cuts_from_proportions", "density_peaks",
+    "detect_tag_poses", "enumerate_plans", "fit_diagonal_normal", "fit_rates",
+    "fixation_model", "fixations_from_gaze", "infer_segments", "labels_from_cuts",
+    "learn_instances", "localise", "location_group", "look_at", "pair_prefix",
+    "plan_log_prior", "project_points", "ray_to_plane", "segmentation_loglik", "simulate",
+    "tag_object_points", "thesis_scores", "umeyama",
+]

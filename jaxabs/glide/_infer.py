@@ -458,7 +458,7 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
               else jnp.asarray(plan_log_prior, jnp.float32).reshape(num_p))
     lm, ls, dm = (jnp.float32(lambda_m), jnp.float32(lambda_s), jnp.float32(d_max))
     n_act = tuple(len(p) for p in plans)
-    items, item_idx = plan_items(plans)
+    items, _ = plan_items(plans)
     empty_f = jnp.zeros((0,), jnp.float32)
     empty_i = jnp.zeros((0,), jnp.int32)
 
@@ -490,13 +490,14 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
 
     cfg = mixture or MixtureConfig()
     peaks = jnp.asarray(density_peaks(np.asarray(f), cfg.num_peaks), jnp.float32)
-    results = []
-    for i, length in enumerate(n_act):  # plans are few; each run is one jitted DP/EM call
-        init_cuts = by_len[length][0]
-        # One location per action: the building area is not one point on the table plane
-        # (each tower level has its own parallax, thesis 3.5.1), so actions are not tied.
-        results.append(_mixture_run(fp, t_eff, prefix, jnp.arange(length, dtype=jnp.int32),
-                                    init_cuts, peaks, cfg=cfg, num_items=length))
+    # One location per action: the building area is not one point on the table plane (each
+    # tower level has its own parallax, thesis 3.5.1), so actions are not tied and, as for
+    # the thesis model, the likelihood depends on the plan only through its length L.
+    mix_by_len = {
+        length: _mixture_run(fp, t_eff, prefix, jnp.arange(length, dtype=jnp.int32),
+                             by_len[length][0], peaks, cfg=cfg, num_items=length)
+        for length in by_len}
+    results = [mix_by_len[n] for n in n_act]
     log_ev = jnp.stack([r[2] for r in results])
     post = jax.nn.softmax(logits + log_ev)
     chosen = int(jnp.argmax(post))

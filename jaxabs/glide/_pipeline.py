@@ -8,8 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from jaxabs.glide._geometry import (SlamCalibration, apply_similarity, calibrate_slam,
-                                    ray_to_plane)
+from jaxabs.glide._geometry import SlamCalibration, calibrate_slam, ray_to_plane
 
 __all__ = ["camera_pose_from_tags", "calibrate_from_tags", "fixations_from_gaze"]
 
@@ -108,7 +107,3 @@ def fixations_from_gaze(gaze_px, intrinsics, camera_to_world, *, plane_height: f
     kept = np.nonzero(valid)[0]
     return pts[kept].astype(np.float64), kept
 
-
-def slam_to_world(calib: SlamCalibration, slam_poses) -> np.ndarray:
-    """Alias of `apply_similarity` for readability in pipelines."""
-    return apply_similarity(calib, slam_poses)

@@ -54,7 +54,8 @@ class TowerTask:
 
     def __post_init__(self):
         if len(set(self.cubes)) != len(self.cubes) or not self.cubes:
-            raise ValueError(f"TowerTask: `cubes` must be distinct and non-empty, got {self.cubes}.")
+            raise ValueError(
+                f"TowerTask: `cubes` must be distinct and non-empty, got {self.cubes}.")
         if self.order is not None and not set(self.order) <= set(self.cubes):
             raise ValueError(f"TowerTask: `order` {self.order} uses cubes not in {self.cubes}.")
         if self.max_detours < 0:

@@ -22,8 +22,13 @@ import jax
 import numpy as np
 
 from jaxabs.glide._geometry import look_at
-from jaxabs.glide._planner import (BUILDING_AREA, TowerTask, cube_location, enumerate_plans,
-                                   location_group)
+from jaxabs.glide._planner import (
+    BUILDING_AREA,
+    TowerTask,
+    cube_location,
+    enumerate_plans,
+    location_group,
+)
 from jaxabs.glide._render import render_scene, tag_texture
 
 __all__ = ["SceneConfig", "DemoConfig", "Demo", "simulate", "default_colours"]
@@ -241,14 +246,14 @@ def simulate(key, scene: SceneConfig = SceneConfig(), config: DemoConfig = DemoC
     sig = config.cluster_step / np.sqrt(np.pi)  # iid 2D jitter with this mean step
     height = 0
     item_xy = []
-    for k, (act, obj, loc) in enumerate(plan):
+    for act, obj, _ in plan:
         if act == "pick":
             item_xy.append((pos[obj], hc))
         else:
             item_xy.append((ba, (height + 1) * hc))
             height += 1
     height = 0
-    for k, (act, obj, loc) in enumerate(plan):
+    for k, (act, _, _) in enumerate(plan):
         xy, ztop = item_xy[k]
         n = max(int(round(rng.uniform(*config.dwell_s) / dt)), 3)
         anchor = _anchor(rng, xy, ztop if act == "pick" else height * hc, hc,
@@ -339,7 +344,7 @@ def simulate(key, scene: SceneConfig = SceneConfig(), config: DemoConfig = DemoC
 
     tags = _tags(scene)
     calib_world = []
-    for i, (_, corners) in enumerate(tags):  # look down at each tag from ~40 cm
+    for _, corners in tags:  # look down at each tag from ~40 cm
         c = corners.mean(0)
         back = -c[:2] / max(np.linalg.norm(c[:2]), 1e-9)
         e = np.array([c[0] + 0.18 * back[0] + rng.normal(0, 0.03),
