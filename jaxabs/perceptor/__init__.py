@@ -1,9 +1,52 @@
 """Perceptor gradients (thesis ch. 4): train a perceptor through a black-box program.
 
 Import as `from jaxabs import perceptor as pc`.
+
+- `pc.envs.CartPole()` (Brax/MJX) and `pc.envs.CartPoleTwin()` (pure JAX): gym's
+  cart-pole observed through stacks of 4 rendered 32x128 frames.
+- `pc.host_program(fn, action_shape, action_dtype)`: any Python callable as a program;
+  `pc.programs.lqr(K)` the thesis's LQR program (eq. 50), `pc.programs.lqr_jax(K)` its
+  pure-JAX twin, `pc.programs.lqr_gain(A, B, Q, R)` the gain (eq. 49).
+- `pc.train(env, program, *, symbols, key, config) -> (state, history)`: Alg. 3;
+  `pc.perceive(state, obs)`: perceived symbols; `pc.GaussianSymbols`,
+  `pc.CategoricalSymbols`, `pc.TrainConfig`.
+- `pc.baselines`: PPO from pixels, the beta-VAE, latent analysis (R^2, DCI).
 """
 
 from jaxabs._host_program import HostProgram as HostProgram
 from jaxabs._host_program import host_program as host_program
+from jaxabs.perceptor import envs as envs
+from jaxabs.perceptor import programs as programs
+from jaxabs.perceptor._networks import PerceptorNet as PerceptorNet
+from jaxabs.perceptor._symbols import CategoricalSymbols as CategoricalSymbols
+from jaxabs.perceptor._symbols import GaussianSymbols as GaussianSymbols
+from jaxabs.perceptor._train import PerceptorState as PerceptorState
+from jaxabs.perceptor._train import TrainConfig as TrainConfig
+from jaxabs.perceptor._train import Trajectory as Trajectory
+from jaxabs.perceptor._train import discounted_returns as discounted_returns
+from jaxabs.perceptor._train import init as init
+from jaxabs.perceptor._train import make_iteration as make_iteration
+from jaxabs.perceptor._train import make_loss as make_loss
+from jaxabs.perceptor._train import perceive as perceive
+from jaxabs.perceptor._train import rollout as rollout
+from jaxabs.perceptor._train import train as train
 
-__all__ = ["HostProgram", "host_program"]
+__all__ = [
+    "CategoricalSymbols",
+    "GaussianSymbols",
+    "HostProgram",
+    "PerceptorNet",
+    "PerceptorState",
+    "TrainConfig",
+    "Trajectory",
+    "discounted_returns",
+    "envs",
+    "host_program",
+    "init",
+    "make_iteration",
+    "make_loss",
+    "perceive",
+    "programs",
+    "rollout",
+    "train",
+]

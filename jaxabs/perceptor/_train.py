@@ -1,0 +1,429 @@
+"""Perceptor gradients (Alg. 2-3, eq. 39-45): rollouts, loss, one jitted iteration, `train`.
+
+Letters: T time steps per episode, N episodes per iteration, O observation shape,
+S symbol shape, E noise size, A action shape.
+
+One iteration (a single jitted function, `make_iteration`):
+
+1. reset N episodes and roll the policy `pi = rho o psi_theta` out for T steps as a
+   `lax.scan` (Alg. 2): perceive `psi_theta(sigma | s_t)`, sample `sigma_t`, run the
+   program `a_t = rho(sigma_t)` on the whole batch (one host call per step for a
+   host program), step the vmapped env;
+2. causal discounted returns `R_t = sum_{i >= t} gamma^{i-t} r_i` (masked after `done`);
+3. loss (eq. 39-41, plus eq. 44-45 when autoencoding): REINFORCE through the
+   perceptor's log-likelihood only (Thm 4.1) with the learnt baseline b_phi as
+   control variate, the squared baseline error, and the decoder's reconstruction
+   of the observation from the reparameterised sample of the same sigma_t;
+4. one optax update of (theta, phi, v).
+
+Deviations from Alg. 3, all monotone rescalings or standard variance reductions:
+the losses are averaged over valid (not-yet-done) steps rather than summed per
+episode, the baseline regresses returns scaled by `1 / sum_t gamma^t` (so it is
+O(1)), advantages are optionally normalised per batch, and gradients are clipped.
+
+References: thesis sec. 4.4 (Thm 4.1, eq. 39-45, Alg. 2-3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from jaxabs._checkpoint import latest_checkpoint, restore_checkpoint, save_checkpoint
+from jaxabs._progress import run_chunked
+from jaxabs.perceptor._networks import PerceptorNet
+from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
+
+__all__ = ["PerceptorState", "TrainConfig", "Trajectory", "discounted_returns", "init",
+           "make_iteration", "make_loss", "perceive", "rollout", "train"]
+
+Symbols = GaussianSymbols | CategoricalSymbols
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Static settings of perceptor-gradient training (changing any of them recompiles).
+
+    Attributes:
+        iterations: number of updates (Alg. 3's outer loop).
+        num_episodes: N, episodes rolled out per update.
+        episode_length: T, steps per episode (the env's horizon, e.g. 200).
+        learning_rate: Adam step size.
+        gamma: discount of the causal returns.
+        baseline_coef: weight of the baseline loss (eq. 41).
+        entropy_coef: weight of an entropy bonus (0 in the thesis).
+        normalize_advantages: standardise advantages per batch.
+        max_grad_norm: global gradient-norm clip (0 disables).
+        autoencode: train the decoder too (eq. 44-45).
+        recon_coef: weight of the per-pixel reconstruction loss.
+        temperature: Gumbel-softmax temperature (categorical symbols, autoencoding).
+        conv_features, hidden: the default network's sizes.
+        chunk_size: iterations per jitted call between progress reports.
+        checkpoint_dir: directory of `ckpt_<step>.msgpack` files (None: no checkpoints);
+            an existing checkpoint there is resumed from.
+        checkpoint_every: iterations between checkpoints (rounded to chunks; 0: at the end).
+        verbose: progress line (None: only on a terminal).
+    """
+
+    iterations: int = 1000
+    num_episodes: int = 16
+    episode_length: int = 200
+    learning_rate: float = 1e-3
+    gamma: float = 0.99
+    baseline_coef: float = 0.5
+    entropy_coef: float = 0.0
+    normalize_advantages: bool = True
+    max_grad_norm: float = 1.0
+    autoencode: bool = False
+    recon_coef: float = 1.0
+    temperature: float = 1.0
+    conv_features: tuple[int, ...] = (16, 32, 32)
+    hidden: int = 256
+    chunk_size: int = 10
+    checkpoint_dir: str | None = None
+    checkpoint_every: int = 0
+    verbose: bool | None = None
+
+    def __post_init__(self):
+        for name in ("iterations", "num_episodes", "episode_length", "chunk_size"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v <= 0 and name != "iterations" or v < 0:
+                raise ValueError(f"TrainConfig: `{name}` must be a positive int, got {v!r}.")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"TrainConfig: `gamma` must be in [0, 1], got {self.gamma}.")
+        if self.learning_rate <= 0:
+            raise ValueError(f"TrainConfig: `learning_rate` must be > 0, got "
+                             f"{self.learning_rate}.")
+        object.__setattr__(self, "conv_features", tuple(self.conv_features))
+
+
+class PerceptorState(struct.PyTreeNode):
+    """Training state; `network` and `symbols` are static (not checkpointed)."""
+
+    params: Any  # flax params of the network
+    opt_state: Any  # optax state
+    step: jax.Array  # [] int32, iterations done
+    key: jax.Array  # [2] uint32, raw PRNG key data for the next iteration
+    network: nn.Module = struct.field(pytree_node=False)
+    symbols: Any = struct.field(pytree_node=False)
+
+
+class Trajectory(NamedTuple):
+    """N episodes of T steps (time-major)."""
+
+    obs: jax.Array  # [T, N, *O] observations s_t
+    symbols: jax.Array  # [T, N, *S] sampled sigma_t
+    noise: jax.Array  # [T, N, E] the noise that produced sigma_t
+    actions: jax.Array  # [T, N, *A] rho(sigma_t)
+    reward: jax.Array  # [T, N] r_t (0 after done)
+    mask: jax.Array  # [T, N] 1.0 while the episode is running at step t
+    true_symbols: jax.Array  # [T, N, ...] env's info["symbols"] (zeros [T, N, 0] if absent)
+
+
+def _key_data(key: jax.Array) -> jax.Array:
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return jnp.asarray(key, jnp.uint32)
+
+
+def _wrap(data: jax.Array) -> jax.Array:
+    return jax.random.wrap_key_data(data)
+
+
+def _obs_shape(env) -> tuple[int, ...]:
+    shape = env.observation_size
+    return (int(shape),) if isinstance(shape, int) else tuple(int(d) for d in shape)
+
+
+def _check_symbols(symbols) -> None:
+    if not isinstance(symbols, (GaussianSymbols, CategoricalSymbols)):
+        raise TypeError("train: `symbols` must be a GaussianSymbols or CategoricalSymbols, got "
+                        f"{type(symbols).__name__}.")
+
+
+def _optimizer(config: TrainConfig) -> optax.GradientTransformation:
+    parts = [optax.clip_by_global_norm(config.max_grad_norm)] if config.max_grad_norm > 0 else []
+    return optax.chain(*parts, optax.adam(config.learning_rate))
+
+
+def default_network(obs_shape: tuple[int, ...], symbols: Symbols,
+                    config: TrainConfig) -> PerceptorNet:
+    """The Fig. 24 network (CNN trunk for images, MLP for vectors) for `obs_shape`."""
+    return PerceptorNet(obs_shape=tuple(obs_shape), num_outputs=symbols.num_outputs,
+                        conv_features=config.conv_features, hidden=config.hidden,
+                        decoder=config.autoencode, latent_size=symbols.latent_size)
+
+
+def init(env, symbols: Symbols, *, key: jax.Array, config: TrainConfig = TrainConfig(),
+         network: nn.Module | None = None) -> PerceptorState:
+    """Initialises network parameters and the optimiser.
+
+    Args:
+        env: a Brax-protocol env (its `observation_size` gives the observation shape).
+        symbols: the latent space.
+        key: PRNG key.
+        config: static settings.
+        network: a flax module `obs [B, *O] -> (head [B, P], baseline [B])` (with a `decode`
+            method when autoencoding); default: `PerceptorNet` for the env's observations.
+
+    Returns:
+        A `PerceptorState` at step 0.
+    """
+    _check_symbols(symbols)
+    obs_shape = _obs_shape(env)
+    network = network if network is not None else default_network(obs_shape, symbols, config)
+    k_init, k_next = jax.random.split(key)
+    params = network.init(k_init, jnp.zeros((1, *obs_shape), jnp.float32))
+    opt_state = _optimizer(config).init(params)
+    return PerceptorState(params=params, opt_state=opt_state, step=jnp.zeros((), jnp.int32),
+                          key=_key_data(k_next), network=network, symbols=symbols)
+
+
+def rollout(env, program: Callable, network: nn.Module, symbols: Symbols, params: Any,
+            key: jax.Array, *, num_episodes: int, episode_length: int,
+            greedy: bool = False) -> Trajectory:
+    """Rolls the decomposed policy `rho o psi_theta` out for N episodes (Alg. 2).
+
+    Args:
+        env: Brax-protocol env; `reset`/`step` are vmapped over the N episodes.
+        program: `rho(symbols [N, *S]) -> actions [N, *A]` (host or pure JAX).
+        network, symbols, params: the perceptor.
+        key: PRNG key.
+        num_episodes, episode_length: N and T.
+        greedy: use the most likely symbols instead of sampling.
+
+    Returns:
+        A time-major `Trajectory` `[T, N, ...]`.
+    """
+    k_reset, k_steps = jax.random.split(key)
+    env_state = jax.vmap(env.reset)(jax.random.split(k_reset, num_episodes))
+    has_truth = "symbols" in env_state.info
+
+    def body(env_state, k):
+        obs = env_state.obs
+        head, _ = network.apply(params, obs)
+        head = jax.lax.stop_gradient(head)
+        sym, noise = symbols.sample(k, head)
+        if greedy:
+            sym = symbols.mode(head)
+        action = program(sym)
+        mask = 1.0 - env_state.done.astype(jnp.float32)
+        nxt = jax.vmap(env.step)(env_state, action)
+        truth = (env_state.info["symbols"] if has_truth
+                 else jnp.zeros((num_episodes, 0), jnp.float32))
+        out = (obs, sym, noise, action, nxt.reward.astype(jnp.float32) * mask, mask, truth)
+        return nxt, out
+
+    _, outs = jax.lax.scan(body, env_state, jax.random.split(k_steps, episode_length))
+    return Trajectory(*outs)
+
+
+def discounted_returns(reward: jax.Array, mask: jax.Array, gamma: float) -> jax.Array:
+    """Causal returns `R_t = sum_{i >= t} gamma^(i-t) r_i` (Alg. 3 line 6) of `[T, N]` arrays."""
+
+    def body(acc, x):
+        r, m = x
+        acc = r * m + gamma * acc * m
+        return acc, acc
+
+    _, ret = jax.lax.scan(body, jnp.zeros_like(reward[0]), (reward, mask), reverse=True)
+    return ret
+
+
+def _return_scale(gamma: float, horizon: int) -> float:
+    return 1.0 / float(sum(gamma**t for t in range(horizon)))
+
+
+def make_loss(network: nn.Module, symbols: Symbols, config: TrainConfig) -> Callable:
+    """Builds `loss(params, traj) -> (loss, aux)` of eq. 39-41 (+ eq. 44-45 if autoencoding)."""
+
+    def loss(params, traj: Trajectory):
+        t, n = traj.reward.shape
+        obs = traj.obs.reshape((t * n, *traj.obs.shape[2:]))
+        head, value = network.apply(params, obs)
+        head = head.reshape((t, n, -1))
+        value = value.reshape((t, n))
+        mask = traj.mask
+        count = jnp.maximum(mask.sum(), 1.0)
+        mean = lambda x: jnp.sum(x * mask) / count
+        target = discounted_returns(traj.reward, mask, config.gamma) * _return_scale(
+            config.gamma, t)
+        adv = jax.lax.stop_gradient(target - value)
+        if config.normalize_advantages:
+            mu = mean(adv)
+            adv = (adv - mu) / (jnp.sqrt(mean((adv - mu) ** 2)) + 1e-6)
+        logp = symbols.log_prob(head, traj.symbols)
+        policy_loss = -mean(logp * adv)  # eq. 40 (ascent on E[log psi * A])
+        baseline_loss = mean((target - value) ** 2)  # eq. 41
+        entropy = mean(symbols.entropy(head))
+        total = policy_loss + config.baseline_coef * baseline_loss - config.entropy_coef * entropy
+        recon = jnp.zeros((), jnp.float32)
+        if config.autoencode:
+            z = symbols.relaxed(head, traj.noise, config.temperature).reshape((t * n, -1))
+            logits = network.apply(params, z, method="decode")
+            per_px = optax.sigmoid_binary_cross_entropy(logits, obs.astype(jnp.float32))
+            recon = mean(per_px.reshape((t, n, -1)).mean(-1))  # eq. 45 (per pixel)
+            total = total + config.recon_coef * recon
+        aux = {"policy_loss": policy_loss, "baseline_loss": baseline_loss, "entropy": entropy,
+               "recon_loss": recon}
+        return total, aux
+
+    return loss
+
+
+def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig,
+                   network: nn.Module) -> Callable[[PerceptorState], tuple[PerceptorState, dict]]:
+    """One perceptor-gradient update (Alg. 3 lines 3-12) as a pure, jittable function.
+
+    Returns:
+        `iteration(state) -> (state, metrics)`, metrics being scalars: `mean_return`
+        (undiscounted, per episode), `mean_length`, `loss`, `policy_loss`,
+        `baseline_loss`, `entropy`, `recon_loss`, `grad_norm`.
+    """
+    tx = _optimizer(config)
+    loss_fn = make_loss(network, symbols, config)
+
+    def iteration(state: PerceptorState) -> tuple[PerceptorState, dict]:
+        key, k_roll = jax.random.split(_wrap(state.key))
+        traj = rollout(env, program, network, symbols, state.params, k_roll,
+                       num_episodes=config.num_episodes, episode_length=config.episode_length)
+        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, traj)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        metrics = {"mean_return": traj.reward.sum(0).mean(), "mean_length": traj.mask.sum(0).mean(),
+                   "loss": loss, "grad_norm": optax.global_norm(grads), **aux}
+        new = state.replace(params=params, opt_state=opt_state, step=state.step + 1,
+                            key=_key_data(key))
+        return new, metrics
+
+    return iteration
+
+
+def perceive(state: PerceptorState, obs: jax.Array, *, return_std: bool = False):
+    """The perceived symbols (the distribution's mode) for observations.
+
+    Args:
+        state: a trained `PerceptorState`.
+        obs: `[*O]` or `[B, *O]` observations.
+        return_std: also return the standard deviations (Gaussian symbols only).
+
+    Returns:
+        `symbols [B, *S]` (or `[*S]` for one observation); with `return_std`, `(mean, std)`.
+    """
+    obs = jnp.asarray(obs)
+    obs_shape = getattr(state.network, "obs_shape", None)
+    single = obs_shape is not None and obs.ndim == len(obs_shape)
+    if obs_shape is not None and tuple(obs.shape[obs.ndim - len(obs_shape):]) != tuple(obs_shape):
+        raise ValueError(f"perceive: `obs` must end in {tuple(obs_shape)}, got {obs.shape}.")
+    batch = obs[None] if single else obs
+    head, _ = state.network.apply(state.params, batch)
+    mode = state.symbols.mode(head)
+    if return_std:
+        if not isinstance(state.symbols, GaussianSymbols):
+            raise ValueError("perceive: `return_std` needs GaussianSymbols.")
+        std = state.symbols.std(head)
+        return (mode[0], std[0]) if single else (mode, std)
+    return mode[0] if single else mode
+
+
+def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
+          config: TrainConfig = TrainConfig(), network: nn.Module | None = None,
+          callback: Callable[[int, PerceptorState, dict], None] | None = None,
+          ) -> tuple[PerceptorState, dict[str, np.ndarray]]:
+    """Trains a perceptor through a task program with perceptor gradients (Alg. 3).
+
+    Args:
+        env: any env following Brax's `Env` protocol (`reset(key)`, `step(state, action)`,
+            `State.obs/reward/done`, `observation_size`). It must stay `done` once done
+            (like `pc.envs.CartPole`), or be masked correctly by `done` alone.
+        program: `rho(symbols [N, *S]) -> actions [N, *A]`: a `pc.host_program`, a pure-JAX
+            function, or `None` for the identity (policy gradients: the symbols are actions).
+        symbols: `pc.GaussianSymbols(dim)` or `pc.CategoricalSymbols(sizes)`.
+        key: PRNG key.
+        config: `pc.TrainConfig`.
+        network: optional flax module (see `init`); default `PerceptorNet`.
+        callback: called after every chunk as `callback(step, state, metrics)`.
+
+    Returns:
+        `(state, history)`: `history[name]` is `[iterations run]` per iteration
+        (`mean_return`, `mean_length`, losses, `grad_norm`), plus `iteration` (absolute
+        index), `env_steps` (cumulative transitions actually taken, i.e. sum of
+        episode lengths), `wall_s` (seconds since the start, compile excluded) and the
+        scalar `compile_s`. When resuming from a checkpoint, history covers the
+        iterations run by this call only.
+
+    Example:
+        >>> from jaxabs import perceptor as pc
+        >>> env = pc.envs.CartPoleTwin()
+        >>> cfg = pc.TrainConfig(iterations=2, num_episodes=2, episode_length=10)
+        >>> state, hist = pc.train(env, pc.programs.lqr(), symbols=pc.GaussianSymbols(4),
+        ...                        key=jax.random.key(0), config=cfg)
+        >>> hist["mean_return"].shape
+        (2,)
+    """
+    from jaxabs.perceptor.programs._identity import identity  # noqa: PLC0415
+
+    _check_symbols(symbols)
+    if not isinstance(config, TrainConfig):
+        raise TypeError(f"train: `config` must be a TrainConfig, got {type(config).__name__}.")
+    if program is None:
+        program = identity()
+    if not callable(program):
+        raise TypeError(f"train: `program` must be callable, got {type(program).__name__}.")
+    state = init(env, symbols, key=key, config=config, network=network)
+    start = 0
+    ckpt_dir = Path(config.checkpoint_dir) if config.checkpoint_dir else None
+    if ckpt_dir is not None:
+        latest = latest_checkpoint(ckpt_dir)
+        if latest is not None:
+            state, start, _ = restore_checkpoint(latest, state)
+            state = jax.tree_util.tree_map(jnp.asarray, state)
+    iteration = make_iteration(env, program, symbols, config, state.network)
+
+    def chunk(state, n):
+        return jax.lax.scan(lambda s, _: iteration(s), state, None, length=n)
+
+    chunk_jit = jax.jit(chunk, static_argnums=1)
+    remaining = max(config.iterations - start, 0)
+    t0 = time.perf_counter()
+    compiled = {}
+    for n in {min(config.chunk_size, remaining), remaining % config.chunk_size} - {0}:
+        compiled[n] = chunk_jit.lower(state, n).compile()
+    compile_s = time.perf_counter() - t0
+    marks: list[tuple[int, float]] = []
+    t_start = time.perf_counter()
+    every = config.checkpoint_every
+
+    def on_chunk(step, st, metrics):
+        marks.append((step, time.perf_counter() - t_start))
+        if ckpt_dir is not None and ((every and step % every < config.chunk_size)
+                                     or step == config.iterations):
+            save_checkpoint(ckpt_dir / f"ckpt_{step}.msgpack", st, step=step)
+        if callback is not None:
+            callback(step, st, metrics)
+
+    state, history = run_chunked(lambda s, n: compiled[n](s), state, remaining,
+                                 chunk_size=config.chunk_size, desc="perceptor gradients",
+                                 verbose=config.verbose, start_step=start, callback=on_chunk)
+    history = dict(history)
+    iters = np.arange(start + 1, start + remaining + 1)
+    history["iteration"] = iters
+    lengths = history.get("mean_length", np.zeros(remaining))
+    history["env_steps"] = np.cumsum(lengths * config.num_episodes)
+    if marks:
+        steps, secs = zip(*marks, strict=True)
+        history["wall_s"] = np.interp(iters, [start, *steps], [0.0, *secs])
+    else:
+        history["wall_s"] = np.zeros(0)
+    history["compile_s"] = np.asarray(compile_s)
+    return state, history

@@ -1,0 +1,18 @@
+"""Environments for perceptor gradients (Brax `Env` protocol, pixel observations).
+
+- `CartPole`: Brax `PipelineEnv` (MJX) of gym's cart-pole with gym's explicit Euler.
+- `CartPoleTwin`: the same dynamics in pure JAX (fast path).
+- `render_frame`: the JAX rasteriser (`[4] state -> [32, 128] frame`).
+"""
+
+from jaxabs.perceptor.envs._cartpole import CartPole as CartPole
+from jaxabs.perceptor.envs._cartpole import CartPoleTwin as CartPoleTwin
+from jaxabs.perceptor.envs._cartpole import cartpole_mjcf as cartpole_mjcf
+from jaxabs.perceptor.envs._dynamics import GYM_PARAMS as GYM_PARAMS
+from jaxabs.perceptor.envs._dynamics import CartPoleParams as CartPoleParams
+from jaxabs.perceptor.envs._render import RenderSpec as RenderSpec
+from jaxabs.perceptor.envs._render import pole_tip_pixel as pole_tip_pixel
+from jaxabs.perceptor.envs._render import render_frame as render_frame
+
+__all__ = ["CartPole", "CartPoleParams", "CartPoleTwin", "GYM_PARAMS", "RenderSpec",
+           "cartpole_mjcf", "pole_tip_pixel", "render_frame"]

@@ -1,0 +1,69 @@
+"""Symbol spaces: log-probabilities vs scipy, sampling, reparameterised samples."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.stats
+
+from jaxabs import perceptor as pc
+from jaxabs.testing import check_jit_vmap
+
+
+def test_gaussian_log_prob_and_entropy_vs_scipy(key):
+    sp = pc.GaussianSymbols(3)
+    k1, k2 = jax.random.split(key)
+    head = jax.random.normal(k1, (5, 6))
+    x = jax.random.normal(k2, (5, 3))
+    mean, log_std = np.asarray(head[:, :3]), np.asarray(head[:, 3:])
+    want = scipy.stats.norm(mean, np.exp(log_std)).logpdf(np.asarray(x)).sum(-1)
+    np.testing.assert_allclose(sp.log_prob(head, x), want, rtol=1e-5)
+    np.testing.assert_allclose(sp.entropy(head),
+                               scipy.stats.norm(mean, np.exp(log_std)).entropy().sum(-1), rtol=1e-5)
+
+
+def test_gaussian_sample_moments_and_relaxed(key):
+    sp = pc.GaussianSymbols(2)
+    head = jnp.broadcast_to(jnp.array([1.0, -2.0, np.log(0.5), 0.0]), (20000, 4))
+    sym, noise = sp.sample(key, head)
+    np.testing.assert_allclose(sym.mean(0), [1.0, -2.0], atol=3 * 1.0 / np.sqrt(20000) * 1.5)
+    np.testing.assert_allclose(sym.std(0), [0.5, 1.0], rtol=0.03)
+    np.testing.assert_allclose(sp.relaxed(head, noise), sym, rtol=1e-6)
+    np.testing.assert_allclose(sp.mode(head)[0], [1.0, -2.0])
+
+
+def test_categorical_log_prob_sample_and_relaxed(key):
+    sp = pc.CategoricalSymbols((3, 2))
+    logits = jnp.array([0.0, 1.0, 2.0, 0.5, -0.5])
+    head = jnp.broadcast_to(logits, (30000, 5))
+    sym, noise = sp.sample(key, head)
+    assert sym.shape == (30000, 2) and sym.dtype == jnp.int32
+    p0 = np.exp(logits[:3]) / np.exp(logits[:3]).sum()
+    freq = np.bincount(np.asarray(sym[:, 0]), minlength=3) / 30000
+    np.testing.assert_allclose(freq, p0, atol=0.015)
+    lp = sp.log_prob(head[:2], jnp.array([[2, 0], [0, 1]]))
+    p1 = np.exp(logits[3:]) / np.exp(logits[3:]).sum()
+    np.testing.assert_allclose(lp, [np.log(p0[2] * p1[0]), np.log(p0[0] * p1[1])], rtol=1e-5)
+    ent = -(p0 * np.log(p0)).sum() - (p1 * np.log(p1)).sum()
+    np.testing.assert_allclose(sp.entropy(head[:1]), [ent], rtol=1e-5)
+    z = sp.relaxed(head[:100], noise[:100])
+    np.testing.assert_array_equal(jnp.argmax(z[:, :3], -1), sym[:100, 0])
+    np.testing.assert_allclose(z.sum(-1), 2.0, rtol=1e-5)
+    g = jax.grad(lambda h: sp.relaxed(h, noise[:4])[:, 0].sum())(head[:4])
+    assert float(jnp.abs(g).sum()) > 0  # straight-through: gradients reach the logits
+
+
+def test_symbols_jit_vmap(key):
+    sp = pc.GaussianSymbols(4)
+    ks = jax.random.split(key, 2)
+    check_jit_vmap(lambda k, h: sp.sample(k, h), [(ks[0], jnp.zeros((3, 8))),
+                                                  (ks[1], jnp.ones((3, 8)))])
+
+
+def test_bad_symbol_specs():
+    with pytest.raises(ValueError, match="dim"):
+        pc.GaussianSymbols(0)
+    with pytest.raises(ValueError, match="sizes"):
+        pc.CategoricalSymbols((1, 3))
+    with pytest.raises(ValueError, match="head"):
+        pc.GaussianSymbols(2).log_prob(jnp.zeros((1, 3)), jnp.zeros((1, 2)))
