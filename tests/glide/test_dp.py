@@ -1,0 +1,108 @@
+"""Exact semi-Markov DP against brute force; IS posterior == DP posterior."""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxabs import glide
+
+
+def _compositions(t, k):
+    for inner in itertools.combinations(range(1, t), k - 1):
+        yield np.array([0, *inner, t])
+
+
+def _brute(fix, k, lam_m, lam_s, d_max):
+    prefix = glide.pair_prefix(jnp.asarray(fix, jnp.float32))
+    alpha = k + 1
+    all_cuts = np.stack(list(_compositions(len(fix), k)))
+    ll = np.asarray(glide.segmentation_loglik(jnp.asarray(all_cuts), prefix, lam_m, lam_s, d_max))
+    lp = (alpha - 1) * np.log(np.diff(all_cuts, axis=1)).sum(1)
+    return all_cuts, ll + lp, lp
+
+
+@pytest.fixture(scope="module")
+def small():
+    rng = np.random.default_rng(0)
+    fix = np.concatenate([rng.normal(0, 0.01, (5, 2)), rng.uniform(-0.3, 0.3, (2, 2)),
+                          rng.normal(0.2, 0.01, (4, 2))])
+    return fix
+
+
+def test_forward_backward_and_viterbi_match_brute_force(small):
+    k = 3
+    cuts, joint, prior = _brute(small, k, 60.0, 3.0, 1.2)
+    prefix = glide.pair_prefix(jnp.asarray(small, jnp.float32))
+    sc = glide.thesis_scores(prefix, k, 60.0, 3.0, 1.2)
+    fb = glide.chain_forward_backward(sc)
+    log_z = np.logaddexp.reduce(joint)
+    np.testing.assert_allclose(float(fb.log_z), log_z, rtol=1e-5)
+    post = np.exp(joint - log_z)
+    for j in range(k + 1):
+        marg = np.zeros(len(small) + 1)
+        np.add.at(marg, cuts[:, j], post)
+        np.testing.assert_allclose(np.exp(np.asarray(fb.log_marginals[j])), marg, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(fb.mean_cuts), post @ cuts, rtol=1e-4)
+    best, score = glide.chain_viterbi(sc)
+    np.testing.assert_array_equal(np.asarray(best), cuts[np.argmax(joint)])
+    np.testing.assert_allclose(float(score), joint.max(), rtol=1e-5)
+    prior_fb = glide.chain_forward_backward(
+        glide.thesis_scores(prefix, k, 60.0, 3.0, 1.2, with_likelihood=False))
+    np.testing.assert_allclose(float(prior_fb.log_z), np.logaddexp.reduce(prior), rtol=1e-5)
+
+
+def test_forward_filter_backward_sample_frequencies(small, key):
+    k = 3
+    cuts, joint, _ = _brute(small, k, 60.0, 3.0, 1.2)
+    post = np.exp(joint - np.logaddexp.reduce(joint))
+    sc = glide.thesis_scores(glide.pair_prefix(jnp.asarray(small, jnp.float32)), k, 60.0, 3.0,
+                             1.2)
+    s = np.asarray(glide.chain_sample(key, sc, 20_000))
+    assert s.shape == (20_000, k + 1) and np.all(s[:, 0] == 0) and np.all(s[:, -1] == 11)
+    emp = s[:, 1:-1].mean(0)
+    want = (post @ cuts)[1:-1]
+    sd = np.sqrt(post @ cuts ** 2 - (post @ cuts) ** 2)[1:-1]
+    assert np.all(np.abs(emp - want) < 4 * sd / np.sqrt(20_000) + 1e-3), (emp, want)
+
+
+def test_padding_pins_last_cut(small):
+    prefix = glide.pair_prefix(jnp.asarray(small, jnp.float32))
+    padded = glide.pair_prefix(jnp.asarray(np.concatenate([small, np.repeat(small[-1:], 5, 0)]),
+                                           jnp.float32))
+    a = glide.chain_forward_backward(glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2))
+    b = glide.chain_forward_backward(glide.thesis_scores(padded, 3, 60.0, 3.0, 1.2),
+                                     num_valid=len(small))
+    np.testing.assert_allclose(float(a.log_z), float(b.log_z), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(a.mean_cuts), np.asarray(b.mean_cuts), rtol=1e-4)
+
+
+def test_importance_sampling_posterior_equals_dp(key):
+    """Prior-proposal IS converges to the exact posterior on a small, weakly informative
+    problem: posterior means of the cuts agree within Monte Carlo error (the IS prior is the
+    rounded continuous Dirichlet, the DP's its integer restriction, equal to O(1/T^2))."""
+    rng = np.random.default_rng(4)
+    fix = np.concatenate([rng.normal(0, 0.02, (12, 2)), rng.uniform(-0.2, 0.2, (3, 2)),
+                          rng.normal(0.1, 0.02, (9, 2))])
+    plans = [(("pick", "a", "a-location"), ("place", "a", "building-area"))]
+    kw = dict(lambda_m=4.0, lambda_s=1.0, d_max=0.4, bucket=32)
+    seg_is = glide.infer_segments(fix, plans, key=key, num_samples=100_000, method="is", **kw)
+    seg_dp = glide.infer_segments(fix, plans, key=key, method="dp", **kw)
+    ess = float(seg_is.ess)
+    assert 1000 < ess <= 100_000
+    w = np.exp(np.asarray(seg_is.log_weights, np.float64))
+    np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-4)
+    c = np.asarray(seg_is.sample_cuts, np.float64)
+    mean = w @ c
+    sd = np.sqrt(np.maximum(w @ c ** 2 - mean ** 2, 1e-12))
+    err = np.abs(mean - np.asarray(seg_dp.mean_cuts))[1:-1]
+    assert np.all(err < 3 * sd[1:-1] / np.sqrt(ess) + 0.15), (mean, seg_dp.mean_cuts, ess)
+    # ... and the data moved the posterior far from the prior mean (8, 16)
+    assert np.all(np.abs(np.asarray(seg_dp.mean_cuts)[1:3] - [8.0, 16.0]) > 1.0)
+    np.testing.assert_allclose(np.asarray(seg_is.mean_cuts), mean, rtol=1e-3, atol=1e-2)
+    # the DP's evidence agrees with the IS estimate log mean(weights)
+    np.testing.assert_allclose(float(seg_is.log_evidence[0]), float(seg_dp.log_evidence[0]),
+                               atol=0.2)
+    jax.block_until_ready(seg_is.cuts)
