@@ -205,7 +205,7 @@ def run(ctx):
         hand_n = n_coin if quick else n_coin // 10
         (h_est, h_ess), t = _time_eager(_handrolled(model, hand_n, parallel=False), k_h, y)
         h = row(name, "Predictive+log_likelihood (defaults, eager)", hand_n, t, h_ess,
-                h_est, np.sqrt(EXACT_SINGLE * (1 - EXACT_SINGLE) / h_ess), exact)
+                h_est, np.sqrt(exact * (1 - exact) / h_ess), exact)
         (h_est, h_ess), t = ctx.time_jitted(_handrolled(model, n_coin, parallel=True), k_h, y)
         hj = row(name, "Predictive+log_likelihood (parallel, jit)", n_coin, t, h_ess,
                  h_est, np.sqrt(exact * (1 - exact) / h_ess), exact)

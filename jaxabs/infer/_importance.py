@@ -289,7 +289,7 @@ class Importance:
         )
 
     def draw(self, key: jax.Array, *args, **kwargs) -> ImportanceResult:
-        """The pure, traceable version of `run` (no sharding): jit/vmap/grad it freely.
+        """The pure, traceable version of `run` (no sharding): jit and vmap it freely.
 
         Args:
           key: PRNG key (typed `jax.random.key` or raw `PRNGKey`).
