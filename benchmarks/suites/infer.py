@@ -25,7 +25,7 @@ EXACT_SINGLE = 0.44823  # 1 - BetaCDF(0.7 | 6, 3)
 EXACT_MANY = 0.21030  # 1 - BetaCDF(0.7 | 7, 5)
 
 
-def _time_eager(fn, *args, repeats: int = 2):
+def _time_eager(fn, *args, repeats: int = 1):
     """(output, {"compile_s": first call incl. tracing, "run_s": best later call})."""
     import jax
 
@@ -162,7 +162,13 @@ def run(ctx):
 
     quick = ctx.quick
     on_accel = jax.default_backend() != "cpu"
-    n_coin = 100_000 if quick else (10_000_000 if on_accel else 1_000_000)
+    # Coin models: 10^5 samples on CPU in quick mode (the issue's accuracy target); more on an
+    # accelerator, which 10^5 samples do not fill.
+    if quick:
+        n_coin = 1_000_000 if on_accel else 100_000
+    else:
+        n_coin = 10_000_000 if on_accel else 1_000_000
+    hand_n = 20_000 if quick else 100_000  # the sequential (default) hand-rolled loop
     n_curve = 100_000 if quick else 1_000_000
     n_guided = 20_000 if quick else 200_000
     n_glide = 20_000 if quick else 200_000
@@ -202,7 +208,6 @@ def run(ctx):
         ours_rate = r["samples_per_s"]
 
         ctx.log(f"{name}: hand-rolled Predictive + log_likelihood")
-        hand_n = n_coin if quick else n_coin // 10
         (h_est, h_ess), t = _time_eager(_handrolled(model, hand_n, parallel=False), k_h, y)
         h = row(name, "Predictive+log_likelihood (defaults, eager)", hand_n, t, h_ess,
                 h_est, np.sqrt(exact * (1 - exact) / h_ess), exact)
