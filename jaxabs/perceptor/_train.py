@@ -240,6 +240,10 @@ def discounted_returns(reward: jax.Array, mask: jax.Array, gamma: float) -> jax.
     return ret
 
 
+def _global_norm(tree) -> jax.Array:
+    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree_util.tree_leaves(tree)))
+
+
 def _return_scale(gamma: float, horizon: int) -> float:
     return 1.0 / float(sum(gamma**t for t in range(horizon)))
 
@@ -301,7 +305,7 @@ def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         metrics = {"mean_return": traj.reward.sum(0).mean(), "mean_length": traj.mask.sum(0).mean(),
-                   "loss": loss, "grad_norm": optax.global_norm(grads), **aux}
+                   "loss": loss, "grad_norm": _global_norm(grads), **aux}
         new = state.replace(params=params, opt_state=opt_state, step=state.step + 1,
                             key=_key_data(key))
         return new, metrics
