@@ -20,3 +20,8 @@ from jaxabs.pimachine.pong._play import nearest_action as nearest_action
 from jaxabs.pimachine.pong._play import play as play
 from jaxabs.pimachine.pong._play import random_policy as random_policy
 from jaxabs.pimachine.pong._render import render_frame as render_frame
+from jaxabs.pimachine.pong._trace import GameRecord as GameRecord
+from jaxabs.pimachine.pong._trace import PongTrace as PongTrace
+from jaxabs.pimachine.pong._trace import make_trace as make_trace
+from jaxabs.pimachine.pong._trace import record_game as record_game
+from jaxabs.pimachine.pong._trace import to_pm_trace as to_pm_trace

@@ -36,7 +36,8 @@ def nearest_action(theta: jax.Array) -> jax.Array:
     `theta [...]` -> int32 `[...]` (0 NOOP for `|theta| < 1/2`, 1 for `theta >= 1/2`, 2 for
     `theta <= -1/2`).
     """
-    ref = jnp.asarray(THETAS, jnp.float32)
+    theta = jnp.asarray(theta, jnp.float32)
+    ref = jnp.asarray(THETAS, jnp.float32).reshape((1,) * theta.ndim + (len(THETAS),))
     return jnp.argmin(jnp.abs(theta[..., None] - ref), axis=-1).astype(jnp.int32)
 
 
