@@ -1,13 +1,16 @@
 """Checkpoints of pytrees: msgpack via flax.serialization, atomic writes, never pickle.
 
-A checkpoint is one `.msgpack` file holding `{"step": int, "tree": state_dict,
-"meta": {...}}`. Restoring needs a *target* pytree of the same structure (for
-example the freshly initialised state), so that NamedTuples, dataclasses and
-dtypes come back exactly as they were built.
+A checkpoint is one `.msgpack` file holding `{"format", "sha256", "body"}` where
+`body` is the msgpack of `{"step": int, "tree": state_dict, "meta": {...}}` and
+`sha256` its digest, so truncated or corrupted files are refused, not half-read.
+Restoring needs a *target* pytree of the same structure (for example the freshly
+initialised state), so that NamedTuples, dataclasses and dtypes come back
+exactly as they were built.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from pathlib import Path
@@ -21,6 +24,7 @@ __all__ = ["save_checkpoint", "restore_checkpoint", "latest_checkpoint"]
 
 T = TypeVar("T")
 _SUFFIX = ".msgpack"
+_FORMAT = "jaxabs-checkpoint-1"
 
 
 def save_checkpoint(
@@ -40,8 +44,12 @@ def save_checkpoint(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = serialization.to_state_dict(jax.device_get(tree))
-    payload = {"step": int(step), "tree": state, "meta": dict(meta or {})}
-    data = serialization.msgpack_serialize(payload)
+    body = serialization.msgpack_serialize(
+        {"step": int(step), "tree": state, "meta": dict(meta or {})}
+    )
+    data = serialization.msgpack_serialize(
+        {"format": _FORMAT, "sha256": hashlib.sha256(body).hexdigest(), "body": body}
+    )
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -88,11 +96,17 @@ def restore_checkpoint(path: str | os.PathLike, target: T) -> tuple[T, int, dict
     if not path.is_file():
         raise FileNotFoundError(f"restore_checkpoint: no checkpoint at {path}.")
     try:
-        payload = serialization.msgpack_restore(path.read_bytes())
+        outer = serialization.msgpack_restore(path.read_bytes())
     except Exception as e:
         raise ValueError(f"restore_checkpoint: {path} is not a valid checkpoint ({e}).") from e
-    if not isinstance(payload, dict) or "tree" not in payload:
+    if not isinstance(outer, dict) or outer.get("format") != _FORMAT:
         raise ValueError(f"restore_checkpoint: {path} is not a jaxabs checkpoint.")
+    body = outer.get("body", b"")
+    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != outer.get("sha256"):
+        raise ValueError(
+            f"restore_checkpoint: {path} is corrupted (checksum mismatch); refusing to load it."
+        )
+    payload = serialization.msgpack_restore(body)
     try:
         tree = serialization.from_state_dict(target, payload["tree"])
     except Exception as e:

@@ -226,3 +226,13 @@ def test_check_jit_vmap_catches_vmap_mismatch():
     args = [(jnp.array([1.0, 2.0]),), (jnp.array([3.0, 5.0]),)]
     with pytest.raises(AssertionError, match="vmap vs stacked eager"):
         check_jit_vmap(f, args)
+
+
+def test_checkpoint_detects_a_flipped_byte(tmp_path):
+    state, _ = _state()
+    path = jaxabs.save_checkpoint(tmp_path / "c.msgpack", state)
+    data = bytearray(path.read_bytes())
+    data[-10] ^= 0x01  # inside the float data
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="corrupted"):
+        jaxabs.restore_checkpoint(path, state)

@@ -1,0 +1,238 @@
+"""Suite `reliability`: every bad-input and fault case, expected vs observed behaviour.
+
+Each case runs something a user could get wrong (or a program that misbehaves)
+and checks that jaxabs answers with the documented exception and a message
+that names the culprit. The table has one row a case: pass/fail.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxabs
+from benchmarks import register
+
+
+@dataclass(frozen=True)
+class Case:
+    area: str
+    name: str
+    expected: type[BaseException]
+    pattern: str  # regex the message must match
+    run: Callable[[], object]
+
+
+def _host(fn, shape=(1,), dtype=jnp.float32, **kw):
+    return jaxabs.host_program(fn, shape, dtype, **kw)
+
+
+def _call(prog, x):
+    return jax.block_until_ready(jax.jit(prog)(x))
+
+
+def _raise(s):
+    raise ZeroDivisionError("boom")
+
+
+def _hang_factory():
+    release = threading.Event()
+
+    def hang(s):
+        release.wait(3.0)
+        return np.zeros((s.shape[0], 1), np.float32)
+
+    return hang, release
+
+
+def _ckpt_cases() -> list[Case]:
+    tmp = Path(tempfile.mkdtemp(prefix="jaxabs-reliability-"))
+    tree = {"w": jnp.ones((2, 3)), "step": jnp.zeros([], jnp.int32)}
+    good = jaxabs.save_checkpoint(tmp / "good.msgpack", tree, step=3)
+    trunc = tmp / "trunc.msgpack"
+    trunc.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
+    garbage = tmp / "garbage.msgpack"
+    garbage.write_bytes(b"\x00\x01garbage")
+    flipped = tmp / "flipped.msgpack"
+    data = bytearray(good.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    flipped.write_bytes(bytes(data))
+    other = {"w": jnp.ones((3, 3)), "step": jnp.zeros([], jnp.int32)}
+    return [
+        Case(
+            "checkpoint",
+            "truncated file",
+            ValueError,
+            r"trunc\.msgpack",
+            lambda: jaxabs.restore_checkpoint(trunc, tree),
+        ),
+        Case(
+            "checkpoint",
+            "garbage file",
+            ValueError,
+            r"not a (valid|jaxabs) checkpoint",
+            lambda: jaxabs.restore_checkpoint(garbage, tree),
+        ),
+        Case(
+            "checkpoint",
+            "target of another shape",
+            ValueError,
+            r"shape",
+            lambda: jaxabs.restore_checkpoint(good, other),
+        ),
+        Case(
+            "checkpoint",
+            "missing file",
+            FileNotFoundError,
+            r"no checkpoint at",
+            lambda: jaxabs.restore_checkpoint(tmp / "none.msgpack", tree),
+        ),
+        Case(
+            "checkpoint",
+            "one corrupted byte",
+            ValueError,
+            r"corrupted \(checksum mismatch\)",
+            lambda: jaxabs.restore_checkpoint(flipped, tree),
+        ),
+    ]
+
+
+def foundation_cases() -> list[Case]:
+    hang, release = _hang_factory()
+    cases = [
+        Case(
+            "host_program",
+            "program raises",
+            Exception,
+            r"'_raise' raised ZeroDivisionError",
+            lambda: _call(_host(_raise), jnp.zeros((2, 3))),
+        ),
+        Case(
+            "host_program",
+            "wrong output shape",
+            Exception,
+            r"'bad'.*shape \(2, 2\), expected \(2, 1\)",
+            lambda: _call(
+                _host(lambda s: np.zeros((2, 2), np.float32), name="bad"), jnp.zeros((2, 3))
+            ),
+        ),
+        Case(
+            "host_program",
+            "wrong output dtype",
+            Exception,
+            r"dtype float64, expected float32",
+            lambda: _call(_host(lambda s: np.zeros((2, 1))), jnp.zeros((2, 3))),
+        ),
+        Case(
+            "host_program",
+            "NaN actions",
+            Exception,
+            r"non-finite actions",
+            lambda: _call(_host(lambda s: np.full((2, 1), np.nan, np.float32)), jnp.zeros((2, 3))),
+        ),
+        Case(
+            "host_program",
+            "hangs past its time limit",
+            Exception,
+            r"'hang' did not return within 0.2 s",
+            lambda: _call(_host(hang, timeout=0.2), jnp.zeros((2, 3))),
+        ),
+        Case(
+            "host_program",
+            "fn not callable",
+            TypeError,
+            r"`fn` must be callable",
+            lambda: jaxabs.host_program(3, (1,), jnp.float32),
+        ),
+        Case(
+            "host_program",
+            "scalar symbols (no batch axis)",
+            ValueError,
+            r"batch axis",
+            lambda: _host(lambda s: s)(jnp.float32(1.0)),
+        ),
+        Case(
+            "sharding",
+            "batch not divisible by devices",
+            ValueError,
+            r"different batch sizes",
+            lambda: jaxabs.shard_batch({"a": jnp.zeros((4, 1)), "b": jnp.zeros((3, 1))}),
+        ),
+        Case(
+            "progress",
+            "chunk_size 0",
+            ValueError,
+            r"`chunk_size` must be positive",
+            lambda: jaxabs.run_chunked(lambda s, n: (s, {}), 0, 3, chunk_size=0),
+        ),
+    ]
+    cases += _ckpt_cases()
+    cases.append(
+        Case(
+            "host_program",
+            "(release hung worker)",
+            _Done,
+            "",
+            lambda: (release.set(), (_ for _ in ()).throw(_Done())),
+        )
+    )
+    return cases
+
+
+class _Done(Exception):
+    pass
+
+
+def run_case(case: Case) -> dict:
+    t0 = time.perf_counter()
+    try:
+        out = case.run()
+        observed, ok = f"no error (returned {str(out)[:60]})", False
+    except Exception as e:  # noqa: BLE001 - the point is to see what comes out
+        lines = [ln.strip() for ln in str(e).strip().splitlines()]
+        # jax wraps errors raised in host callbacks: show our own line, not the wrapper's.
+        ours = [ln for ln in lines if "HostProgramError: " in ln]
+        msg = ours[-1].split(": ", 1)[1] if ours else (lines[0] if lines else "")
+        # jax wraps callback errors; search the whole text for the pattern.
+        ok = isinstance(e, case.expected) and re.search(case.pattern, str(e), re.S) is not None
+        observed = f"{type(e).__name__}: {msg[:110]}"
+    return {
+        "area": case.area,
+        "case": case.name,
+        "expected": f"{case.expected.__name__} /{case.pattern}/"
+        if case.pattern
+        else case.expected.__name__,
+        "observed": observed,
+        "pass": "PASS" if ok else "FAIL",
+        "ms": (time.perf_counter() - t0) * 1e3,
+    }
+
+
+def all_cases() -> list[Case]:
+    return foundation_cases()
+
+
+@register(
+    "reliability",
+    description="bad-input and fault cases: expected vs observed errors",
+    thesis="(engineering; issue 9)",
+)
+def run(ctx):
+    rows = [run_case(c) for c in all_cases()]
+    rows = [r for r in rows if not r["case"].startswith("(")]
+    failed = [r for r in rows if r["pass"] != "PASS"]
+    for r in failed:
+        ctx.log(f"FAIL {r['area']}: {r['case']}: {r['observed']}")
+    return {
+        "table": rows,
+        "metrics": {"cases": len(rows), "passed": len(rows) - len(failed)},
+    }
