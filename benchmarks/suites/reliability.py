@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import re
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,14 +43,10 @@ def _raise(s):
     raise ZeroDivisionError("boom")
 
 
-def _hang_factory():
-    release = threading.Event()
-
-    def hang(s):
-        release.wait(3.0)
-        return np.zeros((s.shape[0], 1), np.float32)
-
-    return hang, release
+def hang(s):
+    """A program that takes 1 s a call (its worker thread ends on its own)."""
+    time.sleep(1.0)
+    return np.zeros((s.shape[0], 1), np.float32)
 
 
 def _ckpt_cases() -> list[Case]:
@@ -107,7 +102,6 @@ def _ckpt_cases() -> list[Case]:
 
 
 def foundation_cases() -> list[Case]:
-    hang, release = _hang_factory()
     cases = [
         Case(
             "host_program",
@@ -176,20 +170,7 @@ def foundation_cases() -> list[Case]:
         ),
     ]
     cases += _ckpt_cases()
-    cases.append(
-        Case(
-            "host_program",
-            "(release hung worker)",
-            _Done,
-            "",
-            lambda: (release.set(), (_ for _ in ()).throw(_Done())),
-        )
-    )
     return cases
-
-
-class _Done(Exception):
-    pass
 
 
 def run_case(case: Case) -> dict:
@@ -228,7 +209,6 @@ def all_cases() -> list[Case]:
 )
 def run(ctx):
     rows = [run_case(c) for c in all_cases()]
-    rows = [r for r in rows if not r["case"].startswith("(")]
     failed = [r for r in rows if r["pass"] != "PASS"]
     for r in failed:
         ctx.log(f"FAIL {r['area']}: {r['case']}: {r['observed']}")
