@@ -10,14 +10,23 @@ Import as `from jaxabs import perceptor as pc`.
 - `pc.train(env, program, *, symbols, key, config) -> (state, history)`: Alg. 3;
   `pc.perceive(state, obs)`: perceived symbols; `pc.GaussianSymbols`,
   `pc.CategoricalSymbols`, `pc.TrainConfig`.
-- `pc.baselines`: PPO from pixels, the beta-VAE, latent analysis (R^2, DCI).
+- Baselines and analysis: `pc.train_ppo` (PPO from pixels), `pc.train_beta_vae` (eq. 52),
+  `pc.align_similarity`, `pc.linear_probe`, `pc.r2_score`, `pc.dci` (sec. 4.5.1.5).
 """
 
 from jaxabs._host_program import HostProgram as HostProgram
 from jaxabs._host_program import host_program as host_program
 from jaxabs.perceptor import envs as envs
 from jaxabs.perceptor import programs as programs
+from jaxabs.perceptor._latent import LinearMap as LinearMap
+from jaxabs.perceptor._latent import align_similarity as align_similarity
+from jaxabs.perceptor._latent import dci as dci
+from jaxabs.perceptor._latent import linear_probe as linear_probe
+from jaxabs.perceptor._latent import mae as mae
+from jaxabs.perceptor._latent import r2_score as r2_score
 from jaxabs.perceptor._networks import PerceptorNet as PerceptorNet
+from jaxabs.perceptor._ppo import PPOConfig as PPOConfig
+from jaxabs.perceptor._ppo import train_ppo as train_ppo
 from jaxabs.perceptor._symbols import CategoricalSymbols as CategoricalSymbols
 from jaxabs.perceptor._symbols import GaussianSymbols as GaussianSymbols
 from jaxabs.perceptor._train import PerceptorState as PerceptorState
@@ -30,23 +39,39 @@ from jaxabs.perceptor._train import make_loss as make_loss
 from jaxabs.perceptor._train import perceive as perceive
 from jaxabs.perceptor._train import rollout as rollout
 from jaxabs.perceptor._train import train as train
+from jaxabs.perceptor._vae import VAEConfig as VAEConfig
+from jaxabs.perceptor._vae import VAEState as VAEState
+from jaxabs.perceptor._vae import train_beta_vae as train_beta_vae
+from jaxabs.perceptor._vae import vae_encode as vae_encode
 
 __all__ = [
     "CategoricalSymbols",
     "GaussianSymbols",
     "HostProgram",
+    "LinearMap",
+    "PPOConfig",
     "PerceptorNet",
     "PerceptorState",
     "TrainConfig",
     "Trajectory",
+    "VAEConfig",
+    "VAEState",
+    "align_similarity",
+    "dci",
     "discounted_returns",
     "envs",
     "host_program",
     "init",
+    "linear_probe",
+    "mae",
     "make_iteration",
     "make_loss",
     "perceive",
     "programs",
+    "r2_score",
     "rollout",
     "train",
+    "train_beta_vae",
+    "train_ppo",
+    "vae_encode",
 ]

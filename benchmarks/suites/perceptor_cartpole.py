@@ -1,0 +1,256 @@
+"""perceptor-cartpole: perceptor gradients vs policy gradients vs PPO from pixels (Fig. 25),
+env throughput, and the latent analysis against a beta-VAE (Fig. 26).
+
+Quick mode uses the pure-JAX twin with 100-step episodes and small batches (it must
+show learning in minutes on a 2-core CPU); full mode uses 200-step episodes, the
+thesis's horizon, larger batches, and adds a perceptor run on the Brax/MJX env.
+Sizes can be overridden with `PC_BENCH_<KEY>=value` environment variables (keys
+of the size tables below, e.g. `PC_BENCH_ITERS=300`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from benchmarks import register
+
+QUICK = dict(episode_length=100, episodes=8, iters=40, pg_iters=40, ppo_iters=40, lr=3e-3,
+             pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64, tp_batch=128, tp_steps=50,
+             vae_episodes=8, vae_steps=150, mjx_iters=0, chunk=10)
+FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=300, ppo_iters=300, lr=1e-3,
+            pg_lr=1e-3, ppo_lr=5e-4, feat="16,32,32", hidden=256, tp_batch=1024, tp_steps=200,
+            vae_episodes=50, vae_steps=3000, mjx_iters=300, chunk=10)
+
+
+def _sizes(quick: bool) -> dict:
+    sizes = dict(QUICK if quick else FULL)
+    for k, v in sizes.items():
+        env = os.environ.get(f"PC_BENCH_{k.upper()}")
+        if env is not None:
+            sizes[k] = type(v)(env)
+    return sizes
+
+
+def _first_reach(hist: dict, threshold: float) -> dict:
+    r = np.asarray(hist["mean_return"])
+    hit = np.nonzero(r >= threshold)[0]
+    if len(hit) == 0:
+        return {"iterations": None, "env_steps": None, "wall_s": None}
+    i = int(hit[0])
+    return {"iterations": i + 1, "env_steps": float(hist["env_steps"][i]),
+            "wall_s": float(hist["wall_s"][i])}
+
+
+def _throughput(ctx, env, host: bool, batch: int, steps: int) -> dict:
+    import jax
+
+    from jaxabs import perceptor as pc
+
+    prog = pc.programs.lqr() if host else pc.programs.lqr_jax()
+
+    def run(key):
+        st = jax.vmap(env.reset)(jax.random.split(key, batch))
+
+        def body(s, _):
+            s = jax.vmap(env.step)(s, prog(s.info["symbols"]))
+            return s, s.obs[:, :, :, -1].mean()
+
+        return jax.lax.scan(body, st, None, length=steps)[1].sum()
+
+    _, t = ctx.time_jitted(run, jax.random.key(0), repeats=2, min_time=0.05)
+    return {"steps_per_s": batch * steps / t["run_s"], "compile_s": t["compile_s"],
+            "run_s": t["run_s"]}
+
+
+def _collect(env, state, key, episodes, length):
+    """Sampled episodes of a trained perceptor: obs, truth, mask (flattened to valid steps)."""
+    import jax
+
+    from jaxabs import perceptor as pc
+
+    traj = jax.jit(lambda p, k: pc.rollout(env, pc.programs.lqr_jax(), state.network,
+                                           state.symbols, p, k, num_episodes=episodes,
+                                           episode_length=length))(state.params, key)
+    return jax.device_get(traj)
+
+
+@register("perceptor-cartpole", thesis="Fig. 25, Fig. 26, sec. 4.5.1",
+          description="Cart-pole from pixels: perceptor gradients (LQR program) vs policy "
+          "gradients vs PPO; env throughput (pure-JAX twin, MJX, host callback); latent "
+          "alignment R^2/DCI vs a beta-VAE.")
+def run(ctx):
+    import jax
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxabs import perceptor as pc
+
+    sz = _sizes(ctx.quick)
+    T, N = sz["episode_length"], sz["episodes"]
+    feat = tuple(int(f) for f in sz["feat"].split(","))
+    threshold = 195.0 * T / 200.0
+    params = pc.envs.CartPoleParams(max_steps=T)
+    twin = pc.envs.CartPoleTwin(params)
+    table, timings, notes, metrics = [], {}, [], {}
+    ctx.log(f"sizes: {sz}; device {jax.devices()[0].device_kind}")
+
+    # 1. Env throughput (rendered steps/s), pure-JAX LQR vs host-callback LQR.
+    mjx = pc.envs.CartPole(params)
+    for name, env in (("twin", twin), ("mjx", mjx)):
+        for host in (False, True):
+            tp = _throughput(ctx, env, host, sz["tp_batch"], sz["tp_steps"])
+            label = f"throughput/{name}/{'host' if host else 'jax'}"
+            timings[label] = tp
+            metrics[f"steps_per_s_{name}_{'host' if host else 'jax'}"] = tp["steps_per_s"]
+            table.append({"experiment": "throughput", "env": name,
+                          "program": "LQR host callback" if host else "LQR pure JAX",
+                          "batch": sz["tp_batch"], "steps_per_s": tp["steps_per_s"],
+                          "compile_s": tp["compile_s"]})
+            ctx.log(f"{label}: {tp['steps_per_s']:.3e} steps/s")
+    for name in ("twin", "mjx"):
+        metrics[f"host_over_jax_cost_{name}"] = (metrics[f"steps_per_s_{name}_jax"]
+                                                 / metrics[f"steps_per_s_{name}_host"])
+
+    # 2. Learning curves (Fig. 25): same env, episodes, horizon and network.
+    common = dict(num_episodes=N, episode_length=T, conv_features=feat, hidden=sz["hidden"],
+                  chunk_size=sz["chunk"], verbose=False)
+    runs = {}
+    t0 = time.perf_counter()
+    runs["perceptor (LQR)"] = pc.train(
+        twin, pc.programs.lqr_jax(), symbols=pc.GaussianSymbols(4), key=jax.random.key(0),
+        config=pc.TrainConfig(iterations=sz["iters"], learning_rate=sz["lr"], **common))
+    ctx.log(f"perceptor done in {time.perf_counter() - t0:.1f}s")
+    t0 = time.perf_counter()
+    runs["policy gradients (sigmoid layer)"] = pc.train(
+        twin, None, symbols=pc.CategoricalSymbols((2,)), key=jax.random.key(0),
+        config=pc.TrainConfig(iterations=sz["pg_iters"], learning_rate=sz["pg_lr"], **common))
+    ctx.log(f"policy gradients done in {time.perf_counter() - t0:.1f}s")
+    t0 = time.perf_counter()
+    runs["PPO"] = pc.train_ppo(twin, key=jax.random.key(0), config=pc.PPOConfig(
+        iterations=sz["ppo_iters"], learning_rate=sz["ppo_lr"], **common))
+    ctx.log(f"PPO done in {time.perf_counter() - t0:.1f}s")
+    if sz["mjx_iters"] > 0:
+        t0 = time.perf_counter()
+        runs["perceptor (LQR), MJX env"] = pc.train(
+            mjx, pc.programs.lqr(), symbols=pc.GaussianSymbols(4), key=jax.random.key(0),
+            config=pc.TrainConfig(iterations=sz["mjx_iters"], learning_rate=sz["lr"], **common))
+        ctx.log(f"perceptor on MJX (host LQR) done in {time.perf_counter() - t0:.1f}s")
+
+    # Oracle: the LQR program on the true state.
+    oracle = jax.jit(jax.vmap(lambda k: jax.lax.scan(
+        lambda s, _: (lambda n: (n, n.reward))(twin.step(s, pc.programs.lqr_jax()(
+            s.info["symbols"][None])[0])), twin.reset(k), None, length=T)[1].sum()))(
+        jax.random.split(jax.random.key(1), 64))
+    metrics["oracle_lqr_mean_return"] = float(np.mean(oracle))
+
+    reach = {}
+    for name, (_, hist) in runs.items():
+        r = np.asarray(hist["mean_return"])
+        reach[name] = _first_reach(hist, threshold)
+        row = {"experiment": "learning", "method": name, "iterations": len(r),
+               "final_mean_return(last10)": float(r[-10:].mean()),
+               "max_mean_return": float(r.max()),
+               f"iters_to_{threshold:g}": reach[name]["iterations"],
+               f"env_steps_to_{threshold:g}": reach[name]["env_steps"],
+               f"wall_s_to_{threshold:g}": reach[name]["wall_s"],
+               "compile_s": float(hist["compile_s"]), "train_s": float(hist["wall_s"][-1]),
+               "s_per_iter": float(hist["wall_s"][-1]) / len(r)}
+        table.append(row)
+        key = name.split(" ")[0].lower() + ("_mjx" if "MJX" in name else "")
+        metrics[f"{key}_final_return"] = row["final_mean_return(last10)"]
+        metrics[f"{key}_env_steps_to_threshold"] = reach[name]["env_steps"]
+        metrics[f"{key}_wall_s_to_threshold"] = reach[name]["wall_s"]
+    p_steps = reach["perceptor (LQR)"]["env_steps"]
+    for other, k in (("policy gradients (sigmoid layer)", "pg"), ("PPO", "ppo")):
+        o = reach[other]["env_steps"]
+        metrics[f"env_step_ratio_{k}_over_perceptor"] = (
+            (o / p_steps) if (o and p_steps) else None)
+    metrics["threshold"] = threshold
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for name, (_, hist) in runs.items():
+        r = np.asarray(hist["mean_return"])
+        axes[0].plot(hist["iteration"], r, label=name, lw=1)
+        axes[1].plot(hist["env_steps"], r, label=name, lw=1)
+    for ax, xl in zip(axes, ("iteration", "env steps (transitions)"), strict=True):
+        ax.axhline(threshold, color="k", ls=":", lw=0.8)
+        ax.axhline(metrics["oracle_lqr_mean_return"], color="gray", ls="--", lw=0.8,
+                   label="oracle LQR on true state")
+        ax.set_xlabel(xl)
+        ax.set_ylabel(f"mean return ({N} episodes, max {T})")
+        ax.legend(fontsize=7)
+    axes[0].set_title("Cart-pole from pixels (Fig. 25)")
+    ctx.savefig(fig, "learning_curves")
+
+    # 3. Latent analysis (sec. 4.5.1.5, Fig. 26).
+    state = runs["perceptor (LQR)"][0]
+    traj = _collect(twin, state, jax.random.key(7), sz["vae_episodes"], T)
+    mask = np.asarray(traj.mask) > 0  # [T, E]
+    obs, truth = np.asarray(traj.obs), np.asarray(traj.true_symbols)
+    e0 = mask[:, 0]
+    if e0.sum() < 10 or mask.sum() < 50:
+        notes.append("latent analysis skipped: episodes too short")
+    else:
+        mean, std = (np.asarray(x) for x in jax.jit(
+            lambda o: pc.perceive(state, o, return_std=True))(obs.reshape((-1, *obs.shape[2:]))))
+        mean, std = mean.reshape((*mask.shape, 4)), std.reshape((*mask.shape, 4))
+        align = pc.align_similarity(mean[:, 0][e0], truth[:, 0][e0])
+        held = mask.copy()
+        held[:, 0] = False
+        if held.sum() < 20:
+            held = mask
+        vae = pc.train_beta_vae(obs[mask], key=jax.random.key(3), config=pc.VAEConfig(
+            beta=0.1, steps=sz["vae_steps"], conv_features=feat, hidden=sz["hidden"]))
+        timings["beta_vae_fit"] = {"run_s": vae.seconds}
+        z_all, zs_all = pc.vae_encode(vae, obs.reshape((-1, *obs.shape[2:])))
+        z_all, zs_all = z_all.reshape((*mask.shape, 4)), zs_all.reshape((*mask.shape, 4))
+        probe = pc.linear_probe(z_all[:, 0][e0], truth[:, 0][e0])
+        names = ["x", "x_dot", "theta", "theta_dot"]
+        for method, pred, lat in (("perceptor (aligned)", align(mean[held]), mean[held]),
+                                  ("beta-VAE (linear probe)", probe(z_all[held]), z_all[held])):
+            r2 = pc.r2_score(truth[held], pred)
+            err = pc.mae(truth[held], pred)
+            d = pc.dci(lat, truth[held])
+            row = {"experiment": "latents", "method": method}
+            row.update({f"R2_{n}": float(v) for n, v in zip(names, r2, strict=True)})
+            row.update({f"MAE_{n}": float(v) for n, v in zip(names, err, strict=True)})
+            row.update({"DCI_disentanglement": d["disentanglement"],
+                        "DCI_completeness": d["completeness"]})
+            table.append(row)
+            k = "perceptor" if method.startswith("perceptor") else "vae"
+            for n, v in zip(names, r2, strict=True):
+                metrics[f"{k}_R2_{n}"] = float(v)
+            metrics[f"{k}_DCI_D"] = d["disentanglement"]
+        # Fig. 26: one held-out episode, mean +- 1 sigma vs truth.
+        ep = 1 if mask.shape[1] > 1 else 0
+        m_ep = mask[:, ep]
+        t_ax = np.arange(int(m_ep.sum()))
+        fig, axes = plt.subplots(4, 2, figsize=(11, 8), sharex=True)
+        for col, (title, mu, sd) in enumerate((
+                ("perceptor (aligned)", align(mean[:, ep][m_ep]), align.std(std[:, ep][m_ep])),
+                ("beta-VAE (linear probe)", probe(z_all[:, ep][m_ep]),
+                 probe.std(zs_all[:, ep][m_ep])))):
+            for i, n in enumerate(names):
+                ax = axes[i, col]
+                ax.plot(t_ax, truth[:, ep][m_ep][:, i], "k", lw=1, label="true")
+                ax.plot(t_ax, mu[:, i], lw=2, label="predicted mean")
+                ax.fill_between(t_ax, mu[:, i] - sd[:, i], mu[:, i] + sd[:, i], alpha=0.3)
+                ax.set_ylabel(n)
+                if i == 0:
+                    ax.set_title(title)
+                    ax.legend(fontsize=7)
+        axes[-1, 0].set_xlabel("time step")
+        axes[-1, 1].set_xlabel("time step")
+        ctx.savefig(fig, "fig26_latents")
+
+    notes.append(f"device: {jax.devices()[0].device_kind}; learning runs on the pure-JAX twin "
+                 f"({N} episodes x {T} steps per iteration)" + (
+                     "; MJX run uses the host-callback LQR" if sz["mjx_iters"] else ""))
+    notes.append(f"threshold = 195/200 of the horizon = {threshold:g}; env steps count "
+                 "transitions actually taken (sum of episode lengths)")
+    return {"metrics": metrics, "table": table, "timings": timings, "notes": notes}

@@ -1,0 +1,198 @@
+"""PPO from pixels (PureJaxRL-style, one jitted iteration), the perceptor's strongest baseline.
+
+Letters: T time steps, N episodes, O observation shape.
+
+The policy is the perceptor's own network (`PerceptorNet`, the Fig. 24 CNN with
+its baseline head as the value function) with a categorical action head, so PPO
+and perceptor gradients differ only in the learning rule and the program. Each
+iteration rolls out N fresh episodes of T steps (the same `rollout` as
+perceptor gradients), computes GAE advantages, then runs `epochs` passes of
+`minibatches` clipped-surrogate updates over the valid (not-yet-done) steps.
+
+References: Schulman et al. 2017 (PPO); Lu et al. 2022 (PureJaxRL).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxabs._progress import run_chunked
+from jaxabs.perceptor._symbols import CategoricalSymbols
+from jaxabs.perceptor._train import (
+    PerceptorState,
+    TrainConfig,
+    _key_data,
+    _wrap,
+    default_network,
+    rollout,
+)
+from jaxabs.perceptor._train import init as _init
+from jaxabs.perceptor.programs._identity import identity
+
+__all__ = ["PPOConfig", "train_ppo"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Static PPO settings (PureJaxRL's defaults for discrete control where sensible)."""
+
+    iterations: int = 500
+    num_episodes: int = 16
+    episode_length: int = 200
+    learning_rate: float = 2.5e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    epochs: int = 4
+    minibatches: int = 4
+    vf_coef: float = 0.5
+    ent_coef: float = 0.01
+    max_grad_norm: float = 0.5
+    num_actions: int = 2
+    conv_features: tuple[int, ...] = (16, 32, 32)
+    hidden: int = 256
+    chunk_size: int = 10
+    verbose: bool | None = None
+
+    def __post_init__(self):
+        for name in ("iterations", "num_episodes", "episode_length", "epochs", "minibatches",
+                     "chunk_size"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < (0 if name == "iterations" else 1):
+                raise ValueError(f"PPOConfig: `{name}` must be a positive int, got {v!r}.")
+        if (self.num_episodes * self.episode_length) % self.minibatches:
+            raise ValueError("PPOConfig: `minibatches` must divide num_episodes * episode_length.")
+        object.__setattr__(self, "conv_features", tuple(self.conv_features))
+
+
+def _gae(reward, value, mask, gamma, lam):
+    """GAE over `[T, N]` arrays; episodes end where `mask` drops to 0 (value 0 after)."""
+    next_value = jnp.concatenate([value[1:] * mask[1:], jnp.zeros_like(value[:1])], 0)
+
+    def body(acc, x):
+        r, v, nv, m, nm = x
+        delta = r + gamma * nv - v
+        acc = (delta + gamma * lam * nm * acc) * m
+        return acc, acc
+
+    next_mask = jnp.concatenate([mask[1:], jnp.zeros_like(mask[:1])], 0)
+    _, adv = jax.lax.scan(body, jnp.zeros_like(reward[0]),
+                          (reward, value, next_value, mask, next_mask), reverse=True)
+    return adv, adv + value
+
+
+def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
+              callback: Callable | None = None) -> tuple[PerceptorState, dict[str, np.ndarray]]:
+    """Trains a pixel policy with PPO on a Brax-protocol env with discrete actions.
+
+    Args:
+        env: env whose action is an int in `[0, num_actions)` (e.g. `pc.envs.CartPoleTwin()`).
+        key: PRNG key.
+        config: `PPOConfig`.
+        callback: `callback(step, state, metrics)` after every chunk.
+
+    Returns:
+        `(state, history)` with the same history keys as `pc.train` (`mean_return`,
+        `mean_length`, `env_steps`, `wall_s`, `compile_s`, `iteration`, losses).
+        `pc.perceive(state, obs)` gives the greedy action.
+    """
+    symbols = CategoricalSymbols((config.num_actions,))
+    tcfg = TrainConfig(iterations=config.iterations, num_episodes=config.num_episodes,
+                       episode_length=config.episode_length, conv_features=config.conv_features,
+                       hidden=config.hidden)
+    obs_shape = tuple(env.observation_size) if not isinstance(env.observation_size, int) else (
+        env.observation_size,)
+    network = default_network(obs_shape, symbols, tcfg)
+    tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
+                     optax.adam(config.learning_rate, eps=1e-5))
+    state = _init(env, symbols, key=key, config=tcfg, network=network)
+    state = state.replace(opt_state=tx.init(state.params))
+    program = identity()
+    n, t = config.num_episodes, config.episode_length
+    size = n * t
+    mb = size // config.minibatches
+
+    def loss_fn(params, obs, act, old_logp, adv, ret, mask):
+        head, value = network.apply(params, obs)
+        logp = symbols.log_prob(head, act)
+        ratio = jnp.exp(logp - old_logp)
+        count = jnp.maximum(mask.sum(), 1.0)
+        mean = lambda x: jnp.sum(x * mask) / count
+        a_mu = mean(adv)
+        adv = (adv - a_mu) / (jnp.sqrt(mean((adv - a_mu) ** 2)) + 1e-8)
+        pg = -mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - config.clip_eps,
+                                                     1 + config.clip_eps) * adv))
+        vf = mean((value - ret) ** 2)
+        ent = mean(symbols.entropy(head))
+        return pg + config.vf_coef * vf - config.ent_coef * ent, (pg, vf, ent)
+
+    def iteration(state: PerceptorState):
+        key, k_roll, k_perm = jax.random.split(_wrap(state.key), 3)
+        traj = rollout(env, program, network, symbols, state.params, k_roll, num_episodes=n,
+                       episode_length=t)
+        obs = traj.obs.reshape((size, *obs_shape))
+        head, value = network.apply(state.params, obs)
+        old_logp = symbols.log_prob(head, traj.symbols.reshape((size, 1)))
+        scale = 1.0 - config.gamma if config.gamma < 1 else 1.0 / t  # O(1) value targets
+        adv, ret = _gae(traj.reward * scale, value.reshape((t, n)), traj.mask, config.gamma,
+                        config.gae_lambda)
+        data = (obs, traj.symbols.reshape((size, 1)), old_logp, adv.reshape(size),
+                ret.reshape(size), traj.mask.reshape(size))
+
+        def epoch(carry, k):
+            params, opt_state = carry
+            perm = jax.random.permutation(k, size).reshape((config.minibatches, mb))
+
+            def minibatch(carry, idx):
+                params, opt_state = carry
+                batch = jax.tree_util.tree_map(lambda x: x[idx], data)
+                (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *batch)
+                updates, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), (loss, *aux)
+
+            return jax.lax.scan(minibatch, (params, opt_state), perm)
+
+        (params, opt_state), (loss, pg, vf, ent) = jax.lax.scan(
+            epoch, (state.params, state.opt_state), jax.random.split(k_perm, config.epochs))
+        metrics = {"mean_return": traj.reward.sum(0).mean(), "mean_length": traj.mask.sum(0).mean(),
+                   "loss": loss.mean(), "policy_loss": pg.mean(), "baseline_loss": vf.mean(),
+                   "entropy": ent.mean()}
+        return state.replace(params=params, opt_state=opt_state, step=state.step + 1,
+                             key=_key_data(key)), metrics
+
+    def chunk(state, k):
+        return jax.lax.scan(lambda s, _: iteration(s), state, None, length=k)
+
+    chunk_jit = jax.jit(chunk, static_argnums=1)
+    t0 = time.perf_counter()
+    rem = config.iterations
+    compiled: dict[int, Any] = {}
+    for k in {min(config.chunk_size, rem), rem % config.chunk_size} - {0}:
+        compiled[k] = chunk_jit.lower(state, k).compile()
+    compile_s = time.perf_counter() - t0
+    marks = []
+    t_start = time.perf_counter()
+
+    def on_chunk(step, st, metrics):
+        marks.append((step, time.perf_counter() - t_start))
+        if callback is not None:
+            callback(step, st, metrics)
+
+    state, history = run_chunked(lambda s, k: compiled[k](s), state, rem,
+                                 chunk_size=config.chunk_size, desc="ppo", verbose=config.verbose,
+                                 callback=on_chunk)
+    iters = np.arange(1, rem + 1)
+    history = dict(history, iteration=iters, compile_s=np.asarray(compile_s))
+    history["env_steps"] = np.cumsum(history.get("mean_length", np.zeros(rem)) * n)
+    if marks:
+        steps, secs = zip(*marks, strict=True)
+        history["wall_s"] = np.interp(iters, [0, *steps], [0.0, *secs])
+    return state, history
