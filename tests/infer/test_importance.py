@@ -26,6 +26,14 @@ def _log_beta_fn(a, b):
     return special.betaln(a, b)
 
 
+def _normal_model(ys):
+    """mu ~ N(0, 1), ys_i ~ N(mu, 1): cheap to compile (no rejection sampler)."""
+    mu = numpyro.sample("mu", dist.Normal(0.0, 1.0))
+    with numpyro.plate("data", ys.shape[0]):
+        numpyro.sample("ys", dist.Normal(mu, 1.0), obs=ys)
+    return mu > 0.0
+
+
 def test_exact_answers_are_the_thesis_numbers():
     assert abs(EXACT_SINGLE - 0.44823) < 1e-5
     assert abs(EXACT_MANY - 0.21030) < 1e-5
@@ -124,10 +132,10 @@ def test_chunked_equals_unchunked_and_no_recompile(key):
 
     def model(ys):
         calls.append(1)
-        return infer.many_flips_model(ys)
+        return _normal_model(ys)
 
     n = 200
-    full = infer.Importance(infer.many_flips_model, num_samples=n).run(key, FLIPS)
+    full = infer.Importance(_normal_model, num_samples=n).run(key, FLIPS)
     chunked = infer.Importance(model, num_samples=n, batch_size=60)  # ragged: 4 chunks of 60
     assert_trees_close(chunked.run(key, FLIPS), full, rtol=1e-6, atol=1e-6, what="chunked")
     n_traces = len(calls)
@@ -137,7 +145,7 @@ def test_chunked_equals_unchunked_and_no_recompile(key):
 
 
 def test_jit_vmap_and_no_retrace(key):
-    imp = infer.Importance(infer.many_flips_model, num_samples=8)
+    imp = infer.Importance(_normal_model, num_samples=8)
     k1, k2 = jax.random.split(key)
     check_jit_vmap(lambda k, ys: imp.draw(k, ys),
                    [(k1, FLIPS), (k2, jnp.array([0.0, 1.0, 1.0, 1.0]))])
@@ -251,23 +259,29 @@ _SHARD_SCRIPT = textwrap.dedent("""
     import os
     os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
     os.environ["JAX_PLATFORMS"] = "cpu"
-    import jax, jax.numpy as jnp
+    import jax, jax.numpy as jnp, numpyro, numpyro.distributions as dist
     import jaxabs
     from jaxabs import infer
     from jaxabs.testing import assert_trees_close
     assert len(jax.devices()) == 4, jax.devices()
     key = jax.random.key(3)
     ys = jnp.array([1.0, 0.0, 0.0, 1.0])
+
+    def model(ys):
+        mu = numpyro.sample("mu", dist.Normal(0.0, 1.0))
+        with numpyro.plate("data", ys.shape[0]):
+            numpyro.sample("ys", dist.Normal(mu, 1.0), obs=ys)
+        return mu > 0.0
+
     for b in (24,):
-        plain = infer.Importance(infer.many_flips_model, num_samples=48, batch_size=b)
-        shard = infer.Importance(infer.many_flips_model, num_samples=48, batch_size=b,
-                                 shard=True)
+        plain = infer.Importance(model, num_samples=48, batch_size=b)
+        shard = infer.Importance(model, num_samples=48, batch_size=b, shard=True)
         r0, r1 = plain.run(key, ys), shard.run(key, ys)
         assert_trees_close(r1, r0, rtol=1e-6, atol=1e-6, what=f"sharded b={b}")
         placed = jaxabs.shard_batch(shard._jit_keys(key))  # what run() feeds the jitted call
         assert len(placed.sharding.device_set) == 4, placed.sharding
     try:
-        infer.Importance(infer.many_flips_model, num_samples=48, batch_size=10, shard=True)
+        infer.Importance(model, num_samples=48, batch_size=10, shard=True)
         raise SystemExit("expected ValueError")
     except ValueError:
         pass
