@@ -7,6 +7,7 @@ from jaxabs.pimachine.pong._dqn import DQNConfig as DQNConfig
 from jaxabs.pimachine.pong._dqn import DQNState as DQNState
 from jaxabs.pimachine.pong._dqn import QNetwork as QNetwork
 from jaxabs.pimachine.pong._dqn import greedy_actions as greedy_actions
+from jaxabs.pimachine.pong._dqn import learning_curve as learning_curve
 from jaxabs.pimachine.pong._dqn import load_dqn as load_dqn
 from jaxabs.pimachine.pong._dqn import make_dqn as make_dqn
 from jaxabs.pimachine.pong._dqn import save_dqn as save_dqn
@@ -19,6 +20,7 @@ from jaxabs.pimachine.pong._play import detector_policy as detector_policy
 from jaxabs.pimachine.pong._play import nearest_action as nearest_action
 from jaxabs.pimachine.pong._play import play as play
 from jaxabs.pimachine.pong._play import random_policy as random_policy
+from jaxabs.pimachine.pong._program import program_theta_fn as program_theta_fn
 from jaxabs.pimachine.pong._render import render_frame as render_frame
 from jaxabs.pimachine.pong._trace import GameRecord as GameRecord
 from jaxabs.pimachine.pong._trace import PongTrace as PongTrace

@@ -48,6 +48,7 @@ __all__ = [
     "make_dqn",
     "train",
     "train_runs",
+    "learning_curve",
     "greedy_actions",
     "save_dqn",
     "load_dqn",
@@ -424,3 +425,29 @@ def load_dqn(path: str | Path, env: Pong) -> tuple[QNetwork, Any, int]:
     params, step, _ = jaxabs.restore_checkpoint(path, target16)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
     return network, params, step
+
+
+def learning_curve(history: dict[str, np.ndarray], *, num_envs: int, window: int = 1000
+                   ) -> dict[str, list[float]]:
+    """Training score per window of updates: `21 (won - lost) / (won + lost)` points.
+
+    Args:
+      history: `train`'s history (`[U]` arrays) or one run of `train_runs`'s (`[U, R]`
+        arrays sliced to `[U]`).
+      num_envs: environments per update (to count environment steps).
+      window: updates per point of the curve.
+
+    Returns:
+      `{"updates": [...], "env_steps": [...], "score21": [...]}` (the score a game to 21
+      would have at the window's rate of won points).
+    """
+    won = np.asarray(history["points_won"], np.float64)
+    lost = np.asarray(history["points_lost"], np.float64)
+    if won.ndim != 1:
+        raise ValueError(f"learning_curve: expected [U] histories, got shape {won.shape}.")
+    n = won.shape[0] // window
+    w = won[: n * window].reshape(n, window).sum(1)
+    lo = lost[: n * window].reshape(n, window).sum(1)
+    upd = (np.arange(n) + 1) * window
+    return {"updates": upd.tolist(), "env_steps": (upd * num_envs).tolist(),
+            "score21": (21.0 * (w - lo) / np.maximum(w + lo, 1.0)).tolist()}

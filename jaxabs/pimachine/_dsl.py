@@ -1,0 +1,570 @@
+"""The pi-machine's LISP-like DSL: ASTs, the function registry, parser, printer, type checker.
+
+A program is a primitive action applied to an expression, `(accel (+ (* -4.0 x) (* -0.3 v)))`
+(per-step mode: called at every time step), or a sequence of actions,
+`(do (pick cube-5-loc) (place (+ cube-4-loc [-0.05 1.17])))` (sequence mode: statement k
+reads memory at step k). Expressions are function calls, memory variables (symbols) and free
+parameters (numbers `-4.0` or vectors `[a b]`). A parameter shared by several statements is
+bound with `let`: `(let [p [-0.05 1.17]] (do ... (place (+ cube-4-loc p)) ...))`.
+
+Parsing never evaluates code: the text is tokenised and turned into frozen dataclasses.
+Parameter values are stored as float32-representable Python floats, so `parse(str(p)) == p`.
+
+References: thesis sec. 5.3 (programs as maps from variables and parameters to actions) and
+Fig. 43 (the `let`-bound relation parameter).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Union
+
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Var", "Param", "Call", "Action", "Do", "Program", "Function", "FUNCTIONS",
+    "register_function", "parse", "ParseError", "ProgramTypeError", "Node",
+]
+
+KEYWORDS = ("do", "let")
+
+
+# ----------------------------------------------------------------------------- AST
+def _f32(v: float) -> float:
+    return float(np.float32(v))
+
+
+def _fmt_num(v: float) -> str:
+    s = str(np.float32(v))
+    if s in ("nan", "inf", "-inf"):
+        raise ValueError(f"parameter value {v} is not finite.")
+    return s
+
+
+@dataclasses.dataclass(frozen=True)
+class Var:
+    """A memory variable (state symbol), read at the current time step."""
+
+    name: str
+
+    def __str__(self) -> str:
+        return self.name
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """A free parameter: a scalar (`len(value) == 1`) or a vector.
+
+    `name` is set for parameters bound by `let` (shared by all nodes with that name).
+    """
+
+    value: tuple[float, ...]
+    name: str | None = None
+
+    def __post_init__(self):
+        vals = tuple(_f32(v) for v in np.ravel(np.asarray(self.value, dtype=np.float64)))
+        if not vals:
+            raise ValueError("a parameter needs at least one value.")
+        if not all(np.isfinite(vals)):
+            raise ValueError(f"parameter values must be finite, got {vals}.")
+        object.__setattr__(self, "value", vals)
+
+    @property
+    def dim(self) -> int:
+        return len(self.value)
+
+    def literal(self) -> str:
+        if self.dim == 1:
+            return _fmt_num(self.value[0])
+        return "[" + " ".join(_fmt_num(v) for v in self.value) + "]"
+
+    def __str__(self) -> str:
+        return self.name if self.name is not None else self.literal()
+
+
+@dataclasses.dataclass(frozen=True)
+class Call:
+    """A function call `(fn arg ...)`; `fn` names a registered `Function`."""
+
+    fn: str
+    args: tuple[Node, ...]
+
+    def __str__(self) -> str:
+        return "(" + " ".join([self.fn, *map(str, self.args)]) + ")"
+
+
+@dataclasses.dataclass(frozen=True)
+class Action:
+    """A primitive action with its parameter expression, `(accel expr)`."""
+
+    name: str
+    arg: Node
+
+    def __str__(self) -> str:
+        return f"({self.name} {self.arg})"
+
+
+@dataclasses.dataclass(frozen=True)
+class Do:
+    """A sequence of actions `(do a1 a2 ...)`; statement k reads memory at step k."""
+
+    body: tuple[Action, ...]
+
+    def __str__(self) -> str:
+        return "(" + " ".join(["do", *map(str, self.body)]) + ")"
+
+
+Node = Union[Var, Param, Call]
+
+
+def iter_nodes(node) -> Iterator:
+    """All nodes of an expression/action/sequence, parents before children (preorder)."""
+    yield node
+    if isinstance(node, Call):
+        for a in node.args:
+            yield from iter_nodes(a)
+    elif isinstance(node, Action):
+        yield from iter_nodes(node.arg)
+    elif isinstance(node, Do):
+        for s in node.body:
+            yield from iter_nodes(s)
+
+
+def expr_depth(node) -> int:
+    """Depth of an expression: a leaf is 0, a call is 1 + its deepest argument."""
+    if isinstance(node, Call):
+        return 1 + max(expr_depth(a) for a in node.args)
+    return 0
+
+
+# ----------------------------------------------------------------------------- functions
+@dataclasses.dataclass(frozen=True)
+class Function:
+    """A DSL function: arity, type rule and a JAX implementation on padded vectors.
+
+    Attributes:
+      name: the symbol, e.g. `"+"`.
+      arity: number of arguments (1 or 2).
+      type_rule: `dims (tuple of ints) -> output dim`, raising `ValueError(reason)` when the
+        argument dimensions are inconsistent.
+      impl: `impl(*args, dims) -> out`, with `args` arrays `[..., W]` zero-padded to a common
+        width W and `dims` the (traced) int32 dimensions of the arguments. The output is masked
+        to its dimension by the interpreter.
+      numpy_impl: the same on unpadded numpy vectors (used by reference checks).
+      commutative: argument order does not matter (the search skips mirrored proposals).
+    """
+
+    name: str
+    arity: int
+    type_rule: Callable[[tuple[int, ...]], int]
+    impl: Callable
+    numpy_impl: Callable
+    commutative: bool = False
+
+
+def _same_dims(dims):
+    if len(set(dims)) != 1:
+        raise ValueError("needs arguments of equal dimension")
+    return dims[0]
+
+
+def _scale_rule(dims):
+    a, b = dims
+    if a == 1:
+        return b
+    if b == 1:
+        return a
+    if a == b:
+        return a
+    raise ValueError("needs a scalar argument or two arguments of equal dimension")
+
+
+def _scale_impl(a, b, dims):
+    a_scalar = dims[0] == 1
+    b_scalar = dims[1] == 1
+    return jnp.where(a_scalar, a[..., :1] * b, jnp.where(b_scalar, a * b[..., :1], a * b))
+
+
+def _scale_np(a, b):
+    return a * b  # numpy broadcasting of shape (1,) against (d,)
+
+
+FUNCTIONS: dict[str, Function] = {}
+
+
+def register_function(fn: Function) -> Function:
+    """Adds a function to the DSL registry (a name may be registered once)."""
+    if not isinstance(fn, Function):
+        raise TypeError(f"register_function: `fn` must be a pm.Function, got {type(fn)}.")
+    if fn.arity not in (1, 2):
+        raise ValueError(f"register_function: `fn.arity` must be 1 or 2, got {fn.arity}.")
+    if fn.name in FUNCTIONS and FUNCTIONS[fn.name] is not fn:
+        raise ValueError(f"register_function: function {fn.name!r} is already registered.")
+    if fn.name in KEYWORDS or _NUMBER.fullmatch(fn.name):
+        raise ValueError(f"register_function: {fn.name!r} is not a valid function name.")
+    FUNCTIONS[fn.name] = fn
+    return fn
+
+
+# ----------------------------------------------------------------------------- tokenizer
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_TOKEN = re.compile(r"\s*(?:(?P<open>[(\[])|(?P<close>[)\]])|(?P<atom>[^\s()\[\]]+))")
+
+register_function(Function("+", 2, _same_dims, lambda a, b, dims: a + b,
+                           lambda a, b: a + b, commutative=True))
+register_function(Function("-", 2, _same_dims, lambda a, b, dims: a - b,
+                           lambda a, b: a - b))
+register_function(Function("*", 2, _scale_rule, _scale_impl, _scale_np, commutative=True))
+
+
+class ParseError(ValueError):
+    """A syntax error, with the position and a caret under the offending text."""
+
+    def __init__(self, msg: str, text: str, pos: int):
+        line_start = text.rfind("\n", 0, pos) + 1
+        line_end = text.find("\n", pos)
+        line = text[line_start:line_end if line_end >= 0 else len(text)]
+        super().__init__(f"{msg} at position {pos}:\n  {line}\n  {' ' * (pos - line_start)}^")
+        self.pos = pos
+
+
+class ProgramTypeError(TypeError):
+    """A dimension/typing error naming the offending sub-expression."""
+
+    def __init__(self, msg: str, node=None):
+        where = f" in `{node}`" if node is not None else ""
+        super().__init__(f"{msg}{where}")
+        self.node = node
+
+
+def _tokenize(text: str):
+    toks, pos = [], 0
+    text_len = len(text)
+    while pos < text_len:
+        m = _TOKEN.match(text, pos)
+        if m is None:
+            if text[pos:].strip() == "":
+                break
+            raise ParseError("unexpected character", text, pos)
+        if m.group("open"):
+            toks.append((m.group("open"), m.start("open")))
+        elif m.group("close"):
+            toks.append((m.group("close"), m.start("close")))
+        elif m.group("atom"):
+            toks.append((m.group("atom"), m.start("atom")))
+        pos = m.end()
+    return toks
+
+
+# ----------------------------------------------------------------------------- parser
+class _Parser:
+    def __init__(self, text: str):
+        self.text = text
+        self.toks = _tokenize(text)
+        self.i = 0
+
+    def _peek(self):
+        return self.toks[self.i] if self.i < len(self.toks) else (None, len(self.text))
+
+    def _next(self):
+        tok = self._peek()
+        if tok[0] is None:
+            raise ParseError("unexpected end of input", self.text, len(self.text))
+        self.i += 1
+        return tok
+
+    def _expect(self, what: str):
+        tok, pos = self._next()
+        if tok != what:
+            raise ParseError(f"expected {what!r}, found {tok!r}", self.text, pos)
+
+    def program(self) -> Program:
+        tok, pos = self._peek()
+        if tok is None:
+            raise ParseError("empty program", self.text, 0)
+        root = self._top({})
+        tok, pos = self._peek()
+        if tok is not None:
+            raise ParseError(f"unexpected {tok!r} after the end of the program", self.text, pos)
+        return Program(root)
+
+    def _top(self, env):
+        tok, pos = self._next()
+        if tok != "(":
+            raise ParseError("a program must be an action `(name expr)`, `(do ...)` or "
+                             f"`(let [...] ...)`, found {tok!r}", self.text, pos)
+        head, hpos = self._next()
+        if head == "let":
+            self._expect("[")
+            new_env = dict(env)
+            while True:
+                tok, tpos = self._next()
+                if tok == "]":
+                    break
+                if tok in ("(", "[", ")") or _NUMBER.fullmatch(tok) or tok in FUNCTIONS \
+                        or tok in KEYWORDS:
+                    raise ParseError(f"`let` binds symbols to numbers, found {tok!r}",
+                                     self.text, tpos)
+                vpos = self._peek()[1]
+                value = self._literal()
+                if value is None:
+                    raise ParseError(f"`let` binding of {tok!r} needs a number or a vector "
+                                     "literal", self.text, vpos)
+                new_env[tok] = Param(value, name=tok)
+            body = self._top(new_env)
+            self._expect(")")
+            return body
+        if head == "do":
+            stmts = []
+            while self._peek()[0] != ")":
+                if self._peek()[0] is None:
+                    raise ParseError("unclosed `(do`", self.text, hpos)
+                stmt = self._top(env)
+                if not isinstance(stmt, Action):
+                    raise ParseError("`do` statements must be actions", self.text, hpos)
+                stmts.append(stmt)
+            self._expect(")")
+            return Do(tuple(stmts))
+        return self._action(head, hpos, env)
+
+    def _action(self, head, hpos, env):
+        if head in ("(", "[", ")", "]") or _NUMBER.fullmatch(head) or head in FUNCTIONS:
+            raise ParseError(f"expected an action name, found {head!r}", self.text, hpos)
+        args = []
+        while self._peek()[0] != ")":
+            if self._peek()[0] is None:
+                raise ParseError(f"unclosed `({head}`", self.text, hpos)
+            args.append(self._expr(env))
+        self._next()
+        if len(args) != 1:
+            raise ParseError(f"action `{head}` takes one argument (its parameter vector), got "
+                             f"{len(args)}", self.text, hpos)
+        return Action(head, args[0])
+
+    def _literal(self):
+        tok, pos = self._peek()
+        if tok is not None and _NUMBER.fullmatch(tok):
+            self.i += 1
+            return (float(tok),)
+        if tok == "[":
+            self.i += 1
+            vals = []
+            while True:
+                t, p = self._next()
+                if t == "]":
+                    break
+                if not _NUMBER.fullmatch(t):
+                    raise ParseError(f"vector literals hold numbers only, found {t!r}",
+                                     self.text, p)
+                vals.append(float(t))
+            if not vals:
+                raise ParseError("empty vector literal", self.text, pos)
+            return tuple(vals)
+        return None
+
+    def _expr(self, env):
+        tok, pos = self._peek()
+        lit = self._literal()
+        if lit is not None:
+            return Param(lit)
+        tok, pos = self._next()
+        if tok == "(":
+            head, hpos = self._next()
+            if head not in FUNCTIONS:
+                if head in KEYWORDS:
+                    raise ParseError(f"`{head}` is only allowed at the top of a program",
+                                     self.text, hpos)
+                raise ParseError(f"unknown function {head!r} (known: "
+                                 f"{' '.join(sorted(FUNCTIONS))})", self.text, hpos)
+            fn = FUNCTIONS[head]
+            args = []
+            while self._peek()[0] != ")":
+                if self._peek()[0] is None:
+                    raise ParseError(f"unclosed `({head}`", self.text, hpos)
+                args.append(self._expr(env))
+            self._next()
+            if len(args) != fn.arity:
+                raise ParseError(f"function `{head}` takes {fn.arity} arguments, got "
+                                 f"{len(args)}", self.text, hpos)
+            return Call(head, tuple(args))
+        if tok in (")", "]"):
+            raise ParseError(f"unexpected {tok!r}", self.text, pos)
+        if tok in KEYWORDS or tok in FUNCTIONS:
+            raise ParseError(f"{tok!r} cannot be used as a value", self.text, pos)
+        if tok in env:
+            return env[tok]
+        return Var(tok)
+
+
+def parse(text: str) -> Program:
+    """Parses an S-expression program; never evaluates anything.
+
+    Args:
+      text: e.g. `"(accel (+ (* -4.0 x) (* -0.3 v)))"` or
+        `"(do (pick cube-5-loc) (place (+ cube-4-loc [-0.05 1.17])))"`.
+
+    Returns:
+      A `Program`; `str(program)` prints it back (canonical spacing and numbers).
+
+    Raises:
+      ParseError (a ValueError) with the position of the offending token.
+
+    Example:
+      >>> str(parse("(accel (* -4.0 x))"))
+      '(accel (* -4.0 x))'
+    """
+    if not isinstance(text, str):
+        raise TypeError(f"parse: `text` must be a str, got {type(text).__name__}.")
+    return _Parser(text).program()
+
+
+# ----------------------------------------------------------------------------- Program
+@dataclasses.dataclass(frozen=True)
+class Program:
+    """A pi-machine program: an `Action` (per-step mode) or a `Do` sequence.
+
+    Attributes:
+      root: the `Action` or `Do` node. Parameters with the same `name` are one shared slot.
+    """
+
+    root: Action | Do
+
+    def __post_init__(self):
+        if not isinstance(self.root, (Action, Do)):
+            raise TypeError(f"Program: `root` must be an Action or Do, got {type(self.root)}.")
+        shared: dict[str, tuple[float, ...]] = {}
+        for n in iter_nodes(self.root):
+            if isinstance(n, Param) and n.name is not None:
+                if shared.setdefault(n.name, n.value) != n.value:
+                    raise ValueError(f"Program: shared parameter {n.name!r} has two values.")
+
+    # -- printing
+    def __str__(self) -> str:
+        names = []
+        for n in iter_nodes(self.root):
+            if isinstance(n, Param) and n.name is not None and n not in names:
+                names.append(n)
+        if not names:
+            return str(self.root)
+        binds = " ".join(f"{p.name} {p.literal()}" for p in names)
+        return f"(let [{binds}] {self.root})"
+
+    def __repr__(self) -> str:
+        return f"pm.parse({str(self)!r})"
+
+    @staticmethod
+    def parse(text: str) -> Program:
+        return parse(text)
+
+    # -- structure
+    @property
+    def mode(self) -> str:
+        return "sequence" if isinstance(self.root, Do) else "per_step"
+
+    @property
+    def statements(self) -> tuple[Action, ...]:
+        return self.root.body if isinstance(self.root, Do) else (self.root,)
+
+    def params(self) -> list[Param]:
+        """Parameter slots in preorder: each unnamed occurrence, each `let` name once."""
+        out, names = [], set()
+        for n in iter_nodes(self.root):
+            if isinstance(n, Param):
+                if n.name is None:
+                    out.append(n)
+                elif n.name not in names:
+                    names.add(n.name)
+                    out.append(n)
+        return out
+
+    @property
+    def num_params(self) -> int:
+        return len(self.params())
+
+    @property
+    def num_variables(self) -> int:
+        return sum(1 for n in iter_nodes(self.root) if isinstance(n, Var))
+
+    @property
+    def depth(self) -> int:
+        return max((expr_depth(s.arg) for s in self.statements), default=0)
+
+    @property
+    def size(self) -> int:
+        """Number of expression nodes (calls, variables, parameters)."""
+        return sum(1 for n in iter_nodes(self.root) if isinstance(n, (Var, Param, Call)))
+
+    def complexity(self, weights: Sequence[float] = (10.0, 5.0, 1.0)) -> float:
+        """C(rho) = w0 * depth + w1 * #params + w2 * #variables (thesis sec. 5.4.3.1)."""
+        w = tuple(weights)
+        return float(w[0] * self.depth + w[1] * self.num_params + w[2] * self.num_variables)
+
+    def variables(self) -> list[str]:
+        return sorted({n.name for n in iter_nodes(self.root) if isinstance(n, Var)})
+
+    def rounded(self, sig: int = 3) -> Program:
+        """The same program with every parameter rounded to `sig` significant figures."""
+        def r(v):
+            return float(f"{v:.{sig}g}")
+
+        def go(n):
+            if isinstance(n, Param):
+                return Param(tuple(r(v) for v in n.value), n.name)
+            if isinstance(n, Call):
+                return Call(n.fn, tuple(go(a) for a in n.args))
+            if isinstance(n, Action):
+                return Action(n.name, go(n.arg))
+            if isinstance(n, Do):
+                return Do(tuple(go(s) for s in n.body))
+            return n
+
+        return Program(go(self.root))
+
+    # -- typing
+    def check(self, variables: Mapping[str, int], actions: Mapping[str, int],
+              functions: Sequence[str] | None = None) -> None:
+        """Type-checks dimensions against memory variables and actions.
+
+        Args:
+          variables: variable name -> dimension.
+          actions: action name -> parameter dimension.
+          functions: the allowed function names (default: all registered).
+
+        Raises:
+          ProgramTypeError (a TypeError) naming the offending sub-expression.
+        """
+        allowed = set(FUNCTIONS) if functions is None else set(functions)
+        for stmt in self.statements:
+            if stmt.name not in actions:
+                raise ProgramTypeError(
+                    f"unknown action `{stmt.name}` (known: {', '.join(sorted(actions))})", stmt)
+            d = expr_dim(stmt.arg, variables, allowed)
+            if d != actions[stmt.name]:
+                raise ProgramTypeError(
+                    f"action `{stmt.name}` takes a parameter of dimension {actions[stmt.name]},"
+                    f" but its argument `{stmt.arg}` has dimension {d}", stmt)
+
+
+def expr_dim(node, variables: Mapping[str, int], allowed) -> int:
+    """The dimension of an expression (raises ProgramTypeError on inconsistency)."""
+    if isinstance(node, Param):
+        return node.dim
+    if isinstance(node, Var):
+        if node.name not in variables:
+            raise ProgramTypeError(
+                f"unknown variable `{node.name}` (memory holds: "
+                f"{', '.join(sorted(variables))})", node)
+        return int(variables[node.name])
+    if isinstance(node, Call):
+        if node.fn not in FUNCTIONS or node.fn not in allowed:
+            raise ProgramTypeError(f"function `{node.fn}` is not allowed", node)
+        dims = tuple(expr_dim(a, variables, allowed) for a in node.args)
+        try:
+            return int(FUNCTIONS[node.fn].type_rule(dims))
+        except ValueError as e:
+            desc = ", ".join(f"`{a}` has dimension {d}" for a, d in zip(node.args, dims, strict=False))
+            raise ProgramTypeError(f"`{node.fn}` {e}: {desc}", node) from None
+    raise ProgramTypeError(f"not an expression: {node!r}")

@@ -1,0 +1,229 @@
+"""Observation traces and induction specifications (thesis sec. 5.3, eq. 55 and 58).
+
+Letters: T time steps (observed actions), d a variable's dimension, D the action parameter
+dimension.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from jaxabs.pimachine._dsl import FUNCTIONS
+
+__all__ = ["Trace", "Spec"]
+
+
+class Trace:
+    """An observation trace: memory variables per step and the observed actions.
+
+    Args:
+      variables: name -> array `[T, d]` (or `[T]` for d = 1): the state symbols at each step.
+        In sequence mode, step k's memory is what statement k reads.
+      actions: the `T` observed action names.
+      thetas: `[T, D]` (or `[T]`) observed action parameters; D is the largest action dimension
+        (shorter action parameters are zero-padded).
+
+    Example:
+      >>> tr = Trace({"x": np.ones((100, 1))}, ["accel"] * 100, np.zeros((100, 1)))
+    """
+
+    def __init__(self, variables: Mapping[str, np.ndarray], actions: Sequence[str],
+                 thetas: np.ndarray):
+        if not isinstance(variables, Mapping) or not variables:
+            raise TypeError("Trace: `variables` must be a non-empty dict name -> array [T, d].")
+        vs = {}
+        for name, v in variables.items():
+            if not isinstance(name, str):
+                raise TypeError(f"Trace: variable names must be str, got {name!r}.")
+            a = np.asarray(v, dtype=np.float32)
+            if a.ndim == 1:
+                a = a[:, None]
+            if a.ndim != 2:
+                raise ValueError(f"Trace: variable {name!r} must be [T, d], got shape {a.shape}.")
+            vs[name] = a
+        lengths = {a.shape[0] for a in vs.values()}
+        if len(lengths) != 1:
+            raise ValueError(f"Trace: `variables` have different lengths {sorted(lengths)}.")
+        if isinstance(actions, str):
+            raise TypeError("Trace: `actions` must be a sequence of action names, not a str.")
+        actions = list(actions)
+        th = np.asarray(thetas, dtype=np.float32)
+        if th.ndim == 1:
+            th = th[:, None]
+        if th.ndim != 2:
+            raise ValueError(f"Trace: `thetas` must be [T, D], got shape {th.shape}.")
+        if th.shape[0] != len(actions):
+            raise ValueError(f"Trace: `thetas` has {th.shape[0]} rows but `actions` has "
+                             f"{len(actions)} entries.")
+        (t_mem,) = lengths
+        if t_mem < len(actions):
+            raise ValueError(f"Trace: memory has {t_mem} steps, fewer than the "
+                             f"{len(actions)} actions.")
+        if not np.all(np.isfinite(th)) or not all(np.all(np.isfinite(a)) for a in vs.values()):
+            raise ValueError("Trace: `variables` and `thetas` must be finite.")
+        self.variables = vs
+        self.actions = actions
+        self.thetas = th
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+    @property
+    def var_dims(self) -> dict[str, int]:
+        return {k: int(v.shape[1]) for k, v in self.variables.items()}
+
+    def d_max(self) -> float:
+        """The largest distance between values in memory (default mismatch error, eq. 58)."""
+        best = 0.0
+        by_dim: dict[int, list[np.ndarray]] = {}
+        for v in self.variables.values():
+            by_dim.setdefault(v.shape[1], []).append(v)
+        for vals in by_dim.values():
+            pts = np.concatenate(vals, 0).astype(np.float64)
+            lo, hi = pts.min(0), pts.max(0)
+            best = max(best, float(np.linalg.norm(hi - lo)))  # bounding-box diagonal
+        return best if best > 0 else 1.0
+
+    def __repr__(self) -> str:
+        dims = ", ".join(f"{k}: {v.shape[1]}" for k, v in self.variables.items())
+        return f"Trace(T={self.length}, variables={{{dims}}}, D={self.thetas.shape[1]})"
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """What programs may use and when two traces are similar (eq. 55).
+
+    Attributes:
+      actions: action name -> parameter dimension, e.g. `{"accel": 1}`.
+      functions: allowed function names (registered in `pm.FUNCTIONS`).
+      mode: `"per_step"` (the program emits one action per time step, from that step's memory)
+        or `"sequence"` (the program is `(do ...)`, statement k reads memory at step k).
+      action_error: `"l2"` (||theta_hat - theta||_2, `d_max` if the action differs; the
+        default), `"sq"` (squared L2) or a JAX-traceable callable
+        `(theta_hat [..., W], theta [..., W], match [...] bool, d_max) -> [...]`.
+      length_error: `None` (mode default: none for per_step, `"sq"` = (T' - T)^2 for sequence,
+        eq. 58), `"none"`, `"sq"` or a callable `(T' , T) -> scalar` (jnp, float32).
+      e_max: match threshold. per_step: the mean action error; sequence: every action's error
+        (execution terminates at the first action above it). `None`: 1% of the RMS of the
+        observed parameters (per_step) or 5% of `d_max` (sequence).
+      d_max: mismatch error; `None`: the largest distance between values in the trace's memory.
+      complexity_weights: weights of (depth, #params, #variables) in C(rho) (sec. 5.4.3.1).
+      restarts: optimisation restarts per candidate (new variable leaves cycle over the
+        compatible variables across restarts; new parameters are drawn from N(0, 0.1)).
+      steps: AdaGrad steps per candidate optimisation.
+      learning_rate: AdaGrad learning rate of new parameters (decays 100x over `steps`).
+      inherited_lr: learning-rate factor for parameters inherited from the parent (`None`:
+        0.3 per-step, 0.01 in sequence mode where earlier statements already match).
+      max_size: largest program proposed, in expression nodes (keeps tapes within 16).
+      batch_size: candidates x restarts per jitted call (`None`: 128 per-step, 256 sequence);
+        an expansion is padded to a multiple of it, so a search compiles once per tape bucket.
+      snap_fraction: fraction of the steps during which variable leaves are free temporary
+        parameters snapped to the nearest memory variable (sec. 5.4.2); afterwards they are fixed.
+      loss_weight: weight of L in the A* priority f = C + loss_weight * L. `None`: 1 in
+        sequence mode (eq. 56 as in the thesis) and 1000 / (T * RMS(theta)) in per-step mode,
+        i.e. 10 units of f per percent of mean relative action error. Eq. 56 with weight 1 adds
+        L in the trace's units (a sum over T steps), which makes the search depend on the
+        units; the default is what weight 1 gives for a 100-step trace with RMS(theta) = 10.
+      k_best: how many best programs to keep.
+      reuse: offer "reuse a bound parameter" proposals (Fig. 43's `let` relation).
+      abstraction: sequence mode: once a program matches, try replacing all absolute parameters
+        of one action by relations to one shared parameter, and keep it if it still matches
+        at lower total cost.
+    """
+
+    actions: Mapping[str, int]
+    functions: tuple[str, ...] = ("+", "-", "*")
+    mode: str = "per_step"
+    action_error: str | Callable = "l2"
+    length_error: str | Callable | None = None
+    e_max: float | None = None
+    d_max: float | None = None
+    complexity_weights: tuple[float, float, float] = (10.0, 5.0, 1.0)
+    restarts: int = 8
+    steps: int = 200
+    learning_rate: float = 5.0
+    inherited_lr: float | None = None
+    max_size: int = 15
+    batch_size: int | None = None
+    snap_fraction: float = 0.25
+    loss_weight: float | None = None
+    k_best: int = 3
+    reuse: bool = True
+    abstraction: bool = True
+
+    def __post_init__(self):
+        if not isinstance(self.actions, Mapping) or not self.actions:
+            raise TypeError("Spec: `actions` must be a non-empty dict name -> dimension.")
+        acts = {}
+        for k, d in self.actions.items():
+            if not isinstance(k, str) or int(d) < 1:
+                raise ValueError(f"Spec: `actions` entry {k!r}: {d!r} must map a name to a "
+                                 "positive dimension.")
+            acts[k] = int(d)
+        object.__setattr__(self, "actions", acts)
+        fns = (self.functions,) if isinstance(self.functions, str) else tuple(self.functions)
+        for f in fns:
+            if f not in FUNCTIONS:
+                raise ValueError(f"Spec: `functions` has unknown function {f!r} (registered: "
+                                 f"{', '.join(sorted(FUNCTIONS))}).")
+        object.__setattr__(self, "functions", fns)
+        if self.mode not in ("per_step", "sequence"):
+            raise ValueError(f"Spec: `mode` must be 'per_step' or 'sequence', got {self.mode!r}.")
+        if isinstance(self.action_error, str) and self.action_error not in ("l2", "sq"):
+            raise ValueError(f"Spec: `action_error` must be 'l2', 'sq' or a callable, got "
+                             f"{self.action_error!r}.")
+        if isinstance(self.length_error, str) and self.length_error not in ("none", "sq"):
+            raise ValueError(f"Spec: `length_error` must be None, 'none', 'sq' or a callable, "
+                             f"got {self.length_error!r}.")
+        if self.e_max is not None and not self.e_max > 0:
+            raise ValueError(f"Spec: `e_max` must be positive, got {self.e_max}.")
+        if self.restarts < 1 or self.steps < 1 or self.k_best < 1:
+            raise ValueError("Spec: `restarts`, `steps` and `k_best` must be >= 1.")
+        if not 0.0 <= self.snap_fraction <= 1.0:
+            raise ValueError(f"Spec: `snap_fraction` must be in [0, 1], got {self.snap_fraction}")
+        object.__setattr__(self, "complexity_weights",
+                           tuple(float(w) for w in self.complexity_weights))
+        if len(self.complexity_weights) != 3:
+            raise ValueError("Spec: `complexity_weights` needs 3 weights (depth, params, vars).")
+
+    def __hash__(self):
+        return hash((tuple(self.actions.items()), self.functions, self.mode))
+
+    @property
+    def resolved_length_error(self):
+        if self.length_error is None:
+            return "sq" if self.mode == "sequence" else "none"
+        return self.length_error
+
+    def resolve_inherited_lr(self) -> float:
+        if self.inherited_lr is not None:
+            return float(self.inherited_lr)
+        return 0.01 if self.mode == "sequence" else 0.3
+
+    def resolve_batch_size(self) -> int:
+        if self.batch_size is not None:
+            return int(self.batch_size)
+        return 256 if self.mode == "sequence" else 128
+
+    def resolve_loss_weight(self, trace: Trace) -> float:
+        if self.loss_weight is not None:
+            return float(self.loss_weight)
+        if self.mode == "sequence":
+            return 1.0
+        rms = float(np.sqrt(np.mean(np.sum(trace.thetas.astype(np.float64) ** 2, -1))))
+        return 1000.0 / (trace.length * (rms if rms > 0 else 1.0))
+
+    def resolve_e_max(self, trace: Trace) -> float:
+        if self.e_max is not None:
+            return float(self.e_max)
+        if self.mode == "sequence":
+            return 0.05 * self.resolve_d_max(trace)
+        rms = float(np.sqrt(np.mean(np.sum(trace.thetas.astype(np.float64) ** 2, -1))))
+        return 0.01 * (rms if rms > 0 else 1.0)
+
+    def resolve_d_max(self, trace: Trace) -> float:
+        return float(self.d_max) if self.d_max is not None else trace.d_max()
