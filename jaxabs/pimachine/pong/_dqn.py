@@ -409,20 +409,25 @@ def save_dqn(path: str | Path, params: Any, config: DQNConfig, *, step: int = 0)
     return jaxabs.save_checkpoint(path, small, step=step, meta=meta)
 
 
-def load_dqn(path: str | Path, env: Pong) -> tuple[QNetwork, Any, int]:
-    """Reads `save_dqn`'s checkpoint: `(network, params float32, step)`."""
+def load_dqn(path: str | Path, env: Pong, *, features: tuple[int, ...] = (16, 32),
+             hidden: int = 128) -> tuple[QNetwork, Any, int]:
+    """Reads `save_dqn`'s checkpoint: `(network, params float32, step)`.
+
+    `features` and `hidden` give the network's architecture (as in the `DQNConfig` it was
+    trained with); a checkpoint of another architecture raises `ValueError`.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"load_dqn: no checkpoint at {path}.")
-    from flax import serialization
-
-    meta = serialization.msgpack_restore(path.read_bytes()).get("meta", {})
-    features = tuple(int(v) for v in str(meta.get("features", "16,32")).split(","))
-    network = QNetwork(features=features, hidden=int(meta.get("hidden", 128)))
+    network = QNetwork(features=tuple(features), hidden=int(hidden))
     h, w, f = env.observation_size
     target = network.init(jax.random.key(0), jnp.zeros((1, h, w, f), jnp.float32))
     target16 = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float16), target)
-    params, step, _ = jaxabs.restore_checkpoint(path, target16)
+    params, step, meta = jaxabs.restore_checkpoint(path, target16)
+    saved = (meta.get("features"), meta.get("hidden"))
+    if saved != (",".join(str(v) for v in features), int(hidden)):
+        raise ValueError(f"load_dqn: {path} holds a network with features/hidden {saved}, "
+                         f"not {features}/{hidden}.")
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
     return network, params, step
 

@@ -1,0 +1,192 @@
+"""Suite `pimachine-dqn`: the pi-machine explains a deep Q-network playing Pong (Fig. 42).
+
+1. The DQN: a small CNN Q-network trained from 32x32 pixel frames on our pure-JAX Pong
+   (`jaxabs.pimachine.pong`) by `python -m jaxabs.pimachine.pong.train_dqn`; its float16
+   parameters (~0.5 MB) and learning curve are committed under
+   `jaxabs/pimachine/pong/pretrained/`, so the suite loads them (no training in the suite).
+2. One game of the DQN is recorded; the detectors read the paddles and the ball from every
+   frame (their error against the true state is reported); the actions are `move(theta)`
+   with NOOP / RIGHT / LEFT = `move(0)` / `move(1)` / `move(-1)`.
+3. `pm.induce` explains the single game (`A = {move(theta)}`, `sigma_act = L2`,
+   `sigma_len = 0`); the 3 best programs are reported and annotated on the log-error plot.
+4. Games played with the greedy policy of the best program (and of the 2nd and 3rd), the DQN,
+   a random policy and a hand-written ball tracker; the scores (agent minus opponent points,
+   games to 21) are compared with the thesis (program 11.1, DQN 18.9: 59%).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from benchmarks import register
+from jaxabs.pimachine import pong
+
+PRETRAINED = Path(pong.__file__).resolve().parent / "pretrained"
+
+
+def _tracker_theta(pos):
+    return pos[:, 3] - pos[:, 0]  # ball-y minus agent: move towards the ball
+
+
+def _score_row(name, res, dqn_mean=None):
+    sc = np.asarray(res.score, np.float64)
+    row = {"policy": name, "games": int(sc.size), "mean_score": float(sc.mean()),
+           "sem": float(sc.std(ddof=1) / np.sqrt(sc.size)) if sc.size > 1 else 0.0,
+           "win_rate": float(np.mean(sc > 0)),
+           "mean_steps": float(np.mean(np.asarray(res.steps)))}
+    if dqn_mean is not None:
+        row["vs_dqn"] = float(sc.mean() / dqn_mean) if dqn_mean > 0 else float("nan")
+    return row
+
+
+@register(
+    "pimachine-dqn",
+    description="pi-machine explains a DQN playing Pong from one game; scores of the induced "
+                "program's greedy policy vs the DQN and random (100 games)",
+    thesis="sec. 5.5.2, Fig. 42",
+)
+def run(ctx):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxabs import pimachine as pm
+
+    quick = ctx.quick
+    num_games = 30 if quick else 100
+    max_iterations = 12 if quick else 60
+    max_seconds = 45.0 if quick else 400.0
+    env = pong.Pong()
+    timings, notes = {}, []
+
+    # -- 1. the DQN (committed checkpoint) and its learning curve
+    network, params, step = pong.load_dqn(PRETRAINED / "dqn_pong.msgpack", env)
+    curve = json.loads((PRETRAINED / "dqn_pong_curve.json").read_text())
+    ctx.log(f"DQN checkpoint: {step} updates ({curve.get('device', '?')})")
+
+    def dqn_policy(key, obs):
+        return pong.greedy_actions(network, params, obs)
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    ax.plot(np.asarray(curve["env_steps"]) / 1e6, curve["score21"], "-", lw=1.2,
+            label="training (epsilon-greedy), score per 21 points")
+    if "eval_env_steps" in curve:
+        ax.plot(np.asarray(curve["eval_env_steps"]) / 1e6, curve["eval_score"], "o",
+                label="greedy, 100 games")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("environment steps (millions)")
+    ax.set_ylabel("game score (agent - opponent)")
+    ax.set_ylim(-21.5, 21.5)
+    ax.set_title(f"DQN learning curve, Pong 32x32 ({curve.get('device', '')})")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+    ctx.savefig(fig, "learning_curve")
+
+    # -- 2. one game of the DQN as a trace of detected symbols
+    t0 = time.perf_counter()
+    record = pong.record_game(env, dqn_policy, key=jax.random.key(2024))
+    trace = pong.make_trace(record)
+    timings["record_game_s"] = time.perf_counter() - t0
+    sym = record.symbols
+    inside = (sym[:, 2] >= 0) & (sym[:, 2] < env.config.size)
+    det = np.concatenate([trace.variables[n] for n in pong.SYMBOL_NAMES], axis=1)
+    err = np.abs(det - sym[:, :4])
+    det_err = {"agent": float(err[:, 0].max()), "opponent": float(err[:, 1].max()),
+               "ball": float(err[inside, 2:].max())}
+    theta = trace.thetas[:, 0]
+    ctx.log(f"recorded game: {len(theta)} steps, score {record.score}, detector max error "
+            f"{det_err}")
+
+    # -- 3. induce programs from the single game
+    pm_trace = pong.to_pm_trace(trace)
+    spec = pm.Spec(actions={"move": 1})
+    res = pm.induce(pm_trace, spec, key=jax.random.key(0), max_iterations=max_iterations,
+                    max_seconds=max_seconds)
+    timings["induce_s"] = res.seconds
+    timings["induce_compile_s"] = res.compile_seconds
+    best = list(res.best)[:3]
+    t_len = len(theta)
+    rows = []
+    for rank, s in enumerate(best, 1):
+        rows.append({"rank": rank, "program": str(s.program), "loss_L": float(s.loss),
+                     "mean_error": float(s.loss) / t_len, "complexity": float(s.complexity),
+                     "iteration": int(s.iteration)})
+        ctx.log(f"#{rank} {s.program}  L={s.loss:.4g} (it {s.iteration})")
+
+    # -- 4. play: programs' greedy policies, the DQN, random, a tracker
+    keyp = jax.random.key(7)
+    t0 = time.perf_counter()
+    r_dqn = pong.play(env, dqn_policy, key=keyp, num_games=num_games)
+    timings["play_dqn_s"] = time.perf_counter() - t0
+    dqn_mean = float(np.mean(np.asarray(r_dqn.score)))
+    table = [_score_row("DQN (greedy)", r_dqn)]
+    for rank, s in enumerate(best, 1):
+        pol = pong.detector_policy(pong.program_theta_fn(s.program))
+        r = pong.play(env, pol, key=keyp, num_games=num_games)
+        table.append(_score_row(f"program #{rank}: {s.program}", r, dqn_mean))
+        rows[rank - 1]["mean_score"] = table[-1]["mean_score"]
+    table.append(_score_row("random", pong.play(env, pong.random_policy, key=keyp,
+                                                num_games=num_games), dqn_mean))
+    table.append(_score_row("tracker (move toward ball, hand-written)",
+                            pong.play(env, pong.detector_policy(_tracker_theta), key=keyp,
+                                      num_games=num_games), dqn_mean))
+    for r in table:
+        ctx.log(f"{r['policy']}: {r['mean_score']:.2f} +- {r['sem']:.2f}")
+
+    # -- 5. log-error plot with the 3 best programs annotated (Fig. 42, bottom)
+    h = res.history
+    it = np.asarray(h["iteration"])
+    popped = np.asarray(h["popped_loss"], np.float64) / t_len
+    best_l = np.asarray(h["best_loss"], np.float64) / t_len
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ok = np.isfinite(popped)
+    ax.plot(it[ok], np.log(popped[ok]), ".-", color="0.6", lw=0.8, label="popped candidate")
+    ax.plot(it, np.log(best_l), "-", color="C0", lw=1.5, label="best so far")
+    for rank, s in enumerate(best, 1):
+        y = np.log(float(s.loss) / t_len)
+        ax.plot([s.iteration], [y], "o", color=f"C{rank}", ms=7)
+        ax.annotate(f"#{rank} {s.program}", (s.iteration, y), textcoords="offset points",
+                    xytext=(6, 8 + 12 * (rank - 1)), fontsize=7, color=f"C{rank}")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("log mean action error  log(L / T)")
+    ax.set_title(f"pi-machine on one DQN Pong game (T = {t_len})")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    ctx.savefig(fig, "log_error")
+
+    prog_mean = table[1]["mean_score"] if len(table) > 1 else float("nan")
+    ratio = prog_mean / dqn_mean if dqn_mean > 0 else float("nan")
+    notes += [
+        "Pong is our own pure-JAX game (gymnax is not a dependency): 32x32 frames, 4 stacked, "
+        "opponent AI tracking the ball at 0.5 px/step, ball speeding up at each hit, games to 21",
+        f"DQN checkpoint from {curve.get('device', '?')}, {step} updates, "
+        f"{curve.get('env_steps_total', '?')} env steps",
+        "scores: agent minus opponent points per game (Atari convention); thesis: program "
+        "11.1, DQN 18.9 (59%), human 9.3 on Atari Pong",
+        f"the trace is one game of {t_len} steps; L is the sum over steps of |theta_hat - "
+        "theta| (eq. 55, sigma_len = 0); mean_error = L / T",
+    ]
+    return {
+        "table": table,
+        "metrics": {
+            "dqn_score": dqn_mean,
+            "best_program": str(best[0].program) if best else "",
+            "best_program_score": prog_mean,
+            "program_over_dqn": ratio,
+            "thesis_program_over_dqn": 11.1 / 18.9,
+            "random_score": table[-2]["mean_score"],
+            "induce_iterations": res.iterations,
+            "trace_steps": t_len,
+            "trace_game_score": record.score,
+            "detector_max_error_px": det_err,
+            "programs": rows,
+        },
+        "timings": timings,
+        "notes": notes,
+    }

@@ -1,0 +1,47 @@
+"""Induced programs as JAX policies: same thetas as `pm.execute`, greedy actions."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxabs import pimachine as pm
+from jaxabs.pimachine import pong
+
+if not hasattr(pm, "parse"):
+    pytest.skip("the pi-machine core is not in this tree", allow_module_level=True)
+
+
+def _trace(key, t=50):
+    pos = np.asarray(jax.random.uniform(key, (t, 4), minval=0.0, maxval=32.0))
+    variables = {n: pos[:, i : i + 1] for i, n in enumerate(pong.SYMBOL_NAMES)}
+    return pos, pm.Trace(variables, ["move"] * t, np.zeros((t, 1), np.float32))
+
+
+@pytest.mark.parametrize("text", [
+    "(move (* (- ball-y agent) 0.25))",
+    "(move (- (* 0.3 ball-y) (* 0.32 agent)))",
+    "(move (+ (* 0.1 opponent) (- ball-x 3.0)))",
+])
+def test_program_theta_fn_matches_execute(key, text):
+    prog = pm.parse(text)
+    pos, tr = _trace(key)
+    _, ref = pm.execute(prog, tr)
+    fn = pong.program_theta_fn(prog)
+    out = jax.jit(fn)(jnp.asarray(pos))
+    assert out.shape == (50,)
+    np.testing.assert_allclose(np.asarray(out), ref[:, 0], rtol=1e-5, atol=1e-5)
+
+
+def test_program_policy_plays_like_tracker(key):
+    """A proportional controller on detected symbols beats the opponent, random does not."""
+    env = pong.Pong(pong.PongConfig(points_to_win=3))
+    pol = pong.detector_policy(pong.program_theta_fn(pm.parse("(move (* (- ball-y agent) 0.5))")))
+    res = pong.play(env, pol, key=key, num_games=4)
+    assert np.asarray(res.score).mean() > 1.0
+
+
+def test_program_theta_fn_rejects_unknown_variable():
+    fn = pong.program_theta_fn(pm.parse("(move (* 2.0 paddle))"))
+    with pytest.raises(ValueError, match="paddle"):
+        fn(jnp.zeros((3, 4)))
