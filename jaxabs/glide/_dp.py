@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["SegmentScores", "ChainResult", "chain_forward_backward", "chain_viterbi",
+__all__ = ["SegmentScores", "ChainResult", "chain_log_z", "chain_forward_backward", "chain_viterbi",
            "chain_sample", "thesis_scores"]
 
 _NEG = -1e30
@@ -86,6 +86,20 @@ def _xs(scores: SegmentScores):
 
 def _last(n1, num_valid):
     return jnp.int32(n1 - 1) if num_valid is None else jnp.asarray(num_valid, jnp.int32)
+
+
+def chain_log_z(scores: SegmentScores, num_valid=None):
+    """Forward pass only: the log normaliser (e.g. of the prior, for the evidence)."""
+    n1 = scores.prefix.shape[0]
+    dtype = scores.prefix.dtype
+    init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
+
+    def fwd(alpha, x):
+        nxt = jax.nn.logsumexp(alpha[:, None] + _table(scores, *x), axis=0)
+        return jnp.maximum(nxt, _NEG), None
+
+    alpha, _ = jax.lax.scan(fwd, init, _xs(scores))
+    return alpha[_last(n1, num_valid)]
 
 
 def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult:

@@ -12,7 +12,8 @@ Three methods share one result type, `Segmentation`:
   fixations of an action segment are a mixture of a Gaussian around the item's location (one
   location per physical item, so the 5 `place` steps share the building area), glances to the
   other items and uniform tracker outliers; transition fixations are uniform over the table.
-  Initialised from the `"dp"` MAP segmentation.
+  Initialised plan-free: fixation-density modes are candidate item locations and a first DP
+  lets each action take its best candidate.
 
 Letters: T fixations, P plans, L actions, K = 2L - 1 segments, S samples, G items.
 Padding: T is padded up to a multiple of `bucket` (default 256) so demonstrations of different
@@ -93,7 +94,7 @@ class MixtureConfig:
     glance_sigma: float = 0.03
     outlier_weight: float = 0.05
     table_area: float = float(np.pi * 0.6 ** 2)
-    iterations: int = 4
+    iterations: int = 3
     num_peaks: int = 24
 
 
@@ -352,9 +353,9 @@ def _segment_peak_locations(fix, t_eff, cuts, e_p, peaks, item_of_action, num_it
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_items"))
-def _mixture_run(fix, t_eff, prefix, item_of_action, init_cuts, peaks, *,
-                 cfg: MixtureConfig, num_items: int):
-    k = init_cuts.shape[0] - 1
+def _mixture_run(fix, t_eff, prefix, item_of_action, peaks, *, cfg: MixtureConfig,
+                 num_items: int):
+    k = 2 * item_of_action.shape[0] - 1
     e_p, e_tr = _free_scores(fix, t_eff, peaks, k, cfg, prefix)
     free_cuts = _free_viterbi(e_p, e_tr, k, prefix, t_eff)
     locs = _segment_peak_locations(fix, t_eff, free_cuts, e_p, peaks, item_of_action, num_items)
@@ -371,10 +372,10 @@ def _mixture_run(fix, t_eff, prefix, item_of_action, init_cuts, peaks, *,
     scores, _, _ = _mixture_scores(fix, t_eff, locs, item_of_action, k, cfg, prefix)
     cuts, _ = _dp.chain_viterbi(scores, t_eff)
     fb = _dp.chain_forward_backward(scores, t_eff)
-    prior = _dp.chain_forward_backward(_dp.SegmentScores(
+    prior_log_z = _dp.chain_log_z(_dp.SegmentScores(
         jnp.zeros_like(scores.emission_prefix), scores.pair_const, scores.pair_slope,
         scores.prior_power, prefix), t_eff)
-    return cuts, fb, fb.log_z - prior.log_z, locs
+    return cuts, fb, fb.log_z - prior_log_z, locs
 
 
 # --------------------------------------------------------------------------- exact DP
@@ -384,11 +385,11 @@ def _mixture_run(fix, t_eff, prefix, item_of_action, init_cuts, peaks, *,
 def _dp_run(prefix, t_eff, lambda_m, lambda_s, d_max, *, num_segments: int):
     sc = _dp.thesis_scores(prefix, num_segments, lambda_m, lambda_s, d_max)
     fb = _dp.chain_forward_backward(sc, t_eff)
-    prior = _dp.chain_forward_backward(
+    prior_log_z = _dp.chain_log_z(
         _dp.thesis_scores(prefix, num_segments, lambda_m, lambda_s, d_max,
                           with_likelihood=False), t_eff)
     cuts, _ = _dp.chain_viterbi(sc, t_eff)
-    return cuts, fb, fb.log_z - prior.log_z
+    return cuts, fb, fb.log_z - prior_log_z
 
 
 # --------------------------------------------------------------------------- driver
@@ -474,11 +475,10 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
         return Segmentation(chosen, pp, cuts, mean_k, ess, lw, sc, sp, jnp.zeros((0, 0)), lev,
                             jnp.zeros((0, 2)), tuple(plans), method, items)
 
-    # DP on the thesis model: the likelihood depends on the plan only through L.
-    by_len: dict[int, tuple] = {}
-    for length in sorted(set(n_act)):
-        by_len[length] = _dp_run(prefix, t_eff, lm, ls, dm, num_segments=2 * length - 1)
     if method == "dp":
+        # The thesis likelihood depends on the plan only through its length L.
+        by_len = {length: _dp_run(prefix, t_eff, lm, ls, dm, num_segments=2 * length - 1)
+                  for length in sorted(set(n_act))}
         log_ev = jnp.stack([by_len[n][2] for n in n_act])
         post = jax.nn.softmax(logits + log_ev)
         chosen = int(jnp.argmax(post))
@@ -494,9 +494,9 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
     # tower level has its own parallax, thesis 3.5.1), so actions are not tied and, as for
     # the thesis model, the likelihood depends on the plan only through its length L.
     mix_by_len = {
-        length: _mixture_run(fp, t_eff, prefix, jnp.arange(length, dtype=jnp.int32),
-                             by_len[length][0], peaks, cfg=cfg, num_items=length)
-        for length in by_len}
+        length: _mixture_run(fp, t_eff, prefix, jnp.arange(length, dtype=jnp.int32), peaks,
+                             cfg=cfg, num_items=length)
+        for length in sorted(set(n_act))}
     results = [mix_by_len[n] for n in n_act]
     log_ev = jnp.stack([r[2] for r in results])
     post = jax.nn.softmax(logits + log_ev)

@@ -19,8 +19,8 @@ import numpy as np
 import numpyro
 import numpyro.distributions as dist
 
-__all__ = ["pair_prefix", "segment_loglik", "segmentation_loglik", "cuts_from_proportions",
-           "fixation_model", "segment_kinds"]
+__all__ = ["gamma_mt", "FastDirichlet", "pair_prefix", "segment_loglik", "segmentation_loglik",
+           "cuts_from_proportions", "fixation_model", "segment_kinds"]
 
 
 def pair_prefix(fixations):
@@ -67,6 +67,49 @@ def cuts_from_proportions(w, num_fixations):
     return jnp.concatenate([zero, c], axis=-1)
 
 
+_TRIES = 4
+
+
+def gamma_mt(key, alpha, shape=()):
+    """Gamma(alpha, 1) draws by Marsaglia-Tsang with `_TRIES` vectorised proposals.
+
+    JAX's `random.gamma` runs a rejection `while_loop` that is slow when vmapped over 10^5
+    samples on CPU. Here all proposals are drawn at once and the first accepted one is kept;
+    acceptance is >= 95% per proposal for alpha >= 1, so no proposal is accepted with
+    probability < 1e-5 (alpha = 1) to ~1e-9 (alpha = 20, the thesis's 2L), in which case the
+    last proposal is used. alpha < 1 uses the boost `Gamma(alpha + 1) U^(1 / alpha)`.
+    """
+    alpha = jnp.asarray(alpha)
+    shape = tuple(shape) or alpha.shape
+    a = jnp.broadcast_to(alpha, shape)
+    boost = a < 1.0
+    a1 = jnp.where(boost, a + 1.0, a)
+    d = a1 - 1.0 / 3.0
+    c = 1.0 / jnp.sqrt(9.0 * d)
+    k_n, k_u, k_b = jax.random.split(key, 3)
+    x = jax.random.normal(k_n, (_TRIES, *shape), a.dtype)
+    u = jax.random.uniform(k_u, (_TRIES, *shape), a.dtype, minval=1e-38)
+    v = (1.0 + c[None] * x) ** 3
+    vpos = jnp.maximum(v, 1e-30)
+    ok = (v > 0) & (jnp.log(u) < 0.5 * x ** 2 + d[None] - d[None] * vpos
+                    + d[None] * jnp.log(vpos))
+    first = jnp.argmax(ok, axis=0)
+    first = jnp.where(jnp.any(ok, axis=0), first, _TRIES - 1)
+    g = d * jnp.take_along_axis(vpos, first[None], axis=0)[0]
+    ub = jax.random.uniform(k_b, shape, a.dtype, minval=1e-38)
+    return jnp.where(boost, g * ub ** (1.0 / jnp.where(boost, a, 1.0)), g)
+
+
+class FastDirichlet(dist.Dirichlet):
+    """`numpyro.distributions.Dirichlet` (same density) sampled with `gamma_mt`."""
+
+    def sample(self, key, sample_shape=()):
+        shape = sample_shape + self.batch_shape + self.event_shape
+        g = gamma_mt(key, jnp.broadcast_to(self.concentration, shape))
+        g = jnp.maximum(g, jnp.finfo(g.dtype).tiny)
+        return g / jnp.sum(g, axis=-1, keepdims=True)
+
+
 def fixation_model(prefix, plan_logits, plan_num_actions, lambda_m, lambda_s, d_max,
                    num_fixations=None):
     """NumPyro model of a fixation program (Fig. 14, Alg. 1 steps 1-3).
@@ -92,7 +135,7 @@ def fixation_model(prefix, plan_logits, plan_num_actions, lambda_m, lambda_s, d_
     mask = jnp.arange(k_max) < k
     alpha = (2 * n_act).astype(prefix.dtype)
     conc = jnp.where(mask, alpha, 1.0)
-    w = numpyro.sample("proportions", dist.Dirichlet(conc))
+    w = numpyro.sample("proportions", FastDirichlet(conc))
     w = jnp.where(mask, w, 0.0)
     w = w / jnp.sum(w)
     cuts = numpyro.deterministic("cuts", cuts_from_proportions(w, num_fix))

@@ -106,3 +106,17 @@ def test_importance_sampling_posterior_equals_dp(key):
     np.testing.assert_allclose(float(seg_is.log_evidence[0]), float(seg_dp.log_evidence[0]),
                                atol=0.2)
     jax.block_until_ready(seg_is.cuts)
+
+
+def test_dp_jit_vmap(small):
+    from jaxabs.testing import check_jit_vmap
+
+    p1 = glide.pair_prefix(jnp.asarray(small, jnp.float32))
+    p2 = glide.pair_prefix(jnp.asarray(small[::-1].copy(), jnp.float32))
+
+    def f(prefix):
+        sc = glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2)
+        fb = glide.chain_forward_backward(sc)
+        return fb.log_z, fb.mean_cuts, glide.chain_viterbi(sc)[0]
+
+    check_jit_vmap(f, [(p1,), (p2,)], rtol=1e-4, atol=1e-3)

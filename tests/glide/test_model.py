@@ -81,3 +81,14 @@ def test_cuts_from_proportions_rounding():
     w = jnp.array([0.25, 0.25, 0.5])
     np.testing.assert_array_equal(np.asarray(glide.cuts_from_proportions(w, 10)),
                                   [0, 2, 5, 10])  # round-half-even of 2.5 -> 2
+
+
+def test_gamma_sampler_against_scipy(key):
+    from jaxabs.glide._model import FastDirichlet, gamma_mt
+
+    for a in (0.5, 1.0, 2.0, 20.0):
+        g = np.asarray(gamma_mt(key, jnp.full((50_000,), a)))
+        assert st.kstest(g, st.gamma(a).cdf).pvalue > 1e-3, a
+    w = np.asarray(FastDirichlet(jnp.array([2.0, 3.0, 5.0])).sample(key, (50_000,)))
+    np.testing.assert_allclose(w.sum(1), 1.0, rtol=1e-5)
+    np.testing.assert_allclose(w.mean(0), [0.2, 0.3, 0.5], atol=5e-3)
