@@ -11,6 +11,7 @@ import pytest
 from jaxabs.perceptor.programs._astar import (
     AT_GOAL_ACTION,
     PICK_ACTION,
+    action_order,
     astar,
     astar_jax,
     plan,
@@ -52,7 +53,7 @@ def _bfs_to_goals(goals, wood):
 
 
 def _reference(row, task):
-    """Smallest-index first action of a shortest path, from BFS distances."""
+    """First action (in `action_order`) of a shortest path, from BFS distances."""
     start = tuple(int(v) for v in row[:3])
     if task == "go_to_pose":
         goals, wood = [tuple(int(v) for v in row[3:6])], None
@@ -65,11 +66,19 @@ def _reference(row, task):
     dist = _bfs_to_goals(goals, wood)
     if dist[start] == 0:
         return at_goal, 0
-    for a in range(7):
+    for a in action_order(row):
         nxt = _step(start, a, wood)
         if nxt != start and dist.get(nxt, 10**9) == dist[start] - 1:
             return a, dist[start]
     raise AssertionError("no shortest-path action")
+
+
+def test_action_order_prefers_the_larger_gap():
+    assert action_order((0, 0, 0, 3, 1, 0))[:2] == (1, 3)  # |dx| = 3 > |dy| = 1
+    assert action_order((0, 0, 0, 1, 1, 0))[:2] == (0, 2)
+    assert sorted(action_order((0, 0, 0, 4, 0))) == list(range(7))
+    assert plan((0, 0, 0, 3, 1, 0)) == (1, 4)  # east first
+    assert plan((0, 0, 0, 1, 3, 0)) == (0, 4)  # north first
 
 
 def test_plan_examples():

@@ -36,7 +36,12 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
-from jaxabs.perceptor.envs._gridworld_render import GRID_SIZE, GridRenderSpec, render_grid
+from jaxabs.perceptor.envs._gridworld_render import (
+    DEFAULT_SPEC,
+    GRID_SIZE,
+    GridRenderSpec,
+    render_grid,
+)
 
 __all__ = ["GridWorld", "OPTIMAL_RETURN_GO_TO_POSE", "MOVES", "NUM_HEADINGS"]
 
@@ -74,7 +79,7 @@ class GridWorld(Env):
 
     def __init__(self, task: str = "go_to_pose", *, max_steps: int | None = None,
                  show_goal: bool = False, pick_prob: float = 0.5,
-                 render_spec: GridRenderSpec = GridRenderSpec(), observation: str = "pixels"):
+                 render_spec: GridRenderSpec = DEFAULT_SPEC, observation: str = "pixels"):
         if task not in _TASKS:
             raise ValueError(f"GridWorld: `task` must be one of {_TASKS}, got {task!r}.")
         if max_steps is None:

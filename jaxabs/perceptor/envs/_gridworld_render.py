@@ -31,7 +31,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["GRID_SIZE", "GridRenderSpec", "render_grid"]
+__all__ = ["DEFAULT_SPEC", "GRID_SIZE", "GridRenderSpec", "render_grid"]
 
 GRID_SIZE = 5
 
@@ -173,8 +173,11 @@ def _arrow_mask(spec, rows, cols, x, y, heading):
     return (fwd > -0.8) & (fwd < 0.8) & (lat < 0.6 * (0.8 - fwd))
 
 
+DEFAULT_SPEC = GridRenderSpec()
+
+
 def render_grid(symbols: jax.Array, goal: jax.Array | None = None,
-                spec: GridRenderSpec = GridRenderSpec()) -> jax.Array:
+                spec: GridRenderSpec = DEFAULT_SPEC) -> jax.Array:
     """Renders one 2.5D image of the grid world.
 
     Args:

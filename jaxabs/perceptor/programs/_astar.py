@@ -14,8 +14,13 @@ of cost 1) for a shortest path to the goal and returns the path's first action.
   an obstacle and the goals are the poses next to it that face it. At a goal
   the program returns the pick action (7).
 
-Shortest paths are not unique; both planners return the smallest action index
-among the first actions of all shortest paths, so they agree exactly.
+Shortest paths are not unique; both planners break ties the same way, so they
+agree exactly: among the first actions of all shortest paths they return the
+first in `action_order(row)`, which lists the two moves along the axis with the
+larger remaining gap to the target cell (the goal, or the wood block) first,
+then the two other moves, then the rotations. Paths thus run roughly
+diagonally and every perceived symbol matters along the way (with a fixed
+order, say "north first", `x` would only be used once `y` is right).
 
 `astar()` is a plain-Python A* (binary heap, Manhattan heuristic to the goal
 cells, consistent hence optimal; labels `(cost, first action)` compared
@@ -43,7 +48,7 @@ from jaxabs._host_program import HostProgram, host_program
 from jaxabs.perceptor.envs._gridworld import MOVES, NUM_HEADINGS
 from jaxabs.perceptor.envs._gridworld_render import GRID_SIZE
 
-__all__ = ["AT_GOAL_ACTION", "PICK_ACTION", "astar", "astar_jax", "plan"]
+__all__ = ["AT_GOAL_ACTION", "PICK_ACTION", "action_order", "astar", "astar_jax", "plan"]
 
 AT_GOAL_ACTION = 0
 """Go to pose: the action returned when the perceived pose already is the goal."""
@@ -76,6 +81,12 @@ def _goals(row: tuple[int, ...], task: str) -> frozenset:
     return frozenset(out)
 
 
+def action_order(row) -> tuple[int, ...]:
+    """Tie-breaking order of the 7 move/rotate actions for an input row (see module doc)."""
+    dx, dy = abs(int(row[3]) - int(row[0])), abs(int(row[4]) - int(row[1]))
+    return (1, 3, 0, 2, 4, 5, 6) if dx > dy else (0, 2, 1, 3, 4, 5, 6)
+
+
 @functools.lru_cache(maxsize=1 << 16)
 def plan(row: tuple[int, ...], task: str = "go_to_pose") -> tuple[int, int]:
     """A* from the pose in `row` to the task's goal: `(first action, path cost)`.
@@ -86,8 +97,9 @@ def plan(row: tuple[int, ...], task: str = "go_to_pose") -> tuple[int, int]:
         task: `"go_to_pose"` or `"collect_wood"`.
 
     Returns:
-        The smallest action index among the first actions of all shortest paths
-        (`AT_GOAL_ACTION` / `PICK_ACTION` at the goal, with cost 0), and the cost.
+        The first action, in `action_order(row)`, among the first actions of all
+        shortest paths (`AT_GOAL_ACTION` / `PICK_ACTION` at the goal, with cost 0),
+        and the path cost.
 
     Example:
         >>> plan((0, 0, 0, 2, 0, 0))
@@ -104,7 +116,8 @@ def plan(row: tuple[int, ...], task: str = "go_to_pose") -> tuple[int, int]:
     def heuristic(p):  # Manhattan distance to the nearest goal cell (consistent)
         return min(abs(p[0] - cx) + abs(p[1] - cy) for cx, cy in cells)
 
-    best = {start: (0, -1)}  # pose -> (cost, first action)
+    rank = {a: i for i, a in enumerate(action_order(row))}
+    best = {start: (0, -1)}  # pose -> (cost, rank of the first action)
     heap = [(heuristic(start), 0, -1, start)]
     found = None  # (cost, first action)
     while heap:
@@ -121,13 +134,13 @@ def plan(row: tuple[int, ...], task: str = "go_to_pose") -> tuple[int, int]:
             nxt = _succ(pose, a, wood)
             if nxt == pose:
                 continue
-            label = (g + 1, a if pose == start else first)
+            label = (g + 1, rank[a] if pose == start else first)
             if nxt not in best or label < best[nxt]:
                 best[nxt] = label
                 heapq.heappush(heap, (label[0] + heuristic(nxt), label[0], label[1], nxt))
     if found is None:
         raise ValueError(f"plan: no path from {start} to {sorted(goals)}.")
-    return found[1], found[0]
+    return action_order(row)[found[1]], found[0]
 
 
 def _check_task(task: str, fn: str) -> None:
@@ -224,7 +237,10 @@ def _plan_one(row: jax.Array, task: str, iterations: int) -> jax.Array:
         return jnp.minimum(d, 1 + jnp.min(d[succ], axis=1))
 
     dist = jax.lax.fori_loop(0, iterations, relax, dist)
-    action = jnp.argmin(dist[succ[start]]).astype(jnp.int32)  # first index among ties
+    # Tie-breaking as `action_order`: rank of each action, x-axis moves first if |dx| > |dy|.
+    x_first = jnp.abs(row[3] - x) > jnp.abs(row[4] - y)
+    rank = jnp.where(x_first, jnp.array([2, 0, 3, 1, 4, 5, 6]), jnp.array([0, 2, 1, 3, 4, 5, 6]))
+    action = jnp.argmin(dist[succ[start]] * 8 + rank).astype(jnp.int32)
     return jnp.where(dist[start] == 0, at_goal_action, action).astype(jnp.int32)
 
 
@@ -235,7 +251,7 @@ def astar_jax(task: str = "go_to_pose", *, iterations: int = 24) -> Callable[[ja
     Distances to the goal set of every pose are computed by `iterations` rounds
     of min-plus relaxation on the 100-state graph (every shortest path in the
     5x5 world has at most 12 edges, so 24 rounds are exact); the action is the
-    smallest-index action whose successor is one step closer.
+    first action in `action_order` whose successor is one step closer.
 
     Example:
         >>> astar_jax()(jnp.array([[0, 0, 0, 2, 0, 0]])).tolist()

@@ -1,0 +1,187 @@
+"""Grid-world agents: program absorbed into the env, Gumbel-softmax gradients, stacked perceptors
+with a learning-rate split, confusion matrices, decoder generation, small learning runs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jaxabs.perceptor._gridworld_agents import (
+    ProgramEnv,
+    StackedConfig,
+    StackedPerceptorNet,
+    confusion_matrices,
+    evaluate,
+    generate,
+    init_stacked,
+    stacked_optimizer,
+    train_stacked,
+)
+from jaxabs.perceptor._networks import PerceptorNet
+from jaxabs.perceptor._symbols import CategoricalSymbols
+from jaxabs.perceptor._train import TrainConfig, make_loss, rollout, train
+from jaxabs.perceptor.envs._gridworld import GridWorld
+from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec
+from jaxabs.perceptor.programs._astar import astar, astar_jax
+
+SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1, ground_top=10)
+FEATS = (4, 8)
+
+
+def test_small_spec_shape():
+    assert SMALL.shape == (36, 32, 3)
+
+
+def test_program_env_runs_the_program_with_the_goal():
+    env = GridWorld(observation="symbols")
+    penv = ProgramEnv(env, astar_jax())
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 16))
+    wrong = jnp.zeros_like(s.info["symbols"])  # perceive [0, 0, 0] everywhere
+    got = jax.jit(jax.vmap(penv.step))(s, wrong)
+    rows = jnp.concatenate([wrong, s.info["goal"]], -1)
+    want = jax.jit(lambda s, r: jax.vmap(env.step)(s, astar_jax()(r)))(s, rows)
+    np.testing.assert_array_equal(np.asarray(got.info["symbols"]), np.asarray(want.info["symbols"]))
+    np.testing.assert_array_equal(np.asarray(got.reward), np.asarray(want.reward))
+    assert penv.action_size == 3 and penv.observation_size == env.observation_size
+
+
+def test_program_env_host_program_one_call_per_step():
+    prog = astar()
+    penv = ProgramEnv(GridWorld(observation="symbols"), prog)
+    s = jax.jit(jax.vmap(penv.reset))(jax.random.split(jax.random.key(1), 32))
+
+    def body(s, _):
+        s = jax.vmap(penv.step)(s, s.info["symbols"])
+        return s, s.reward
+
+    _, rewards = jax.jit(lambda s: jax.lax.scan(body, s, None, length=12))(s)
+    assert prog.calls == 12
+    # Perfect perception + A*: every episode gets the optimal return 0.5 d + 10 - 0.5 [wrong].
+    sym, goal = np.asarray(s.info["symbols"]), np.asarray(s.info["goal"])
+    d = np.abs(sym[:, :2] - goal[:, :2]).sum(1)
+    np.testing.assert_allclose(np.asarray(rewards.sum(0)), 0.5 * d + 10 - 0.5 * (sym[:, 2] !=
+                                                                                goal[:, 2]))
+
+
+def test_gumbel_softmax_gradients_flow_to_the_encoder(key):
+    """The reconstruction term alone (eq. 45) gives the encoder a gradient, through the
+    straight-through Gumbel-softmax sample of the very symbols the program acted on."""
+    env = ProgramEnv(GridWorld(render_spec=SMALL), astar_jax())
+    sp = CategoricalSymbols((5, 5, 4))
+    net = PerceptorNet(obs_shape=SMALL.shape, num_outputs=14, conv_features=FEATS, hidden=32,
+                       decoder=True, latent_size=14)
+    params = jax.jit(net.init)(key, jnp.zeros((1, *SMALL.shape)))
+    traj = jax.jit(lambda p, k: rollout(env, lambda s: s, net, sp, p, k, num_episodes=4,
+                                        episode_length=3))(params, jax.random.key(1))
+    cfg = TrainConfig(autoencode=True, baseline_coef=0.0, normalize_advantages=False)
+    recon_only = lambda p, t: make_loss(net, sp, cfg)(p, t._replace(reward=t.reward * 0))
+    grads = jax.jit(jax.grad(lambda p: recon_only(p, traj)[0]))(params)
+    g_conv = np.abs(np.asarray(grads["params"]["conv0"]["kernel"])).max()
+    g_head = np.abs(np.asarray(grads["params"]["symbol_head"]["kernel"])).max()
+    assert g_conv > 0 and g_head > 0
+    # Without the relaxation (hard one-hot under stop_gradient) nothing reaches the encoder.
+    def hard_recon(p):
+        t, n = traj.reward.shape
+        obs = traj.obs.reshape((t * n, *SMALL.shape))
+        head, _ = net.apply(p, obs)
+        z = jax.lax.stop_gradient(sp.relaxed(head, traj.noise.reshape(t * n, -1)))
+        logits = net.apply(p, z, method="decode")
+        return optax.sigmoid_binary_cross_entropy(logits, obs).mean()
+
+    g_hard = jax.jit(jax.grad(hard_recon))(params)
+    assert np.abs(np.asarray(g_hard["params"]["conv0"]["kernel"])).max() == 0.0
+    # The relaxed sample is exactly the one-hot of the symbols the program saw.
+    head, _ = jax.jit(net.apply)(params, traj.obs[0])
+    z = sp.relaxed(head, traj.noise[0])
+    np.testing.assert_array_equal(np.asarray(sp.mode(z)), np.asarray(traj.symbols[0]))
+
+
+def test_learning_rate_split_applies(key):
+    net = StackedPerceptorNet(obs_shape=(14,), hidden=16)
+    params = jax.jit(net.init)(key, jnp.zeros((1, 14)))
+    cfg = StackedConfig(train=TrainConfig(learning_rate=1e-2, max_grad_norm=0.0),
+                        pretrained_learning_rate=1e-4)
+    tx = stacked_optimizer(cfg)
+    grads = jax.tree_util.tree_map(lambda p: jnp.ones_like(p) * 0.3, params)
+    updates, _ = jax.jit(lambda g, p: tx.update(g, tx.init(p), p))(grads, params)
+    pose = np.concatenate([np.abs(np.ravel(u)) for u in
+                           jax.tree_util.tree_leaves(updates["params"]["pose"])])
+    wood = np.concatenate([np.abs(np.ravel(u)) for u in
+                           jax.tree_util.tree_leaves(updates["params"]["wood"])])
+    # Adam's first step is lr * g / (|g| + eps) = lr for every coordinate.
+    np.testing.assert_allclose(pose, 1e-4, rtol=1e-4)
+    np.testing.assert_allclose(wood, 1e-2, rtol=1e-4)
+
+
+def test_stacked_net_loads_the_pretrained_pose_perceptor(key):
+    pose_net = PerceptorNet(obs_shape=(14,), num_outputs=14, hidden=16, decoder=True,
+                            latent_size=14)
+    pose_params = pose_net.init(key, jnp.zeros((1, 14)))
+    env = GridWorld("collect_wood", observation="symbols")
+    cfg = StackedConfig(train=TrainConfig(hidden=16, autoencode=True))
+    env14 = GridWorld("collect_wood", observation="symbols")
+    with pytest.raises(ValueError, match="shapes"):
+        init_stacked(env14, key=key, config=cfg, pose_params=pose_params)  # obs 24 vs 14
+    pose_net = PerceptorNet(obs_shape=(24,), num_outputs=14, hidden=16, decoder=True,
+                            latent_size=14)
+    pose_params = pose_net.init(key, jnp.zeros((1, 24)))
+    st = init_stacked(env, key=jax.random.key(3), config=cfg, pose_params=pose_params)
+    obs = jax.random.uniform(key, (5, 24))
+    head, _ = jax.jit(st.network.apply)(st.params, obs)
+    ref, _ = pose_net.apply(pose_params, obs)
+    np.testing.assert_allclose(np.asarray(head[:, :14]), np.asarray(ref), rtol=1e-5, atol=1e-6)
+    assert head.shape == (5, 24) and st.symbols.sizes == (5, 5, 4, 5, 5)
+    assert generate(st, jnp.zeros((2, 5), jnp.int32)).shape == (2, 24)
+
+
+def test_confusion_matrices_brute_force():
+    rng = np.random.default_rng(0)
+    true = rng.integers(0, [5, 4], size=(200, 2))
+    pred = rng.integers(0, [5, 4], size=(200, 2))
+    mask = rng.integers(0, 2, size=200)
+    conf = confusion_matrices(true, pred, (5, 4), mask)
+    for i, n in enumerate((5, 4)):
+        ref = np.array([[np.sum(mask * (true[:, i] == a) * (pred[:, i] == b)) for b in range(n)]
+                        for a in range(n)])
+        np.testing.assert_array_equal(conf[i], ref)
+    with pytest.raises(ValueError, match="true"):
+        confusion_matrices(true, pred[:, :1], (5, 4))
+
+
+def _learn(iterations, key):
+    env = ProgramEnv(GridWorld(observation="symbols"), astar_jax())
+    cfg = TrainConfig(iterations=iterations, num_episodes=32, episode_length=12,
+                      learning_rate=1e-2, gamma=0.95, hidden=32, autoencode=True,
+                      chunk_size=50, verbose=False)
+    st, hist = train(env, None, symbols=CategoricalSymbols((5, 5, 4)), key=key, config=cfg)
+    return env, st, hist
+
+
+def test_it_starts_learning_to_perceive():
+    _, _, hist = _learn(100, jax.random.key(0))
+    r = hist["mean_return"]
+    assert r[:10].mean() < 4.0 and r[-10:].mean() > r[:10].mean() + 2.0
+
+
+@pytest.mark.slow
+def test_it_learns_to_perceive_from_symbolic_observations():
+    """Perceptor gradients with a decoder on one-hot observations reach near-optimal greedy
+    returns and ground the position symbols exactly through the A* program."""
+    env, st, hist = _learn(300, jax.random.key(0))
+    ev = evaluate(env, None, st, key=jax.random.key(1), num_episodes=200, episode_length=12,
+                  chunk=200)
+    assert ev["mean_return"] > 10.0
+    assert min(ev["accuracy"][:2]) > 0.95
+
+
+@pytest.mark.slow
+def test_stacked_training_runs_and_improves():
+    env = ProgramEnv(GridWorld("collect_wood", observation="symbols"), astar_jax("collect_wood"))
+    cfg = StackedConfig(train=TrainConfig(iterations=150, num_episodes=32, episode_length=16,
+                                          learning_rate=1e-2, gamma=0.95, hidden=32,
+                                          autoencode=True, chunk_size=50, verbose=False),
+                        pretrained_learning_rate=1e-2)
+    st, hist = train_stacked(env, key=jax.random.key(0), config=cfg)
+    assert hist["mean_return"].shape == (150,) and hist["env_steps"][-1] > 0
+    assert hist["mean_return"][-20:].mean() > hist["mean_return"][:20].mean() + 1.0
