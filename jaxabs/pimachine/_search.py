@@ -128,6 +128,7 @@ class _Node:
     leaves: list           # [(grad_norm, path, dim)] sorted by grad norm, descending
     next_leaf: int = 0
     expanded_append: bool = False
+    first_fail: int | None = None  # sequence mode: first statement above e_max
 
 
 @dataclasses.dataclass
@@ -156,7 +157,7 @@ class _Context:
                              f"largest action dimension {self.W}.")
         self.dimset = sorted({1, *self.var_dims.values(), *self.actions.values()})
         self.T = trace.length
-        self.K = 1 if self.mode == "per_step" else bucket(self.T, 2)
+        self.K = 1 if self.mode == "per_step" else self.T
         self.d_max = spec.resolve_d_max(trace)
         self.e_max = spec.resolve_e_max(trace)
         self.tr = make_trace_arrays(trace, mode=self.mode, K=self.K, W=self.W,
@@ -382,7 +383,8 @@ def _expand(ctx: _Context, node: _Node) -> list[_Child]:
         node.expanded_append = True
         for k, s in enumerate(stmts):
             children += _wrap_root(ctx, stmts, k)
-    if ctx.mode == "sequence" and not node.expanded_append and len(stmts) < ctx.T:
+    if ctx.mode == "sequence" and not node.expanded_append and len(stmts) < ctx.T \
+            and node.first_fail is None:
         node.expanded_append = True
         k = len(stmts)
         for a in sorted(ctx.actions):
@@ -525,12 +527,22 @@ def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int)
                 leaves.append((float(res.gnorm_p[r, j]), paths[0], int(enc.tape.pdim[j])))
         for (k, v), path in enc.var_paths:
             leaves.append((float(res.gnorm_v[r, k, v]), path, int(enc.tape.vdim[k, v])))
+        first_fail = None
+        if ctx.mode == "sequence":
+            fails = np.nonzero((res.err[r, :len(stmts), 0] > ctx.e_max)
+                               & (np.arange(len(stmts)) < ctx.T))[0]
+            if len(fails):
+                first_fail = int(fails[0])
+                # only the failing statement can be repaired; later ones never execute
+                leaves = [lf for lf in leaves if lf[1][0] == first_fail]
+            else:
+                leaves = []  # every statement matches: grow the sequence instead
         leaves.sort(key=lambda x: -x[0])
         key = _structure_key(prog)
         if key in seen and seen[key] <= sc.loss:
             continue  # the same structure was already queued with a lower loss
         seen[key] = sc.loss
-        out.append(_Node(stmts, sc, leaves))
+        out.append(_Node(stmts, sc, leaves, first_fail=first_fail))
     return out, n
 
 

@@ -114,12 +114,12 @@ class Spec:
       complexity_weights: weights of (depth, #params, #variables) in C(rho) (sec. 5.4.3.1).
       restarts: optimisation restarts per candidate (new variable leaves cycle over the
         compatible variables across restarts; new parameters are drawn from N(0, 0.1)).
-      steps: AdaGrad steps per candidate optimisation.
+      steps: AdaGrad steps per candidate optimisation (`None`: 200 per-step, 100 sequence).
       learning_rate: AdaGrad learning rate of new parameters (decays 100x over `steps`).
       inherited_lr: learning-rate factor for parameters inherited from the parent (`None`:
         0.3 per-step, 0.01 in sequence mode where earlier statements already match).
       max_size: largest program proposed, in expression nodes (keeps tapes within 16).
-      batch_size: candidates x restarts per jitted call (`None`: 128 per-step, 256 sequence);
+      batch_size: candidates x restarts per jitted call (`None`: 128);
         an expansion is padded to a multiple of it, so a search compiles once per tape bucket.
       snap_fraction: fraction of the steps during which variable leaves are free temporary
         parameters snapped to the nearest memory variable (sec. 5.4.2); afterwards they are fixed.
@@ -144,7 +144,7 @@ class Spec:
     d_max: float | None = None
     complexity_weights: tuple[float, float, float] = (10.0, 5.0, 1.0)
     restarts: int = 8
-    steps: int = 200
+    steps: int | None = None
     learning_rate: float = 5.0
     inherited_lr: float | None = None
     max_size: int = 15
@@ -181,6 +181,8 @@ class Spec:
                              f"got {self.length_error!r}.")
         if self.e_max is not None and not self.e_max > 0:
             raise ValueError(f"Spec: `e_max` must be positive, got {self.e_max}.")
+        if self.steps is None:
+            object.__setattr__(self, "steps", 100 if self.mode == "sequence" else 200)
         if self.restarts < 1 or self.steps < 1 or self.k_best < 1:
             raise ValueError("Spec: `restarts`, `steps` and `k_best` must be >= 1.")
         if not 0.0 <= self.snap_fraction <= 1.0:
@@ -207,7 +209,7 @@ class Spec:
     def resolve_batch_size(self) -> int:
         if self.batch_size is not None:
             return int(self.batch_size)
-        return 256 if self.mode == "sequence" else 128
+        return 128
 
     def resolve_loss_weight(self, trace: Trace) -> float:
         if self.loss_weight is not None:

@@ -18,7 +18,8 @@ Conventions (pixel units, `y` grows downwards, pixel `(r, c)` covers `[c, c+1) x
 - actions are ALE's `NOOP, RIGHT, LEFT` = `0, 1, 2`, i.e. the thesis's `move(0)`,
   `move(1)`, `move(-1)`: the agent's paddle moves by `theta * paddle_speed`
   (`action_theta(a)`);
-- reward is +1 when the agent wins a point, -1 when it loses one;
+- an agent step is `frame_skip` (2) physics frames with the action repeated, as in Atari
+  DQN; reward is +1 when the agent wins a point, -1 when it loses one;
 - `state.info["score"]` is `[agent_points, opponent_points]` (int32);
 - `done` when a side reaches `points_to_win` or after `max_steps`; after `done` the state is
   absorbing (reward 0, nothing moves);
@@ -78,6 +79,8 @@ class PongConfig:
     Attributes:
       size: frame height and width in pixels (the court).
       num_frames: frames stacked in the observation.
+      frame_skip: physics frames per agent step, the action repeated (Atari DQN's frame
+        skip); the observation stacks the frames at the agent's steps.
       paddle_length: paddle length in pixels (rendered as that many rows).
       paddle_speed: agent paddle speed (pixels per step at `|theta| = 1`).
       opponent_speed: the opponent AI's maximum speed (pixels per step).
@@ -93,6 +96,7 @@ class PongConfig:
 
     size: int = 32
     num_frames: int = 4
+    frame_skip: int = 2
     paddle_length: int = 5
     paddle_speed: float = 1.0
     opponent_speed: float = 0.5
@@ -254,10 +258,18 @@ class Pong(Env):
         cfg = self.config
         was_done = state.done > 0.5
         info = state.info
-        key, k_step = jax.random.split(info["key"])
+        key, *k_frames = jax.random.split(info["key"], cfg.frame_skip + 1)
         theta = action_theta(jnp.reshape(action, ()).astype(jnp.int32))
-        symbols, aim, point = dynamics(info["symbols"], info["aim"], theta, k_step, cfg)
-        score = info["score"] + jnp.stack([point > 0, point < 0]).astype(jnp.int32)
+        symbols, aim, score = info["symbols"], info["aim"], info["score"]
+        point = jnp.zeros((), jnp.float32)
+        for k_frame in k_frames:  # frame skip: the action is repeated (static unroll)
+            over = jnp.max(score) >= cfg.points_to_win
+            sym2, aim2, pt = dynamics(symbols, aim, theta, k_frame, cfg)
+            symbols = jnp.where(over, symbols, sym2)
+            aim = jnp.where(over, aim, aim2)
+            pt = jnp.where(over, 0.0, pt)
+            point = point + pt
+            score = score + jnp.stack([pt > 0, pt < 0]).astype(jnp.int32)
         steps = info["steps"] + 1
         done = (jnp.max(score) >= cfg.points_to_win) | (steps >= cfg.max_steps)
         frame = self.render(symbols)
