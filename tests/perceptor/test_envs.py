@@ -122,8 +122,9 @@ def test_frame_stacking(twin, key):
 def test_twin_step_jit_vmap(twin, key):
     k = jax.random.split(key, 3)
     states = [twin.reset(k[i]) for i in range(3)]
-    check_jit_vmap(lambda s, a: twin.step(s, a), [(states[i], jnp.int32(i % 2)) for i in range(3)])
-    check_jit_vmap(twin.reset, [(k[0],), (k[1],)])
+    check_jit_vmap(lambda s, a: twin.step(s, a), [(states[i], jnp.int32(i % 2)) for i in range(3)],
+                   atol=2e-5)  # frames: one-pixel coverage ramps amplify float32 fusion error
+    check_jit_vmap(twin.reset, [(k[0],), (k[1],)], atol=2e-5)
 
 
 def test_mjx_matches_twin_and_gym(twin, mjx_env, key):

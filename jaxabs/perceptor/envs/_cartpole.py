@@ -206,7 +206,8 @@ class CartPole(_PixelCartPoleMixin, PipelineEnv):
     def reset(self, rng: jax.Array) -> State:
         """Samples an initial state (uniform in +-0.05). Returns a Brax `State`."""
         s = sample_initial_state(rng, self.params)
-        ps = self.pipeline_init(jnp.stack([s[0], s[2]]), jnp.stack([s[1], s[3]]))
+        with jax.numpy_rank_promotion("allow"):  # MJX broadcasts ranks internally
+            ps = self.pipeline_init(jnp.stack([s[0], s[2]]), jnp.stack([s[1], s[3]]))
         return self._first_state(ps, s)
 
     def pipeline_step(self, pipeline_state, action: jax.Array):
@@ -214,7 +215,8 @@ class CartPole(_PixelCartPoleMixin, PipelineEnv):
         from mujoco import mjx  # noqa: PLC0415
 
         data = pipeline_state.replace(ctrl=action)
-        data = mjx.forward(self.sys, data)
+        with jax.numpy_rank_promotion("allow"):  # MJX broadcasts ranks internally
+            data = mjx.forward(self.sys, data)
         dt = self.sys.opt.timestep
         qpos = data.qpos + dt * data.qvel
         qvel = data.qvel + dt * data.qacc
