@@ -60,8 +60,8 @@ def run(ctx):
 
     quick = ctx.quick
     num_games = 30 if quick else 100
-    max_iterations = 12 if quick else 60
-    max_seconds = 45.0 if quick else 400.0
+    max_iterations = 10 if quick else 60
+    max_seconds = 50.0 if quick else 400.0
     env = pong.Pong()
     timings, notes = {}, []
 
@@ -129,13 +129,21 @@ def run(ctx):
     for rank, s in enumerate(best, 1):
         pol = pong.detector_policy(pong.program_theta_fn(s.program))
         r = pong.play(env, pol, key=keyp, num_games=num_games)
-        table.append(_score_row(f"program #{rank}: {s.program}", r, dqn_mean))
-        rows[rank - 1]["mean_score"] = table[-1]["mean_score"]
-    table.append(_score_row("random", pong.play(env, pong.random_policy, key=keyp,
-                                                num_games=num_games), dqn_mean))
+        table.append(_score_row(f"program #{rank} greedy: {s.program}", r, dqn_mean))
+        rows[rank - 1]["greedy_score"] = table[-1]["mean_score"]
+    # the best program's other readings: its direction at full speed, its own real theta
+    theta_fn = pong.program_theta_fn(best[0].program)
+    r = pong.play(env, pong.detector_policy(theta_fn, mode="sign"), key=keyp,
+                  num_games=num_games)
+    table.append(_score_row("program #1, move(sign theta)", r, dqn_mean))
+    r = pong.play(env, pong.detector_policy(theta_fn, mode="continuous"), key=keyp,
+                  num_games=num_games, continuous=True)
+    table.append(_score_row("program #1, move(theta) continuous", r, dqn_mean))
     table.append(_score_row("tracker (move toward ball, hand-written)",
                             pong.play(env, pong.detector_policy(_tracker_theta), key=keyp,
                                       num_games=num_games), dqn_mean))
+    table.append(_score_row("random", pong.play(env, pong.random_policy, key=keyp,
+                                                num_games=num_games), dqn_mean))
     for r in table:
         ctx.log(f"{r['policy']}: {r['mean_score']:.2f} +- {r['sem']:.2f}")
 
@@ -180,7 +188,8 @@ def run(ctx):
             "best_program_score": prog_mean,
             "program_over_dqn": ratio,
             "thesis_program_over_dqn": 11.1 / 18.9,
-            "random_score": table[-2]["mean_score"],
+            "random_score": table[-1]["mean_score"],
+            "tracker_score": table[-2]["mean_score"],
             "induce_iterations": res.iterations,
             "trace_steps": t_len,
             "trace_game_score": record.score,

@@ -255,11 +255,19 @@ class Pong(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One step under `action` (int `[]`: 0 NOOP, 1 move(1), 2 move(-1))."""
+        return self.step_move(state, action_theta(jnp.reshape(action, ()).astype(jnp.int32)))
+
+    def step_move(self, state: State, theta: jax.Array) -> State:
+        """One step of the action `move(theta)` for any real `theta []` (clipped to [-1, 1]).
+
+        `step(state, a)` is `step_move(state, action_theta(a))`; programs emitting
+        `move(theta)` with a continuous theta play through this.
+        """
         cfg = self.config
         was_done = state.done > 0.5
         info = state.info
         key, *k_frames = jax.random.split(info["key"], cfg.frame_skip + 1)
-        theta = action_theta(jnp.reshape(action, ()).astype(jnp.int32))
+        theta = jnp.reshape(theta, ()).astype(jnp.float32)
         symbols, aim, score = info["symbols"], info["aim"], info["score"]
         point = jnp.zeros((), jnp.float32)
         for k_frame in k_frames:  # frame skip: the action is repeated (static unroll)

@@ -46,28 +46,41 @@ def random_policy(key: jax.Array, obs: jax.Array) -> jax.Array:
     return jax.random.randint(key, obs.shape[:1], 0, NUM_ACTIONS).astype(jnp.int32)
 
 
-def detector_policy(theta_fn: Callable[[jax.Array], jax.Array]) -> Policy:
-    """The greedy policy of a program on detected symbols.
+def detector_policy(theta_fn: Callable[[jax.Array], jax.Array], *,
+                    mode: str = "nearest") -> Policy:
+    """The policy of a `move(theta)` program on detected symbols.
 
     Args:
       theta_fn: `theta_fn(symbols [G, 4]) -> theta [G]` on the detectors' output
         `[agent, opponent, ball-x, ball-y]` (see `pong.SYMBOL_NAMES`); any JAX function,
         or a host program wrapped by `jaxabs.host_program`.
+      mode: `"nearest"`: the greedy policy over the game's three actions (the action whose
+        theta is nearest, `nearest_action`); `"sign"`: move(sign(theta)) (bang-bang: the
+        direction the program points to, at full speed); `"continuous"`: the program's own
+        action `move(theta)` with its real theta (play it with `play(..., continuous=True)`).
 
     Returns:
-      `policy(key, obs [G, H, W, F]) -> actions [G]`.
+      `policy(key, obs [G, H, W, F])` -> actions `[G]` int32 (or thetas `[G]` float32).
     """
 
     def policy(key, obs):
         del key
         pos = jax.vmap(detect)(obs).positions
-        return nearest_action(jnp.reshape(theta_fn(pos), (obs.shape[0],)))
+        theta = jnp.reshape(theta_fn(pos), (obs.shape[0],)).astype(jnp.float32)
+        if mode == "continuous":
+            return theta
+        if mode == "sign":
+            theta = jnp.sign(theta)
+        return nearest_action(theta)
 
+    if mode not in ("nearest", "sign", "continuous"):
+        raise ValueError(f"detector_policy: `mode` must be 'nearest', 'sign' or 'continuous', "
+                         f"got {mode!r}.")
     return policy
 
 
 def play(env: Pong, policy: Policy, *, key: jax.Array, num_games: int,
-         max_steps: int | None = None) -> GameResults:
+         max_steps: int | None = None, continuous: bool = False) -> GameResults:
     """Plays `num_games` games to the end (or `max_steps`), all games in one batch.
 
     Args:
@@ -76,6 +89,8 @@ def play(env: Pong, policy: Policy, *, key: jax.Array, num_games: int,
       key: PRNG key (serves and the policy's randomness).
       num_games: G.
       max_steps: stop after this many steps (default: the env's `max_steps`).
+      continuous: the policy returns thetas of `move(theta)` (`Pong.step_move`) instead of
+        action indices.
 
     Returns:
       `GameResults` of the G games.
@@ -103,7 +118,8 @@ def play(env: Pong, policy: Policy, *, key: jax.Array, num_games: int,
             s, t, k = carry
             k, k_pol = jax.random.split(k)
             a = policy(k_pol, s.obs)
-            return jax.vmap(env.step)(s, a), t + 1, k
+            step = env.step_move if continuous else env.step
+            return jax.vmap(step)(s, a), t + 1, k
 
         s, _, _ = jax.lax.while_loop(cond, body, (state, jnp.zeros((), jnp.int32), k_loop))
         pts = s.info["score"]
