@@ -80,7 +80,7 @@ def run(ctx):
         ax.plot(np.asarray(curve["eval_env_steps"]) / 1e6, curve["eval_score"], "o",
                 label="greedy, 100 games")
     ax.axhline(0, color="k", lw=0.5)
-    ax.set_xlabel("environment steps (millions)")
+    ax.set_xlabel("agent steps (millions; frame skip 2)")
     ax.set_ylabel("game score (agent - opponent)")
     ax.set_ylim(-21.5, 21.5)
     ax.set_title(f"DQN learning curve, Pong 32x32 ({curve.get('device', '')})")
@@ -91,21 +91,22 @@ def run(ctx):
     # -- 2. one game of the DQN as a trace of detected symbols
     t0 = time.perf_counter()
     record = pong.record_game(env, dqn_policy, key=jax.random.key(2024))
-    trace = pong.make_trace(record)
+    full = pong.make_trace(record)
+    trace = pong.make_trace(record, context="approaching")
     timings["record_game_s"] = time.perf_counter() - t0
     sym = record.symbols
     inside = (sym[:, 2] >= 0) & (sym[:, 2] < env.config.size)
-    det = np.concatenate([trace.variables[n] for n in pong.SYMBOL_NAMES], axis=1)
+    det = np.concatenate([full.variables[n] for n in pong.SYMBOL_NAMES], axis=1)
     err = np.abs(det - sym[:, :4])
     det_err = {"agent": float(err[:, 0].max()), "opponent": float(err[:, 1].max()),
                "ball": float(err[inside, 2:].max())}
     theta = trace.thetas[:, 0]
-    ctx.log(f"recorded game: {len(theta)} steps, score {record.score}, detector max error "
-            f"{det_err}")
+    ctx.log(f"recorded game: {len(full.actions)} steps, score {record.score}, "
+            f"{len(theta)} with the ball approaching; detector max error {det_err}")
 
-    # -- 3. induce programs from the single game
+    # -- 3. induce programs from the single game (f = C + L, eq. 56 as in the thesis)
     pm_trace = pong.to_pm_trace(trace)
-    spec = pm.Spec(actions={"move": 1})
+    spec = pm.Spec(actions={"move": 1}, loss_weight=1.0)
     res = pm.induce(pm_trace, spec, key=jax.random.key(0), max_iterations=max_iterations,
                     max_seconds=max_seconds)
     timings["induce_s"] = res.seconds
@@ -118,6 +119,17 @@ def run(ctx):
                      "mean_error": float(s.loss) / t_len, "complexity": float(s.complexity),
                      "iteration": int(s.iteration)})
         ctx.log(f"#{rank} {s.program}  L={s.loss:.4g} (it {s.iteration})")
+
+    # reference: the proportional controller the thesis reads (k fitted by grid on L)
+    d = trace.variables["ball-y"][:, 0] - trace.variables["agent"][:, 0]
+    ks = np.linspace(0.0, 1.0, 201)
+    losses = np.abs(ks[:, None] * d[None, :] - theta[None, :]).sum(1)
+    k_p = float(ks[int(np.argmin(losses))])
+    p_ctrl = pm.parse(f"(move (* {k_p:.4g} (- ball-y agent)))")
+    _, th_p = pm.execute(p_ctrl, pm_trace)
+    p_loss = float(np.abs(th_p[:, 0] - theta).sum())
+    const_loss = float(np.abs(theta).sum())
+    ctx.log(f"reference {p_ctrl}: L={p_loss:.4g}; move(0): L={const_loss:.4g}")
 
     # -- 4. play: programs' greedy policies, the DQN, random, a tracker
     keyp = jax.random.key(7)
@@ -139,6 +151,9 @@ def run(ctx):
     r = pong.play(env, pong.detector_policy(theta_fn, mode="continuous"), key=keyp,
                   num_games=num_games, continuous=True)
     table.append(_score_row("program #1, move(theta) continuous", r, dqn_mean))
+    r = pong.play(env, pong.detector_policy(pong.program_theta_fn(p_ctrl)), key=keyp,
+                  num_games=num_games)
+    table.append(_score_row(f"reference greedy: {p_ctrl}", r, dqn_mean))
     table.append(_score_row("tracker (move toward ball, hand-written)",
                             pong.play(env, pong.detector_policy(_tracker_theta), key=keyp,
                                       num_games=num_games), dqn_mean))
@@ -163,7 +178,9 @@ def run(ctx):
                     xytext=(6, 8 + 12 * (rank - 1)), fontsize=7, color=f"C{rank}")
     ax.set_xlabel("iteration")
     ax.set_ylabel("log mean action error  log(L / T)")
-    ax.set_title(f"pi-machine on one DQN Pong game (T = {t_len})")
+    ax.axhline(np.log(p_loss / t_len), color="k", ls="--", lw=0.8,
+               label=f"reference {p_ctrl}")
+    ax.set_title(f"pi-machine on one DQN Pong game (ball approaching, T = {t_len})")
     ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3)
     ctx.savefig(fig, "log_error")
@@ -177,8 +194,9 @@ def run(ctx):
         f"{curve.get('env_steps_total', '?')} env steps",
         "scores: agent minus opponent points per game (Atari convention); thesis: program "
         "11.1, DQN 18.9 (59%), human 9.3 on Atari Pong",
-        f"the trace is one game of {t_len} steps; L is the sum over steps of |theta_hat - "
-        "theta| (eq. 55, sigma_len = 0); mean_error = L / T",
+        f"the trace is one game ({len(full.actions)} steps), context 'ball approaching' "
+        f"({t_len} steps); L is the sum over steps of |theta_hat - theta| (eq. 55, "
+        "sigma_len = 0), mean_error = L / T; A* priority f = C + L (eq. 56)",
     ]
     return {
         "table": table,
@@ -192,6 +210,10 @@ def run(ctx):
             "tracker_score": table[-2]["mean_score"],
             "induce_iterations": res.iterations,
             "trace_steps": t_len,
+            "game_steps": len(full.actions),
+            "reference_p_controller": str(p_ctrl),
+            "reference_p_controller_loss": p_loss,
+            "move0_loss": const_loss,
             "trace_game_score": record.score,
             "detector_max_error_px": det_err,
             "programs": rows,

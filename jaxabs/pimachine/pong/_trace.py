@@ -99,16 +99,24 @@ def _forward_fill(values: jax.Array, seen: jax.Array) -> jax.Array:
     return out
 
 
-def make_trace(record: GameRecord) -> PongTrace:
+def make_trace(record: GameRecord, *, context: str = "all") -> PongTrace:
     """Detects the symbols in every frame of a game and pairs them with the actions.
 
     Args:
       record: a `GameRecord` (from `record_game`).
+      context: which steps to explain: `"all"`, or `"approaching"`: only the steps where the
+        detected ball moves towards the agent (its x grew since the previous frame), the
+        thesis's question "how does the network control the paddle to hit the ball when it
+        is approaching" (sec. 5.5.2).
 
     Returns:
-      A `PongTrace` with variables `agent`, `opponent`, `ball-x`, `ball-y` (`[T, 1]`,
-      pixels, `y` downwards), actions `"move"` and thetas `[T, 1]` in `{-1, 0, 1}`.
+      A `PongTrace` with variables `agent`, `opponent`, `ball-x`, `ball-y` (`[T', 1]`,
+      pixels, `y` downwards), actions `"move"` and thetas `[T', 1]` in `{-1, 0, 1}`
+      (T' = T for `"all"`).
     """
+    if context not in ("all", "approaching"):
+        raise ValueError(f"make_trace: `context` must be 'all' or 'approaching', got "
+                         f"{context!r}.")
     frames = jnp.asarray(record.frames)
     if frames.ndim != 3 or frames.shape[0] < 1:
         raise ValueError(f"make_trace: `record.frames` must be [T, H, W] with T >= 1, got "
@@ -117,10 +125,15 @@ def make_trace(record: GameRecord) -> PongTrace:
     pos = det.positions
     ball = _forward_fill(pos[:, 2:], det.visible[:, 2])
     pos = np.asarray(jnp.concatenate([pos[:, :2], ball], axis=1), np.float32)
-    variables = {name: pos[:, i : i + 1] for i, name in enumerate(SYMBOL_NAMES)}
     thetas = np.asarray(action_theta(jnp.asarray(record.actions)), np.float32)[:, None]
-    return PongTrace(variables=variables, actions=["move"] * int(frames.shape[0]),
-                     thetas=thetas)
+    if context == "approaching":
+        bx = pos[:, 2]
+        keep = np.diff(bx, prepend=bx[:1]) > 0
+        if not keep.any():
+            raise ValueError("make_trace: the ball never approaches the agent in `record`.")
+        pos, thetas = pos[keep], thetas[keep]
+    variables = {name: pos[:, i : i + 1] for i, name in enumerate(SYMBOL_NAMES)}
+    return PongTrace(variables=variables, actions=["move"] * int(pos.shape[0]), thetas=thetas)
 
 
 def to_pm_trace(trace: PongTrace):

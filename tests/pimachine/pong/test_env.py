@@ -186,3 +186,15 @@ def test_tracking_beats_opponent_random_loses(key):
     sc_t, sc_r = np.asarray(s_t.info["score"]), np.asarray(s_r.info["score"])
     assert np.mean(sc_t[:, 0] - sc_t[:, 1]) > 2.0
     assert np.mean(sc_r[:, 0] - sc_r[:, 1]) < -2.0
+
+
+def test_step_move_is_step_with_real_theta(key):
+    env = pong.Pong()
+    s = env.reset(key)
+    for a in range(3):
+        pong_a = env.step(s, jnp.int32(a))
+        move_a = env.step_move(s, pong.action_theta(jnp.int32(a)))
+        np.testing.assert_array_equal(pong_a.info["symbols"], move_a.info["symbols"])
+    half = env.step_move(s, jnp.float32(0.5))  # two frames of 0.5 px
+    moved = float(half.info["symbols"][0] - s.info["symbols"][0])
+    assert moved == pytest.approx(0.5 * CFG.paddle_speed * CFG.frame_skip)

@@ -79,3 +79,28 @@ def test_to_pm_trace(game):
     tr = pong.to_pm_trace(pong.make_trace(game))
     assert isinstance(tr, pm.Trace) and tr.length == game.frames.shape[0]
     assert tr.var_dims == {n: 1 for n in pong.SYMBOL_NAMES}
+
+
+def test_detector_policy_modes():
+    obs = jnp.zeros((2, 32, 32, 4))
+    theta = lambda pos: jnp.asarray([0.3, -0.2])  # noqa: E731
+    np.testing.assert_array_equal(pong.detector_policy(theta)(None, obs), [0, 0])
+    np.testing.assert_array_equal(pong.detector_policy(theta, mode="sign")(None, obs), [1, 2])
+    np.testing.assert_allclose(pong.detector_policy(theta, mode="continuous")(None, obs),
+                               [0.3, -0.2])
+    with pytest.raises(ValueError, match="mode"):
+        pong.detector_policy(theta, mode="soft")
+
+
+def test_make_trace_approaching_context(game):
+    full = pong.make_trace(game)
+    app = pong.make_trace(game, context="approaching")
+    bx = full.variables["ball-x"][:, 0]
+    keep = np.diff(bx, prepend=bx[:1]) > 0
+    assert 0 < len(app.actions) == keep.sum() < len(full.actions)
+    np.testing.assert_array_equal(app.variables["ball-y"], full.variables["ball-y"][keep])
+    np.testing.assert_array_equal(app.thetas, full.thetas[keep])
+    # where kept, the true ball velocity points at the agent (except right after a serve)
+    assert np.mean(game.symbols[keep, 4] > 0) > 0.95
+    with pytest.raises(ValueError, match="context"):
+        pong.make_trace(game, context="late")
