@@ -65,19 +65,30 @@ def thesis_scores(prefix, num_segments: int, lambda_m, lambda_s, d_max, *,
                          g.astype(dtype), power, prefix)
 
 
-def _table(scores: SegmentScores, e, c, g, p):
-    """`[T+1, T+1]` table of score_j(a, b) (rows a, columns b)."""
+class _Base(NamedTuple):
+    """Segment-independent `[T+1, T+1]` tables, built once per call (rows a, columns b)."""
+
+    ok: jax.Array      # b > a
+    pairs: jax.Array   # max(b - a - 1, 0)
+    qs: jax.Array      # Q[b-1] - Q[a]
+    logl: jax.Array    # log(b - a)
+
+
+def _base(scores: SegmentScores) -> _Base:
     n1 = scores.prefix.shape[0]
     idx = jnp.arange(n1)
     a, b = idx[:, None], idx[None, :]
     q = scores.prefix
     length = b - a
-    ok = length > 0
-    pairs = jnp.maximum(length - 1, 0).astype(q.dtype)
-    qs = q[jnp.maximum(b - 1, a)] - q[a]
-    logl = jnp.log(jnp.maximum(length, 1).astype(q.dtype))
-    val = (e[None, :] - e[:, None]) + pairs * c + g * qs + p * logl
-    return jnp.where(ok, val, _NEG)
+    return _Base(length > 0, jnp.maximum(length - 1, 0).astype(q.dtype),
+                 q[jnp.maximum(b - 1, a)] - q[a],
+                 jnp.log(jnp.maximum(length, 1).astype(q.dtype)))
+
+
+def _table(base: _Base, e, c, g, p):
+    """`[T+1, T+1]` table of score_j(a, b) (rows a, columns b)."""
+    val = (e[None, :] - e[:, None]) + base.pairs * c + g * base.qs + p * base.logl
+    return jnp.where(base.ok, val, _NEG)
 
 
 def _xs(scores: SegmentScores):
@@ -90,12 +101,13 @@ def _last(n1, num_valid):
 
 def chain_log_z(scores: SegmentScores, num_valid=None):
     """Forward pass only: the log normaliser (e.g. of the prior, for the evidence)."""
+    base = _base(scores)
     n1 = scores.prefix.shape[0]
     dtype = scores.prefix.dtype
     init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
 
     def fwd(alpha, x):
-        nxt = jax.nn.logsumexp(alpha[:, None] + _table(scores, *x), axis=0)
+        nxt = jax.nn.logsumexp(alpha[:, None] + _table(base, *x), axis=0)
         return jnp.maximum(nxt, _NEG), None
 
     alpha, _ = jax.lax.scan(fwd, init, _xs(scores))
@@ -108,13 +120,14 @@ def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult
     `num_valid` (traced int, default T) is the real number of fixations when the inputs are
     padded to a bucket length; the last cut is pinned there.
     """
+    base = _base(scores)
     n1 = scores.prefix.shape[0]
     dtype = scores.prefix.dtype
     last = _last(n1, num_valid)
     init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
 
     def fwd(alpha, x):
-        m = _table(scores, *x)
+        m = _table(base, *x)
         nxt = jax.nn.logsumexp(alpha[:, None] + m, axis=0)
         nxt = jnp.maximum(nxt, _NEG)
         return nxt, nxt
@@ -125,7 +138,7 @@ def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult
     end = jnp.full((n1,), _NEG, dtype).at[last].set(0.0)
 
     def bwd(beta, x):
-        m = _table(scores, *x)
+        m = _table(base, *x)
         prv = jax.nn.logsumexp(m + beta[None, :], axis=1)
         prv = jnp.maximum(prv, _NEG)
         return prv, prv
@@ -140,13 +153,14 @@ def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult
 
 def chain_viterbi(scores: SegmentScores, num_valid=None):
     """MAP cut points `[K+1]` int32 and their joint score."""
+    base = _base(scores)
     n1 = scores.prefix.shape[0]
     dtype = scores.prefix.dtype
     last = _last(n1, num_valid)
     init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
 
     def fwd(delta, x):
-        m = delta[:, None] + _table(scores, *x)
+        m = delta[:, None] + _table(base, *x)
         return jnp.max(m, axis=0), jnp.argmax(m, axis=0).astype(jnp.int32)
 
     delta, ptrs = jax.lax.scan(fwd, init, _xs(scores))             # ptrs [K, T+1]
@@ -163,12 +177,13 @@ def chain_viterbi(scores: SegmentScores, num_valid=None):
 def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
     """`[S, K+1]` exact posterior samples of the cut points (forward filtering, backward
     sampling); each backward step needs only one column of the score table per sample."""
+    base = _base(scores)
     n1 = scores.prefix.shape[0]
     dtype = scores.prefix.dtype
     init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
 
     def fwd(alpha, x):
-        nxt = jnp.maximum(jax.nn.logsumexp(alpha[:, None] + _table(scores, *x), axis=0), _NEG)
+        nxt = jnp.maximum(jax.nn.logsumexp(alpha[:, None] + _table(base, *x), axis=0), _NEG)
         return nxt, alpha
 
     _, alphas_prev = jax.lax.scan(fwd, init, _xs(scores))          # [K, T+1]: alpha_j

@@ -3,7 +3,8 @@
 For each `pick` action segment, the fixations projected into a camera viewing the scene (e.g.
 the ceiling camera) give crops centred on them, sized from the segment's fitted covariance.
 Pixels on which crops of *different* symbols agree are background, which gives the background
-colour; each crop is then reduced to its largest foreground object (near the crop centre), and
+colour; each crop is then reduced to its largest foreground object (near the crop centre;
+achromatic regions such as the AprilTags and the floor are not objects), and
 the colour (CIE Lab) and size (pixel area) of those objects give a distribution per symbol.
 `InstanceModels.detect` finds each learnt instance in a new image of the scene.
 """
@@ -78,9 +79,15 @@ class InstanceModels:
                 for r, c in zip(rows, cols, strict=True)}
 
 
-def _foreground(img, bg, thr):
+MIN_CHROMA = 15.0
+
+
+def _foreground(img, bg, thr, min_chroma=MIN_CHROMA):
+    """Pixels far from the background colour and not achromatic (tags, floor, shadows)."""
     diff = np.linalg.norm(img.astype(np.float32) - np.asarray(bg, np.float32)[None, None], axis=-1)
-    fg = (diff > thr).astype(np.uint8) * 255
+    lab = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2LAB).astype(np.float32)
+    chroma = np.hypot(lab[..., 1] - 128.0, lab[..., 2] - 128.0)
+    fg = ((diff > thr) & (chroma > min_chroma)).astype(np.uint8) * 255
     return cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
 
 
@@ -94,8 +101,8 @@ def _crop(img, centre, side):
 
 
 def learn_instances(image, fixations_px, segmentation, *, actions=("pick",),
-                    max_crops: int = 16, crop_sigmas: float = 6.0, min_crop: int = 64,
-                    max_crop: int = 120, fg_threshold: float = 45.0,
+                    max_crops: int = 16, crop_sigmas: float = 6.0, min_crop: int = 96,
+                    max_crop: int = 160, fg_threshold: float = 45.0,
                     rng_seed: int = 0) -> InstanceModels:
     """Learns a colour and size distribution per object symbol from grounded fixations.
 
