@@ -144,9 +144,9 @@ def run(ctx):
                 iterations=res.iterations))
             if nz == 0.0 and i == 0:
                 curves["oscillator"] = res
-            for name, fit in (("PySINDy", lambda: _sindy(Xin, acc)),
-                              ("pyoperon", lambda: _operon(Xin, acc, i)),
-                              ("gplearn", lambda: _gplearn(Xin, acc, i, quick))):
+            for name, fit in (("PySINDy", lambda X=Xin, a=acc: _sindy(X, a)),
+                              ("pyoperon", lambda X=Xin, a=acc, s=i: _operon(X, a, s)),
+                              ("gplearn", lambda X=Xin, a=acc, s=i: _gplearn(X, a, s, quick))):
                 t0 = time.perf_counter()
                 expr, predict, size = fit()
                 secs = time.perf_counter() - t0
@@ -187,9 +187,9 @@ def run(ctx):
                "iterations": res.iterations,
                "seconds": res.seconds - res.compile_seconds, "matched": res.matched}
         pend_rows.append(row)
-        for name, fit in (("PySINDy", lambda: _sindy(Xin, acc)),
-                          ("pyoperon", lambda: _operon(Xin, acc, 0)),
-                          ("gplearn", lambda: _gplearn(Xin, acc, 0, quick))):
+        for name, fit in (("PySINDy", lambda X=Xin, a=acc: _sindy(X, a)),
+                          ("pyoperon", lambda X=Xin, a=acc: _operon(X, a, 0)),
+                          ("gplearn", lambda X=Xin, a=acc: _gplearn(X, a, 0, quick))):
             t0 = time.perf_counter()
             expr, predict, size = fit()
             pend_rows.append({"system": label, "method": name,

@@ -10,7 +10,6 @@ Compile time is reported separately (`.lower().compile()`).
 from __future__ import annotations
 
 import ast
-import time
 
 import jax
 import jax.numpy as jnp
@@ -113,7 +112,7 @@ def run(ctx):
         if kozax_ok:
             keys = jax.random.split(k_opt, B)
 
-            def kz(c, d, k):
+            def kz(c, d, k, gp=gp):
                 return gp.jit_optimize(c + 0.0, d, k, 0.1)
             try:
                 _, tk = ctx.time_jitted(kz, cands, data, keys, repeats=2, min_time=0.2)

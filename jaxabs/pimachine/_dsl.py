@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from typing import Union
 
 import jax.numpy as jnp
 import numpy as np
@@ -117,7 +116,7 @@ class Do:
         return "(" + " ".join(["do", *map(str, self.body)]) + ")"
 
 
-Node = Union[Var, Param, Call]
+Node = Var | Param | Call
 
 
 def iter_nodes(node) -> Iterator:
@@ -565,6 +564,7 @@ def expr_dim(node, variables: Mapping[str, int], allowed) -> int:
         try:
             return int(FUNCTIONS[node.fn].type_rule(dims))
         except ValueError as e:
-            desc = ", ".join(f"`{a}` has dimension {d}" for a, d in zip(node.args, dims, strict=False))
+            desc = ", ".join(f"`{a}` has dimension {d}"
+                             for a, d in zip(node.args, dims, strict=True))
             raise ProgramTypeError(f"`{node.fn}` {e}: {desc}", node) from None
     raise ProgramTypeError(f"not an expression: {node!r}")

@@ -135,7 +135,6 @@ class _Node:
 class _Child:
     stmts: list
     new_paths: tuple       # paths whose leaves are new (under the replaced leaf / statement)
-    init: dict             # path -> ("var", [choices]) for variables to enumerate
 
 
 class _Context:
@@ -301,9 +300,8 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
     best: list[Scored] = []
     history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss",
                                "best_cost", "seconds", "candidates")}
-    hole_stmts = ([] if ctx.mode == "sequence" else None)
     roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
-    root = _Node(stmts=roots if hole_stmts is None else [], scored=None, leaves=[])
+    root = _Node(stmts=roots, scored=None, leaves=[])
     heapq.heappush(queue, (math.inf, next(counter), root))
     best_loss = math.inf
     result_scored: Scored | None = None
@@ -373,15 +371,15 @@ def _expand(ctx: _Context, node: _Node) -> list[_Child]:
     bound = _bound_params(stmts) if ctx.spec.reuse else []
     if node.scored is None and ctx.mode == "per_step":
         # the empty program: the root hole of each action
-        for k, s in enumerate(stmts):
+        for s in stmts:
             for sub in ctx.subtrees(ctx.actions[s.name], [], leaves_too=True):
                 new = [Action(s.name, ctx.build(sub))]
-                children.append(_Child(new, ((0,),), {}))
+                children.append(_Child(new, ((0,),)))
         return children
     if ctx.mode == "per_step" and not node.expanded_append:
         # the open end of a per-step program is above its root: wrap it, (f root new)
         node.expanded_append = True
-        for k, s in enumerate(stmts):
+        for k in range(len(stmts)):
             children += _wrap_root(ctx, stmts, k)
     if ctx.mode == "sequence" and not node.expanded_append and len(stmts) < ctx.T \
             and node.first_fail is None:
@@ -390,7 +388,7 @@ def _expand(ctx: _Context, node: _Node) -> list[_Child]:
         for a in sorted(ctx.actions):
             for sub in ctx.subtrees(ctx.actions[a], bound, leaves_too=True):
                 new = list(stmts) + [Action(a, ctx.build(sub))]
-                children.append(_Child(new, ((k,),), {}))
+                children.append(_Child(new, ((k,),)))
     if node.next_leaf < len(node.leaves):
         _, path, dim = node.leaves[node.next_leaf]
         node.next_leaf += 1
@@ -399,7 +397,7 @@ def _expand(ctx: _Context, node: _Node) -> list[_Child]:
             if sub[0] == redundant and any(k[0] == "P" for k in sub[1:]):
                 continue  # (f p (f q x)) re-parametrises (f p x): skip
             new = _replace_in(stmts, path, ctx.build(sub))
-            children.append(_Child(new, (path,), {}))
+            children.append(_Child(new, (path,)))
     return children
 
 
@@ -431,7 +429,7 @@ def _wrap_root(ctx: _Context, stmts, k) -> list[_Child]:
                     args = (root, new_node) if side == 0 else (new_node, root)
                     new = list(stmts)
                     new[k] = Action(stmts[k].name, Call(fname, args))
-                    out.append(_Child(new, ((k, 1 - side),), {}))
+                    out.append(_Child(new, ((k, 1 - side),)))
     return out
 
 
@@ -633,7 +631,7 @@ def _abstract(ctx: _Context, node: _Node, scored: Scored, iteration: int, best: 
                 dist = [np.sum((mem[k, ctx.var_index[c], :d] - target) ** 2) for c in cands]
                 new[k] = Action(a, Call("+", (Var(cands[int(np.argmin(dist))]), qp)))
             rows.append(new)
-        children = [_Child(r, (), {}) for r in rows]
+        children = [_Child(r, ()) for r in rows]
         scored_children, _ = _evaluate_keep_values(ctx, children, iteration)
         for ch in scored_children:
             _keep_best(best, ch.scored, ctx.spec.k_best)
