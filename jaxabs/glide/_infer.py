@@ -83,6 +83,7 @@ class MixtureConfig:
       sigma: spread of fixations around an item (per axis).
       glance_weight: weight of glances to other items inside an action.
       glance_sigma: spread of a glance around the other item.
+      lookahead: share of the glance weight on the next action's item (look-ahead glances).
       outlier_weight: weight of uniform tracker outliers.
       table_area: area over which outliers and transitions are uniform (m^2).
       iterations: hard-EM rounds (DP segmentation, then item locations).
@@ -95,6 +96,7 @@ class MixtureConfig:
     outlier_weight: float = 0.05
     table_area: float = float(np.pi * 0.6 ** 2)
     iterations: int = 3
+    lookahead: float = 0.8
     num_peaks: int = 24
 
 
@@ -195,6 +197,13 @@ def _mixture_scores(fix, t_eff, locs, item_of_action, k, cfg: MixtureConfig, pre
     # log mean over the other items of the glance density: [T, L]
     lg = jax.nn.logsumexp(log_gl_each[:, None, :] + jnp.log(other[None] + 1e-38), axis=-1)
     lg = lg - jnp.log(jnp.maximum(jnp.sum(other, axis=-1), 1.0))[None, :]
+    # look-ahead glances go mostly to the next action's item (thesis 3.5.1 discussion)
+    nxt = jnp.minimum(jnp.arange(n_act) + 1, n_act - 1)
+    has_next = (jnp.arange(n_act) + 1 < n_act) & (item_of_action[nxt] != item_of_action)
+    log_next = log_gl_each[:, item_of_action[nxt]]                              # [T, L]
+    lg = jnp.where(has_next[None, :],
+                   jnp.logaddexp(jnp.log(cfg.lookahead) + log_next,
+                                 jnp.log1p(-cfg.lookahead) + lg), lg)
     lm = log_main @ own.T                                                       # [T, L]
     comps = jnp.stack([jnp.log(w_main) + lm, jnp.log(cfg.glance_weight) + lg,
                        jnp.broadcast_to(jnp.log(cfg.outlier_weight) + log_out, lm.shape)])

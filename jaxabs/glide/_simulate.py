@@ -151,7 +151,8 @@ class Demo:
 
 
 def _rng(key) -> np.random.Generator:
-    data = np.asarray(jax.random.key_data(key)).ravel()
+    typed = jax.dtypes.issubdtype(jax.numpy.asarray(key).dtype, jax.dtypes.prng_key)
+    data = np.asarray(jax.random.key_data(key) if typed else key).ravel()
     return np.random.default_rng([int(x) for x in data])
 
 
