@@ -7,10 +7,13 @@
 2. One game of the DQN is recorded; the detectors read the paddles and the ball from every
    frame (their error against the true state is reported); the actions are `move(theta)`
    with NOOP / RIGHT / LEFT = `move(0)` / `move(1)` / `move(-1)`.
-3. `pm.induce` explains the single game (`A = {move(theta)}`, `sigma_act = L2`,
-   `sigma_len = 0`); the 3 best programs are reported and annotated on the log-error plot.
-4. Games played with the greedy policy of the best program (and of the 2nd and 3rd), the DQN,
-   a random policy and a hand-written ball tracker; the scores (agent minus opponent points,
+3. `pm.induce` explains the single game in the thesis's context "the ball is approaching"
+   (`A = {move(theta)}`, `sigma_act = L2`, `sigma_len = 0`, f = C + L as eq. 56); the 3 best
+   programs are reported and annotated on the log-error plot, next to the proportional
+   controller `(move (* k (- ball-y agent)))` with k fitted on the same trace (reference).
+4. Games played with the greedy policy of the 3 programs (the nearest of move(1), move(0),
+   move(-1)), the best one's move(sign theta) and real move(theta), the reference, the DQN, a
+   random policy and a hand-written ball tracker; the scores (agent minus opponent points,
    games to 21) are compared with the thesis (program 11.1, DQN 18.9: 59%).
 """
 

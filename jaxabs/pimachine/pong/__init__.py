@@ -1,4 +1,18 @@
-"""Pong for the pi-machine's DQN experiment (thesis sec. 5.5.2, Fig. 42)."""
+"""Pong for the pi-machine's DQN experiment (thesis sec. 5.5.2, Fig. 42).
+
+A pure-JAX Pong in Brax's `Env` protocol (`Pong`, `PongConfig`: 32x32 frames, 4 stacked,
+frame skip 2, an opponent AI with limited speed), symbol detectors (`detect`), a DQN trained
+from pixels with a fully jitted loop (`train`, `train_runs`, `make_dqn`, `QNetwork`), games
+(`play`, `random_policy`, `detector_policy`), and one game as a pi-machine trace
+(`record_game`, `make_trace`, `to_pm_trace`) whose induced programs play through
+`program_theta_fn`.
+
+Example:
+  >>> from jaxabs.pimachine import pong
+  >>> env = pong.Pong()
+  >>> rec = pong.record_game(env, pong.random_policy, key=jax.random.key(0), max_steps=200)
+  >>> tr = pong.make_trace(rec)   # variables agent, opponent, ball-x, ball-y; move(theta)
+"""
 
 from jaxabs.pimachine.pong._detect import SYMBOL_NAMES as SYMBOL_NAMES
 from jaxabs.pimachine.pong._detect import Detection as Detection
@@ -27,3 +41,33 @@ from jaxabs.pimachine.pong._trace import PongTrace as PongTrace
 from jaxabs.pimachine.pong._trace import make_trace as make_trace
 from jaxabs.pimachine.pong._trace import record_game as record_game
 from jaxabs.pimachine.pong._trace import to_pm_trace as to_pm_trace
+
+__all__ = [
+    "DQNConfig",
+    "DQNState",
+    "Detection",
+    "GameRecord",
+    "GameResults",
+    "Pong",
+    "PongConfig",
+    "PongTrace",
+    "QNetwork",
+    "SYMBOL_NAMES",
+    "action_theta",
+    "detect",
+    "detector_policy",
+    "greedy_actions",
+    "learning_curve",
+    "load_dqn",
+    "make_dqn",
+    "make_trace",
+    "nearest_action",
+    "play",
+    "program_theta_fn",
+    "random_policy",
+    "record_game",
+    "render_frame",
+    "save_dqn",
+    "to_pm_trace",
+    "train",
+]

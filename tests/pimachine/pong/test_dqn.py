@@ -31,16 +31,19 @@ def test_qnetwork_shapes(key):
     assert net.apply(params, jnp.zeros((32, 32, 4))).shape == (3,)
 
 
-def test_update_fills_buffer_round_robin_and_rebuilds_next_obs(key):
+def test_update_buffer_round_robin_next_obs_and_target_copies(key):
+    """One compiled update: the replay buffer, the next-stack frames, the target network."""
     env = pong.Pong()
     _, init, update = pong.make_dqn(env, SMALL)
     step = jax.jit(update)
     s = init(key)
-    obs_seen, frames_next = [], []
+    leaf = lambda t: np.asarray(jax.tree_util.tree_leaves(t)[0])  # noqa: E731
+    obs_seen, frames_next, same_target = [], [], []
     for _ in range(4):  # 8 transitions into a buffer of 5
         obs_seen.append(np.asarray(jnp.round(s.env_state.obs * 255)).astype(np.uint8))
         s, m = step(s)
         frames_next.append(np.asarray(jnp.round(s.env_state.obs[..., -1] * 255)))
+        same_target.append(np.array_equal(leaf(s.target_params), leaf(s.params)))
     b = s.buffer
     assert int(b.size) == 5 and int(b.pos) == 8 % 5
     flat_obs = np.concatenate(obs_seen)  # transition i was written at row i % 5
@@ -50,22 +53,25 @@ def test_update_fills_buffer_round_robin_and_rebuilds_next_obs(key):
                                       np.concatenate(frames_next)[i])
     assert int(s.step) == 4
     assert np.isfinite(float(m["loss"]))  # learning started after 2 updates
+    # no learning in updates 1-2 (params = target); learning from update 3, copy at update 3
+    assert same_target == [True, True, True, False]
 
 
-def test_target_network_copied_every_target_every_updates(key):
+def test_checkpoint_roundtrip(key, tmp_path):
     env = pong.Pong()
-    _, init, update = pong.make_dqn(env, SMALL)
-    step = jax.jit(update)
-    s = init(key)
-    leaf = lambda t: np.asarray(jax.tree_util.tree_leaves(t)[0])  # noqa: E731
-    s, _ = step(s)
-    s, _ = step(s)
-    s, _ = step(s)  # learning at updates 2, 3: params moved, copied at step 3
-    np.testing.assert_array_equal(leaf(s.target_params), leaf(s.params))
-    s, _ = step(s)
-    assert not np.array_equal(leaf(s.target_params), leaf(s.params))
+    net = pong.QNetwork(features=(4, 8), hidden=16)
+    params = net.init(key, jnp.zeros((1, 32, 32, 4)))
+    pong.save_dqn(tmp_path / "q.msgpack", params, SMALL, step=7)
+    net2, params2, step = pong.load_dqn(tmp_path / "q.msgpack", env, features=(4, 8), hidden=16)
+    assert step == 7 and net2 == net
+    obs = jax.random.uniform(key, (3, 32, 32, 4))
+    np.testing.assert_allclose(net.apply(params2, obs), net.apply(params, obs), rtol=2e-2,
+                               atol=2e-2)  # float16 on disk
+    with pytest.raises(ValueError):
+        pong.load_dqn(tmp_path / "q.msgpack", env)  # the default architecture differs
 
 
+@pytest.mark.slow
 def test_train_runs_and_checkpoint_roundtrip(key, tmp_path):
     env = pong.Pong()
     state, hist = pong.train(env, SMALL, key=key, num_updates=6, chunk_size=3, verbose=False,

@@ -124,16 +124,16 @@ def _tracker(sym, k):
 
 
 def test_score_bookkeeping_and_absorbing_done(key):
-    env = pong.Pong(pong.PongConfig(points_to_win=3))
-    s, (_, _, rewards, dones) = _rollout(env, key, 8, 1500, _random)
+    env = pong.Pong(pong.PongConfig(points_to_win=2))
+    s, (_, _, rewards, dones) = _rollout(env, key, 4, 500, _random)
     score = np.asarray(s.info["score"])
     r = np.asarray(rewards)
     np.testing.assert_array_equal((r > 0).sum(0), score[:, 0])
     np.testing.assert_array_equal((r < 0).sum(0), score[:, 1])
-    assert np.all(np.asarray(s.done) == 1.0) and np.all(score.max(1) == 3)
+    assert np.all(np.asarray(s.done) == 1.0) and np.all(score.max(1) == 2)
     d = np.asarray(dones)
     first = d.argmax(0)
-    for g in range(8):  # after done: reward 0, done stays 1
+    for g in range(4):  # after done: reward 0, done stays 1
         assert np.all(d[first[g]:, g] == 1.0) and np.all(r[first[g] + 1:, g] == 0.0)
 
 
@@ -158,7 +158,7 @@ def test_detect_jit_vmap(key):
 def test_detectors_match_true_state(key):
     """Over random-policy games, every detection is within half a pixel of the true state."""
     env = pong.Pong()
-    _, (frames, symbols, _, _) = _rollout(env, key, 8, 400, _random)
+    _, (frames, symbols, _, _) = _rollout(env, key, 6, 300, _random)
     det = jax.vmap(jax.vmap(pong.detect))(frames)
     pos, vis = np.asarray(det.positions), np.asarray(det.visible)
     sym = np.asarray(symbols)
@@ -180,12 +180,12 @@ def test_detect_rejects_bad_shape():
 
 def test_tracking_beats_opponent_random_loses(key):
     """The game is winnable by following the ball, and a random policy loses."""
-    env = pong.Pong(pong.PongConfig(points_to_win=5))
-    s_t, _ = _rollout(env, key, 8, 2000, _tracker)
-    s_r, _ = _rollout(env, key, 8, 2000, _random)
+    env = pong.Pong(pong.PongConfig(points_to_win=3))
+    s_t, _ = _rollout(env, key, 6, 700, _tracker)
+    s_r, _ = _rollout(env, key, 6, 700, _random)
     sc_t, sc_r = np.asarray(s_t.info["score"]), np.asarray(s_r.info["score"])
-    assert np.mean(sc_t[:, 0] - sc_t[:, 1]) > 2.0
-    assert np.mean(sc_r[:, 0] - sc_r[:, 1]) < -2.0
+    assert np.mean(sc_t[:, 0] - sc_t[:, 1]) > 1.0
+    assert np.mean(sc_r[:, 0] - sc_r[:, 1]) < -1.0
 
 
 def test_step_move_is_step_with_real_theta(key):

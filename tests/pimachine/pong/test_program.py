@@ -38,7 +38,8 @@ def test_program_policy_plays_like_tracker(key):
     env = pong.Pong(pong.PongConfig(points_to_win=3))
     pol = pong.detector_policy(pong.program_theta_fn(pm.parse("(move (* (- ball-y agent) 0.5))")))
     res = pong.play(env, pol, key=key, num_games=4)
-    assert np.asarray(res.score).mean() > 1.0
+    rnd = pong.play(env, pong.random_policy, key=key, num_games=4)
+    assert np.asarray(res.score).mean() > 1.0 > -1.0 > np.asarray(rnd.score).mean()
 
 
 def test_program_theta_fn_rejects_unknown_variable():

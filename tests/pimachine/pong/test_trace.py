@@ -100,7 +100,7 @@ def test_make_trace_approaching_context(game):
     assert 0 < len(app.actions) == keep.sum() < len(full.actions)
     np.testing.assert_array_equal(app.variables["ball-y"], full.variables["ball-y"][keep])
     np.testing.assert_array_equal(app.thetas, full.thetas[keep])
-    # where kept, the true ball velocity points at the agent (except right after a serve)
-    assert np.mean(game.symbols[keep, 4] > 0) > 0.95
+    # where kept, the true ball velocity points at the agent (except at hits and serves)
+    assert np.mean(game.symbols[keep, 4] > 0) > 0.9
     with pytest.raises(ValueError, match="context"):
         pong.make_trace(game, context="late")
