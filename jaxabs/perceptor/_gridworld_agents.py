@@ -42,7 +42,8 @@ from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import PerceptorState, TrainConfig, make_loss, rollout
 
 __all__ = ["ProgramEnv", "StackedConfig", "StackedPerceptorNet", "confusion_matrices",
-           "evaluate", "generate", "init_stacked", "make_stacked_iteration", "train_stacked"]
+           "evaluate", "generate", "init_stacked", "make_stacked_iteration", "stacked_optimizer",
+           "train_stacked"]
 
 POSE_SIZES = (5, 5, 4)
 WOOD_SIZES = (5, 5)
@@ -199,7 +200,7 @@ def init_stacked(env, *, key: jax.Array, config: StackedConfig = StackedConfig()
     net = StackedPerceptorNet(obs_shape=obs_shape, conv_features=cfg.conv_features,
                               hidden=cfg.hidden)
     k_init, k_next = jax.random.split(key)
-    params = net.init(k_init, jnp.zeros((1, *obs_shape), jnp.float32))
+    params = jax.jit(net.init)(k_init, jnp.zeros((1, *obs_shape), jnp.float32))
     if pose_params is not None:
         src = pose_params["params"]
         dst = params["params"]["pose"]
@@ -212,7 +213,7 @@ def init_stacked(env, *, key: jax.Array, config: StackedConfig = StackedConfig()
             raise ValueError("init_stacked: `pose_params` shapes differ from the pose perceptor "
                              "(same conv_features/hidden and observation shape needed).")
         params = {"params": {**params["params"], "pose": loaded}}
-    opt_state = stacked_optimizer(config).init(params)
+    opt_state = jax.jit(stacked_optimizer(config).init)(params)
     return PerceptorState(params=params, opt_state=opt_state, step=jnp.zeros((), jnp.int32),
                           key=_key_data(k_next), network=net,
                           symbols=CategoricalSymbols(POSE_SIZES + WOOD_SIZES))

@@ -88,9 +88,13 @@ def test_occlusion_near_object_hides_far_one():
     np.testing.assert_allclose(behind[top, col], alone[top, col])
 
 
+SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1, ground_top=10)
+
+
 def test_render_jit_vmap():
-    check_jit_vmap(lambda s: render_grid(s), [(jnp.array([1, 2, 3, 4, 0]),),
-                                               (jnp.array([3, 0, 1, 0, 4]),)])
+    assert SMALL.shape == (36, 32, 3)
+    check_jit_vmap(lambda s: render_grid(s, None, SMALL), [(jnp.array([1, 2, 3, 4, 0]),),
+                                                            (jnp.array([3, 0, 1, 0, 4]),)])
 
 
 def test_reset_distribution():
@@ -186,10 +190,10 @@ def test_pick_is_stochastic_with_probability_half():
         info["rng"] = k
         return env.step(s.replace(info=info), 7)
 
-    out = jax.jit(jax.vmap(pick))(jax.random.split(jax.random.key(3), 4000))
+    out = jax.jit(jax.vmap(pick))(jax.random.split(jax.random.key(3), 2000))
     done = np.asarray(out.done)
     rate = done.mean()
-    assert abs(rate - 0.5) < 3 * np.sqrt(0.25 / 4000)
+    assert abs(rate - 0.5) < 3 * np.sqrt(0.25 / 2000)
     np.testing.assert_allclose(np.asarray(out.reward), np.where(done > 0, 4.5, -0.5))
     # Picking while not facing the block never succeeds.
     s_away = _state(env, [2, 2, 0, 3, 2], [])

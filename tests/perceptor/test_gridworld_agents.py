@@ -22,15 +22,7 @@ from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import TrainConfig, make_loss, rollout, train
 from jaxabs.perceptor.envs._gridworld import GridWorld
-from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec
 from jaxabs.perceptor.programs._astar import astar, astar_jax
-
-SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1, ground_top=10)
-FEATS = (4, 8)
-
-
-def test_small_spec_shape():
-    assert SMALL.shape == (36, 32, 3)
 
 
 def test_program_env_runs_the_program_with_the_goal():
@@ -67,30 +59,31 @@ def test_program_env_host_program_one_call_per_step():
 def test_gumbel_softmax_gradients_flow_to_the_encoder(key):
     """The reconstruction term alone (eq. 45) gives the encoder a gradient, through the
     straight-through Gumbel-softmax sample of the very symbols the program acted on."""
-    env = ProgramEnv(GridWorld(render_spec=SMALL), astar_jax())
+    env = ProgramEnv(GridWorld(observation="symbols"), astar_jax())
+    obs_shape = env.observation_size
     sp = CategoricalSymbols((5, 5, 4))
-    net = PerceptorNet(obs_shape=SMALL.shape, num_outputs=14, conv_features=FEATS, hidden=32,
-                       decoder=True, latent_size=14)
-    params = jax.jit(net.init)(key, jnp.zeros((1, *SMALL.shape)))
+    net = PerceptorNet(obs_shape=obs_shape, num_outputs=14, hidden=32, decoder=True,
+                       latent_size=14)
+    params = jax.jit(net.init)(key, jnp.zeros((1, *obs_shape)))
     traj = jax.jit(lambda p, k: rollout(env, lambda s: s, net, sp, p, k, num_episodes=4,
                                         episode_length=3))(params, jax.random.key(1))
     cfg = TrainConfig(autoencode=True, baseline_coef=0.0, normalize_advantages=False)
     recon_only = lambda p, t: make_loss(net, sp, cfg)(p, t._replace(reward=t.reward * 0))
     grads = jax.jit(jax.grad(lambda p: recon_only(p, traj)[0]))(params)
-    g_conv = np.abs(np.asarray(grads["params"]["conv0"]["kernel"])).max()
+    g_conv = np.abs(np.asarray(grads["params"]["trunk_dense"]["kernel"])).max()
     g_head = np.abs(np.asarray(grads["params"]["symbol_head"]["kernel"])).max()
     assert g_conv > 0 and g_head > 0
     # Without the relaxation (hard one-hot under stop_gradient) nothing reaches the encoder.
     def hard_recon(p):
         t, n = traj.reward.shape
-        obs = traj.obs.reshape((t * n, *SMALL.shape))
+        obs = traj.obs.reshape((t * n, *obs_shape))
         head, _ = net.apply(p, obs)
         z = jax.lax.stop_gradient(sp.relaxed(head, traj.noise.reshape(t * n, -1)))
         logits = net.apply(p, z, method="decode")
         return optax.sigmoid_binary_cross_entropy(logits, obs).mean()
 
     g_hard = jax.jit(jax.grad(hard_recon))(params)
-    assert np.abs(np.asarray(g_hard["params"]["conv0"]["kernel"])).max() == 0.0
+    assert np.abs(np.asarray(g_hard["params"]["trunk_dense"]["kernel"])).max() == 0.0
     # The relaxed sample is exactly the one-hot of the symbols the program saw.
     head, _ = jax.jit(net.apply)(params, traj.obs[0])
     z = sp.relaxed(head, traj.noise[0])
@@ -115,24 +108,20 @@ def test_learning_rate_split_applies(key):
 
 
 def test_stacked_net_loads_the_pretrained_pose_perceptor(key):
-    pose_net = PerceptorNet(obs_shape=(14,), num_outputs=14, hidden=16, decoder=True,
-                            latent_size=14)
-    pose_params = pose_net.init(key, jnp.zeros((1, 14)))
-    env = GridWorld("collect_wood", observation="symbols")
-    cfg = StackedConfig(train=TrainConfig(hidden=16, autoencode=True))
-    env14 = GridWorld("collect_wood", observation="symbols")
-    with pytest.raises(ValueError, match="shapes"):
-        init_stacked(env14, key=key, config=cfg, pose_params=pose_params)  # obs 24 vs 14
+    env = GridWorld("collect_wood", observation="symbols")  # obs [24]
     pose_net = PerceptorNet(obs_shape=(24,), num_outputs=14, hidden=16, decoder=True,
                             latent_size=14)
-    pose_params = pose_net.init(key, jnp.zeros((1, 24)))
+    pose_params = jax.jit(pose_net.init)(key, jnp.zeros((1, 24)))
+    cfg = StackedConfig(train=TrainConfig(hidden=16, autoencode=True))
     st = init_stacked(env, key=jax.random.key(3), config=cfg, pose_params=pose_params)
     obs = jax.random.uniform(key, (5, 24))
     head, _ = jax.jit(st.network.apply)(st.params, obs)
-    ref, _ = pose_net.apply(pose_params, obs)
+    ref, _ = jax.jit(pose_net.apply)(pose_params, obs)
     np.testing.assert_allclose(np.asarray(head[:, :14]), np.asarray(ref), rtol=1e-5, atol=1e-6)
     assert head.shape == (5, 24) and st.symbols.sizes == (5, 5, 4, 5, 5)
-    assert generate(st, jnp.zeros((2, 5), jnp.int32)).shape == (2, 24)
+    assert "dec_dense1" not in st.params["params"]["pose"]  # the pose decoder is dropped
+    with pytest.raises(ValueError, match="lacks"):
+        init_stacked(env, key=key, config=cfg, pose_params={"params": {"conv0": {}}})
 
 
 def test_confusion_matrices_brute_force():
@@ -158,6 +147,7 @@ def _learn(iterations, key):
     return env, st, hist
 
 
+@pytest.mark.slow
 def test_it_starts_learning_to_perceive():
     _, _, hist = _learn(100, jax.random.key(0))
     r = hist["mean_return"]

@@ -244,13 +244,14 @@ def _plan_one(row: jax.Array, task: str, iterations: int) -> jax.Array:
     return jnp.where(dist[start] == 0, at_goal_action, action).astype(jnp.int32)
 
 
-def astar_jax(task: str = "go_to_pose", *, iterations: int = 24) -> Callable[[jax.Array],
+def astar_jax(task: str = "go_to_pose", *, iterations: int = 12) -> Callable[[jax.Array],
                                                                              jax.Array]:
     """Pure-JAX twin of `astar`: the same map `rows [B, S] -> actions [B]` (int32), no callback.
 
     Distances to the goal set of every pose are computed by `iterations` rounds
-    of min-plus relaxation on the 100-state graph (every shortest path in the
-    5x5 world has at most 12 edges, so 24 rounds are exact); the action is the
+    of min-plus relaxation on the 100-state graph (the longest shortest path in
+    the 5x5 world has 9 edges: 4 + 4 moves and a rotation; 8 for collect wood,
+    so 12 rounds are exact, as the tests check on every state); the action is the
     first action in `action_order` whose successor is one step closer.
 
     Example:
