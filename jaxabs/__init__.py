@@ -12,6 +12,7 @@ task programs), `Progress`/`run_chunked`, checkpoints and batch sharding.
 """
 
 from jaxabs._checkpoint import latest_checkpoint as latest_checkpoint
+from jaxabs._checkpoint import read_checkpoint_meta as read_checkpoint_meta
 from jaxabs._checkpoint import restore_checkpoint as restore_checkpoint
 from jaxabs._checkpoint import save_checkpoint as save_checkpoint
 from jaxabs._host_program import HostProgram as HostProgram
@@ -33,6 +34,7 @@ __all__ = [
     "host_program",
     "latest_checkpoint",
     "pad_batch",
+    "read_checkpoint_meta",
     "restore_checkpoint",
     "run_chunked",
     "save_checkpoint",

@@ -20,7 +20,12 @@ import jax
 import numpy as np
 from flax import serialization
 
-__all__ = ["save_checkpoint", "restore_checkpoint", "latest_checkpoint"]
+__all__ = [
+    "latest_checkpoint",
+    "read_checkpoint_meta",
+    "restore_checkpoint",
+    "save_checkpoint",
+]
 
 T = TypeVar("T")
 _SUFFIX = ".msgpack"
@@ -78,6 +83,25 @@ def _leaf_check(target: Any, restored: Any, path: Path) -> None:
             )
 
 
+def _read_payload(path: Path, who: str) -> dict[str, Any]:
+    """Reads and verifies a checkpoint file; returns `{"step", "tree", "meta"}`."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{who}: no checkpoint at {path}.")
+    try:
+        outer = serialization.msgpack_restore(path.read_bytes())
+    except Exception as e:
+        raise ValueError(f"{who}: {path} is not a valid checkpoint ({e}).") from e
+    if not isinstance(outer, dict) or outer.get("format") != _FORMAT:
+        raise ValueError(f"{who}: {path} is not a jaxabs checkpoint.")
+    body = outer.get("body", b"")
+    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != outer.get("sha256"):
+        raise ValueError(f"{who}: {path} is corrupted (checksum mismatch); refusing to load it.")
+    payload = serialization.msgpack_restore(body)
+    if not isinstance(payload, dict) or "tree" not in payload:
+        raise ValueError(f"{who}: {path} is not a jaxabs checkpoint.")
+    return payload
+
+
 def restore_checkpoint(path: str | os.PathLike, target: T) -> tuple[T, int, dict[str, Any]]:
     """Reads a checkpoint written by `save_checkpoint` into the structure of `target`.
 
@@ -93,20 +117,7 @@ def restore_checkpoint(path: str | os.PathLike, target: T) -> tuple[T, int, dict
       ValueError: the file is not a checkpoint or does not fit `target`.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"restore_checkpoint: no checkpoint at {path}.")
-    try:
-        outer = serialization.msgpack_restore(path.read_bytes())
-    except Exception as e:
-        raise ValueError(f"restore_checkpoint: {path} is not a valid checkpoint ({e}).") from e
-    if not isinstance(outer, dict) or outer.get("format") != _FORMAT:
-        raise ValueError(f"restore_checkpoint: {path} is not a jaxabs checkpoint.")
-    body = outer.get("body", b"")
-    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != outer.get("sha256"):
-        raise ValueError(
-            f"restore_checkpoint: {path} is corrupted (checksum mismatch); refusing to load it."
-        )
-    payload = serialization.msgpack_restore(body)
+    payload = _read_payload(path, "restore_checkpoint")
     try:
         tree = serialization.from_state_dict(target, payload["tree"])
     except Exception as e:
@@ -118,6 +129,15 @@ def restore_checkpoint(path: str | os.PathLike, target: T) -> tuple[T, int, dict
         tree,
     )
     return tree, int(payload.get("step", 0)), dict(payload.get("meta", {}))
+
+
+def read_checkpoint_meta(path: str | os.PathLike) -> tuple[int, dict[str, Any]]:
+    """Returns `(step, meta)` of a checkpoint without needing a restore target.
+
+    The file is checked (format and checksum) exactly as by `restore_checkpoint`.
+    """
+    payload = _read_payload(Path(path), "read_checkpoint_meta")
+    return int(payload.get("step", 0)), dict(payload.get("meta", {}))
 
 
 def latest_checkpoint(directory: str | os.PathLike, prefix: str = "ckpt_") -> Path | None:

@@ -111,7 +111,8 @@ def run_chunked(
         (e.g. to checkpoint).
 
     Returns:
-      `(state, history)` where `history[name]` is `[num_steps]` of per-step metrics.
+      `(state, history)` where `history[name]` is `[num_steps, ...]`: the per-step
+      metrics of all chunks concatenated (extra axes, e.g. one value per run, are kept).
     """
     if chunk_size <= 0:
         raise ValueError(f"run_chunked: `chunk_size` must be positive, got {chunk_size}.")
@@ -125,11 +126,17 @@ def run_chunked(
             state, metrics = chunk_fn(state, n)
             metrics = jax.device_get(metrics)
             for k, v in metrics.items():
-                history.setdefault(k, []).append(
-                    np.asarray(v).reshape(n, -1).squeeze(-1) if np.ndim(v) else np.full(n, v)
-                )
+                v = np.asarray(v)
+                if v.ndim == 0:  # one value for the whole chunk: repeat it per step
+                    v = np.full(n, v)
+                elif v.shape[0] != n:
+                    raise ValueError(
+                        f"run_chunked: metric {k!r} has leading axis {v.shape[0]}, expected one "
+                        f"value per step ({n}) from chunk_fn(state, {n})."
+                    )
+                history.setdefault(k, []).append(v)
             done += n
-            bar.update(n, {k: np.asarray(v).reshape(n, -1)[-1].mean() for k, v in metrics.items()})
+            bar.update(n, {k: v[-1][-1].mean() for k, v in history.items()})
             if callback is not None:
                 callback(start_step + done, state, metrics)
     return state, {k: np.concatenate(v) for k, v in history.items()}

@@ -236,3 +236,31 @@ def test_checkpoint_detects_a_flipped_byte(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(ValueError, match="corrupted"):
         jaxabs.restore_checkpoint(path, state)
+
+
+def test_read_checkpoint_meta_without_target(tmp_path):
+    path = jaxabs.save_checkpoint(
+        tmp_path / "c.msgpack", {"x": jnp.zeros(2)}, step=9, meta={"lr": 0.1, "name": "run"}
+    )
+    assert jaxabs.read_checkpoint_meta(path) == (9, {"lr": 0.1, "name": "run"})
+    path.write_bytes(path.read_bytes()[:-3])
+    with pytest.raises(ValueError, match="read_checkpoint_meta"):
+        jaxabs.read_checkpoint_meta(path)
+
+
+def test_run_chunked_keeps_extra_metric_axes():
+    def chunk(s, n):  # two runs side by side: per-step metric [n, 2]
+        return s + n, {
+            "ret": jnp.stack([jnp.arange(n), -jnp.arange(n)], axis=1) + s,
+            "lr": jnp.float32(0.5),
+        }
+
+    state, hist = jaxabs.run_chunked(
+        jax.jit(chunk, static_argnums=1), 0, 5, chunk_size=3, verbose=False
+    )
+    assert hist["ret"].shape == (5, 2) and hist["lr"].shape == (5,)
+    np.testing.assert_array_equal(hist["ret"][:, 0], [0, 1, 2, 3, 4])
+    with pytest.raises(ValueError, match="one value per step"):
+        jaxabs.run_chunked(
+            lambda s, n: (s, {"x": jnp.zeros(n + 1)}), 0, 2, chunk_size=2, verbose=False
+        )
