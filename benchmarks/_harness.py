@@ -165,7 +165,7 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True) -> dic
     t0 = time.perf_counter()
     result = suite.fn(ctx) or {}
     wall = time.perf_counter() - t0
-    unknown = set(result) - {"metrics", "table", "timings", "notes"}
+    unknown = set(result) - {"metrics", "table", "tables", "timings", "notes"}
     if unknown:
         raise ValueError(f"suite {suite.name!r} returned unknown keys {sorted(unknown)}.")
     record = {
@@ -176,6 +176,7 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True) -> dic
         "wall_s": wall,
         "metrics": result.get("metrics", {}),
         "table": result.get("table", []),
+        "tables": result.get("tables", {}),
         "timings": result.get("timings", {}),
         "notes": result.get("notes", []),
         "plots": ctx.plots,
@@ -190,6 +191,9 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True) -> dic
     )
     if record["table"]:
         print(format_table(record["table"]))
+    for title, rows in record["tables"].items():
+        print(f"\n### {title}")
+        print(format_table(rows))
     for k, v in record["metrics"].items():
         print(f"  {k}: {_cell(v)}")
     for n in record["notes"]:

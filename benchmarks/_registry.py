@@ -27,7 +27,8 @@ def register(name: str, *, description: str, thesis: str = ""):
     """Decorator: `@register("bridge", description=...)` on `def run(ctx) -> dict`.
 
     The function returns a dict with any of: `metrics` (name -> number),
-    `table` (list of row dicts, printed and saved), `timings` (name ->
+    `table` (list of row dicts, printed and saved), `tables` (title -> list of
+    row dicts, for suites with several tables), `timings` (name ->
     {"compile_s", "run_s", ...}), `notes` (list of strings).
     """
 

@@ -52,7 +52,12 @@ def test_run_suite_writes_record_with_environment(tmp_path, capsys):
         ax.plot([0, 1], [1, 0])
         ctx.savefig(fig, "line")
         _, t = ctx.time_jitted(lambda x: x * 2, jnp.ones(3), repeats=1, min_time=0.0)
-        return {"table": [{"a": 1, "b": 0.5}], "metrics": {"m": 2.0}, "timings": {"f": t}}
+        return {
+            "table": [{"a": 1, "b": 0.5}],
+            "tables": {"sweep": [{"noise": 0.1, "acc": 0.9}]},
+            "metrics": {"m": 2.0},
+            "timings": {"f": t},
+        }
 
     record = run_suite(
         Suite("dummy", fn, "a test suite"), quick=True, out_dir=tmp_path, verbose=False
@@ -66,6 +71,7 @@ def test_run_suite_writes_record_with_environment(tmp_path, capsys):
     assert data["plots"] == ["dummy_line.png"]
     out = capsys.readouterr().out
     assert "| a | b   |" in out and "m: 2" in out
+    assert "### sweep" in out and data["tables"]["sweep"] == [{"noise": 0.1, "acc": 0.9}]
 
 
 def test_run_suite_rejects_unknown_keys(tmp_path):
