@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import pkgutil
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -47,9 +49,12 @@ def _discover() -> None:
         return
     pkg = importlib.import_module("benchmarks.suites")
 
-    for mod in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-        if not mod.name.startswith("_"):
-            importlib.import_module(f"{pkg.__name__}.{mod.name}")
+    # Some dependencies print at import time (mujoco.mjx: "Failed to import warp"); keep
+    # stdout for the harness's own output and send such chatter to stderr.
+    with contextlib.redirect_stdout(sys.stderr):
+        for mod in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
+            if not mod.name.startswith("_"):
+                importlib.import_module(f"{pkg.__name__}.{mod.name}")
     _DISCOVERED = True
 
 
