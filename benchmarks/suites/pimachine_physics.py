@@ -206,6 +206,9 @@ def run(ctx):
                     label="best loss so far")
         ax.semilogy(its, np.maximum(np.array(h["popped_loss"], float), 1e-6), "x", color="gray",
                     label="popped candidate")
+        ax.semilogy([b.iteration for b in res.best[:3]],
+                    [max(b.loss, 1e-6) for b in res.best[:3]], "*", color="k", ms=9,
+                    label="3 best programs")
         for j, b in enumerate(res.best[:3]):
             ax.annotate(f"{j + 1}: {b.program.rounded(3)}\nL={b.loss:.3g}",
                         xy=(b.iteration, max(b.loss, 1e-6)),
