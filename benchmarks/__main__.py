@@ -31,14 +31,17 @@ def _parser(names: list[str]) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from benchmarks._harness import run_suite
-    from benchmarks._registry import suites
+    from benchmarks._registry import suites, unavailable
 
     all_suites = suites()
+    broken = unavailable()
     args = _parser(list(all_suites)).parse_args(argv)
     if args.target == "list":
         for s in all_suites.values():
             thesis = f"  [{s.thesis}]" if s.thesis else ""
             print(f"{s.name:24s} {s.description}{thesis}")
+        for mod, err in broken.items():
+            print(f"{'(' + mod + ')':24s} unavailable: {err}")
         return 0
     if args.target in ("quick", "all"):
         names, quick = list(all_suites), args.target == "quick" or args.quick
@@ -52,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     failed, t_start = [], time.perf_counter()
+    if args.target in ("quick", "all"):
+        failed += [f"{mod} (import failed)" for mod in broken]
     for i, name in enumerate(names, 1):
         print(
             f"[{i}/{len(names)}] {name} ({'quick' if quick else 'full'}) ... "

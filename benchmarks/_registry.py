@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Suite", "register", "suites", "get"]
+__all__ = ["Suite", "get", "register", "suites", "unavailable"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +23,7 @@ class Suite:
 
 _SUITES: dict[str, Suite] = {}
 _DISCOVERED = False
+_BROKEN: dict[str, str] = {}  # suite module -> import error
 
 
 def register(name: str, *, description: str, thesis: str = ""):
@@ -53,8 +54,13 @@ def _discover() -> None:
     # stdout for the harness's own output and send such chatter to stderr.
     with contextlib.redirect_stdout(sys.stderr):
         for mod in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-            if not mod.name.startswith("_"):
+            if mod.name.startswith("_"):
+                continue
+            try:
                 importlib.import_module(f"{pkg.__name__}.{mod.name}")
+            except ImportError as e:  # e.g. brax missing: the other suites still run
+                _BROKEN[mod.name] = f"{type(e).__name__}: {e}"
+                print(f"benchmarks: suite module {mod.name!r} is unavailable: {e}", file=sys.stderr)
     _DISCOVERED = True
 
 
@@ -62,6 +68,12 @@ def suites() -> dict[str, Suite]:
     """All registered suites, by name (imports `benchmarks/suites/*.py`)."""
     _discover()
     return dict(sorted(_SUITES.items()))
+
+
+def unavailable() -> dict[str, str]:
+    """Suite modules that failed to import (module name -> error)."""
+    _discover()
+    return dict(_BROKEN)
 
 
 def get(name: str) -> Suite:

@@ -95,3 +95,25 @@ def test_format_table():
     lines = text.splitlines()
     assert lines[0].split("|")[1:4] == [" x  ", " y         ", " z "]
     assert "1.235e+06" in text and len(lines) == 4
+
+
+def test_a_suite_module_that_fails_to_import_is_reported_not_fatal(tmp_path):
+    # A copy of the harness with one extra suite module that cannot be imported.
+    import shutil
+
+    pkg = tmp_path / "benchmarks"
+    shutil.copytree(ROOT / "benchmarks", pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    for f in (pkg / "suites").glob("*.py"):
+        if f.name not in ("__init__.py", "bridge.py"):
+            f.unlink()
+    (pkg / "suites" / "needs_missing.py").write_text("import not_a_real_module_xyz\n")
+    res = subprocess.run(
+        [sys.executable, "-m", "benchmarks", "list"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("bridge")
+    assert "(needs_missing)" in res.stdout and "not_a_real_module_xyz" in res.stdout
