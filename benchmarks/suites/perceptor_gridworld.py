@@ -45,14 +45,14 @@ from jaxabs.perceptor.programs._astar import astar, astar_jax
 SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1, ground_top=10)
 POSE = (5, 5, 4)
 JOINT = (5, 5, 4, 5, 5)
-RECON = 1.0  # weight of the per-pixel reconstruction loss (eq. 45)
+RECON = 100.0  # weight of the per-pixel-mean reconstruction loss (eq. 45 sums over pixels)
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
 
 
 def _settings(quick: bool) -> dict:
     if quick:
-        return dict(spec=SMALL, feats=(8, 16), hidden=64, n=24, it_pose=150, it_pg=75,
-                    it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
+        return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
+                    it_ff=0, it_wood=25, it_wood_ff=0, it_wood_pg=25, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON)
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=64, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
