@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +29,7 @@ from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
     _key_data,
+    _python_chunk,
     _wrap,
     default_network,
     rollout,
@@ -168,15 +168,9 @@ def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
         return state.replace(params=params, opt_state=opt_state, step=state.step + 1,
                              key=_key_data(key)), metrics
 
-    def chunk(state, k):
-        return jax.lax.scan(lambda s, _: iteration(s), state, None, length=k)
-
-    chunk_jit = jax.jit(chunk, static_argnums=1)
     t0 = time.perf_counter()
     rem = config.iterations
-    compiled: dict[int, Any] = {}
-    for k in {min(config.chunk_size, rem), rem % config.chunk_size} - {0}:
-        compiled[k] = chunk_jit.lower(state, k).compile()
+    chunk = _python_chunk(jax.jit(iteration).lower(state).compile() if rem else None)
     compile_s = time.perf_counter() - t0
     marks = []
     t_start = time.perf_counter()
@@ -186,7 +180,7 @@ def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
         if callback is not None:
             callback(step, st, metrics)
 
-    state, history = run_chunked(lambda s, k: compiled[k](s), state, rem,
+    state, history = run_chunked(chunk, state, rem,
                                  chunk_size=config.chunk_size, desc="ppo", verbose=config.verbose,
                                  callback=on_chunk)
     iters = np.arange(1, rem + 1)

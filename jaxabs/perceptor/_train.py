@@ -240,6 +240,25 @@ def discounted_returns(reward: jax.Array, mask: jax.Array, gamma: float) -> jax.
     return ret
 
 
+def _python_chunk(step_fn: Callable) -> Callable:
+    """`chunk(state, n)`: n calls of the compiled iteration, metrics stacked to `[n]`.
+
+    A Python loop rather than an outer `lax.scan`: on XLA:CPU a scan around the
+    convolutional iteration runs about 30x slower than the same iteration called
+    n times (convolutions inside while loops miss the fast path); on GPU the
+    dispatch cost of n calls is negligible next to an iteration.
+    """
+
+    def chunk(state, n):
+        out = []
+        for _ in range(n):
+            state, m = step_fn(state)
+            out.append(m)
+        return state, jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *out)
+
+    return chunk
+
+
 def _global_norm(tree) -> jax.Array:
     return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree_util.tree_leaves(tree)))
 
@@ -393,17 +412,11 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
             state, start, _ = restore_checkpoint(latest, state)
             state = jax.tree_util.tree_map(jnp.asarray, state)
     iteration = make_iteration(env, program, symbols, config, state.network)
-
-    def chunk(state, n):
-        return jax.lax.scan(lambda s, _: iteration(s), state, None, length=n)
-
-    chunk_jit = jax.jit(chunk, static_argnums=1)
     remaining = max(config.iterations - start, 0)
     t0 = time.perf_counter()
-    compiled = {}
-    for n in {min(config.chunk_size, remaining), remaining % config.chunk_size} - {0}:
-        compiled[n] = chunk_jit.lower(state, n).compile()
+    step_fn = jax.jit(iteration).lower(state).compile() if remaining else None
     compile_s = time.perf_counter() - t0
+    chunk = _python_chunk(step_fn)
     marks: list[tuple[int, float]] = []
     t_start = time.perf_counter()
     every = config.checkpoint_every
@@ -416,7 +429,7 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
         if callback is not None:
             callback(step, st, metrics)
 
-    state, history = run_chunked(lambda s, n: compiled[n](s), state, remaining,
+    state, history = run_chunked(chunk, state, remaining,
                                  chunk_size=config.chunk_size, desc="perceptor gradients",
                                  verbose=config.verbose, start_step=start, callback=on_chunk)
     history = dict(history)
