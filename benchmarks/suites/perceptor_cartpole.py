@@ -17,10 +17,11 @@ import numpy as np
 
 from benchmarks import register
 
-QUICK = dict(episode_length=100, episodes=16, iters=60, pg_iters=60, ppo_iters=30, lr="3e-3",
+QUICK = dict(episode_length=100, episodes=16, iters=60, pg_iters=60, ppo_iters=20, ppo_epochs=2,
+             lr="3e-3",
              pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64, tp_batch=128, tp_steps=50,
              vae_episodes=8, vae_steps=150, mjx_iters=0, chunk=10, min_log_std=-1.0)
-FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=250, ppo_iters=150,
+FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=250, ppo_iters=150, ppo_epochs=4,
             lr="1e-3,3e-3", pg_lr=1e-3, ppo_lr=5e-4, feat="16,32,32", hidden=256, tp_batch=1024,
             tp_steps=200, vae_episodes=50, vae_steps=2000, mjx_iters=200, chunk=10,
             min_log_std=-1.0)
@@ -139,7 +140,7 @@ def run(ctx):
     ctx.log(f"policy gradients done in {time.perf_counter() - t0:.1f}s")
     t0 = time.perf_counter()
     runs["PPO"] = pc.train_ppo(twin, key=jax.random.key(0), config=pc.PPOConfig(
-        iterations=sz["ppo_iters"], learning_rate=sz["ppo_lr"], **common))
+        iterations=sz["ppo_iters"], learning_rate=sz["ppo_lr"], epochs=sz["ppo_epochs"], **common))
     ctx.log(f"PPO done in {time.perf_counter() - t0:.1f}s")
     if sz["mjx_iters"] > 0:
         t0 = time.perf_counter()

@@ -147,21 +147,19 @@ def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
         data = (obs, traj.symbols.reshape((size, 1)), old_logp, adv.reshape(size),
                 ret.reshape(size), traj.mask.reshape(size))
 
-        def epoch(carry, k):
-            params, opt_state = carry
+        # Epochs and minibatches are unrolled (static, small counts): on XLA:CPU convolutions
+        # inside a `lax.scan` run far slower than the same ops unrolled.
+        params, opt_state = state.params, state.opt_state
+        stats = []
+        for k in jax.random.split(k_perm, config.epochs):
             perm = jax.random.permutation(k, size).reshape((config.minibatches, mb))
-
-            def minibatch(carry, idx):
-                params, opt_state = carry
-                batch = jax.tree_util.tree_map(lambda x: x[idx], data)
-                (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *batch)
+            for j in range(config.minibatches):
+                batch = jax.tree_util.tree_map(lambda x, j=j, perm=perm: x[perm[j]], data)
+                (lval, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *batch)
                 updates, opt_state = tx.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), (loss, *aux)
-
-            return jax.lax.scan(minibatch, (params, opt_state), perm)
-
-        (params, opt_state), (loss, pg, vf, ent) = jax.lax.scan(
-            epoch, (state.params, state.opt_state), jax.random.split(k_perm, config.epochs))
+                params = optax.apply_updates(params, updates)
+                stats.append(jnp.stack([lval, *aux]))
+        loss, pg, vf, ent = jnp.stack(stats).T
         metrics = {"mean_return": traj.reward.sum(0).mean(), "mean_length": traj.mask.sum(0).mean(),
                    "loss": loss.mean(), "policy_loss": pg.mean(), "baseline_loss": vf.mean(),
                    "entropy": ent.mean()}
