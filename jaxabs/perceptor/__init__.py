@@ -18,6 +18,12 @@ from jaxabs._host_program import HostProgram as HostProgram
 from jaxabs._host_program import host_program as host_program
 from jaxabs.perceptor import envs as envs
 from jaxabs.perceptor import programs as programs
+from jaxabs.perceptor._gridworld_agents import ProgramEnv as ProgramEnv
+from jaxabs.perceptor._gridworld_agents import StackedConfig as StackedConfig
+from jaxabs.perceptor._gridworld_agents import confusion_matrices as confusion_matrices
+from jaxabs.perceptor._gridworld_agents import evaluate as evaluate_symbols
+from jaxabs.perceptor._gridworld_agents import generate as generate
+from jaxabs.perceptor._gridworld_agents import train_stacked as train_stacked
 from jaxabs.perceptor._latent import LinearMap as LinearMap
 from jaxabs.perceptor._latent import align_similarity as align_similarity
 from jaxabs.perceptor._latent import dci as dci
@@ -52,14 +58,19 @@ __all__ = [
     "PPOConfig",
     "PerceptorNet",
     "PerceptorState",
+    "ProgramEnv",
+    "StackedConfig",
     "TrainConfig",
     "Trajectory",
     "VAEConfig",
     "VAEState",
     "align_similarity",
+    "confusion_matrices",
     "dci",
     "discounted_returns",
     "envs",
+    "evaluate_symbols",
+    "generate",
     "host_program",
     "init",
     "linear_probe",
@@ -73,5 +84,6 @@ __all__ = [
     "train",
     "train_beta_vae",
     "train_ppo",
+    "train_stacked",
     "vae_encode",
 ]
