@@ -13,7 +13,6 @@ from jaxabs.perceptor._gridworld_agents import (
     StackedPerceptorNet,
     confusion_matrices,
     evaluate,
-    generate,
     init_stacked,
     stacked_optimizer,
     train_stacked,
