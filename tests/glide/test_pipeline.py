@@ -106,7 +106,7 @@ def test_methods_share_result_type(demo, fixations):
         c = np.asarray(s.cuts)
         assert c.shape == (2 * len(demo.plan),) and c[0] == 0 and c[-1] == len(f)
         assert np.all(np.diff(c) >= 0)
-    assert 1.0 <= float(s_is.ess) <= 2000
+    assert float(s_is.ess) >= 1.0 and float(s_is.ess) <= 2000
     np.testing.assert_allclose(np.exp(np.asarray(s_is.log_weights)).sum(), 1.0, rtol=1e-3)
     marg = np.exp(np.asarray(s_dp.log_marginals))
     np.testing.assert_allclose(marg.sum(1), 1.0, rtol=1e-3)

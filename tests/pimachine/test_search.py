@@ -30,7 +30,7 @@ def test_finds_linear_law_and_does_not_recompile(key):
     assert res.matched and res.iterations <= 3
     assert str(res.program.rounded(3)) == "(accel (* -9.8 x))"
     first = trace_count() - before
-    assert 1 <= first <= 2  # one compile per tape bucket used
+    assert first in (1, 2)  # one compile per tape bucket used
     res2 = pm.induce(_oscillator(-4.0, -0.5), SPEC, key=jax.random.key(1), max_iterations=10)
     assert res2.matched, res2.program
     prog = res2.program.rounded(3)
