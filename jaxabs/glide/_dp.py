@@ -95,16 +95,20 @@ def _xs(scores: SegmentScores):
     return (scores.emission_prefix, scores.pair_const, scores.pair_slope, scores.prior_power)
 
 
+def _start(scores: SegmentScores):
+    """`(base tables, T+1, dtype, initial forward vector [T+1])` shared by every pass."""
+    n1 = scores.prefix.shape[0]
+    dtype = scores.prefix.dtype
+    return _base(scores), n1, dtype, jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
+
+
 def _last(n1, num_valid):
     return jnp.int32(n1 - 1) if num_valid is None else jnp.asarray(num_valid, jnp.int32)
 
 
 def chain_log_z(scores: SegmentScores, num_valid=None):
     """Forward pass only: the log normaliser (e.g. of the prior, for the evidence)."""
-    base = _base(scores)
-    n1 = scores.prefix.shape[0]
-    dtype = scores.prefix.dtype
-    init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
+    base, n1, dtype, init = _start(scores)
 
     def fwd(alpha, x):
         nxt = jax.nn.logsumexp(alpha[:, None] + _table(base, *x), axis=0)
@@ -120,11 +124,8 @@ def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult
     `num_valid` (traced int, default T) is the real number of fixations when the inputs are
     padded to a bucket length; the last cut is pinned there.
     """
-    base = _base(scores)
-    n1 = scores.prefix.shape[0]
-    dtype = scores.prefix.dtype
+    base, n1, dtype, init = _start(scores)
     last = _last(n1, num_valid)
-    init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
 
     def fwd(alpha, x):
         m = _table(base, *x)
@@ -153,11 +154,8 @@ def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult
 
 def chain_viterbi(scores: SegmentScores, num_valid=None):
     """MAP cut points `[K+1]` int32 and their joint score."""
-    base = _base(scores)
-    n1 = scores.prefix.shape[0]
-    dtype = scores.prefix.dtype
+    base, n1, dtype, init = _start(scores)
     last = _last(n1, num_valid)
-    init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
 
     def fwd(delta, x):
         m = delta[:, None] + _table(base, *x)
@@ -177,10 +175,7 @@ def chain_viterbi(scores: SegmentScores, num_valid=None):
 def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
     """`[S, K+1]` exact posterior samples of the cut points (forward filtering, backward
     sampling); each backward step needs only one column of the score table per sample."""
-    base = _base(scores)
-    n1 = scores.prefix.shape[0]
-    dtype = scores.prefix.dtype
-    init = jnp.full((n1,), _NEG, dtype).at[0].set(0.0)
+    base, n1, dtype, init = _start(scores)
 
     def fwd(alpha, x):
         nxt = jnp.maximum(jax.nn.logsumexp(alpha[:, None] + _table(base, *x), axis=0), _NEG)

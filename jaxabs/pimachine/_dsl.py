@@ -329,15 +329,20 @@ class _Parser:
             return Do(tuple(stmts))
         return self._action(head, hpos, env)
 
-    def _action(self, head, hpos, env):
-        if head in ("(", "[", ")", "]") or _NUMBER.fullmatch(head) or head in FUNCTIONS:
-            raise ParseError(f"expected an action name, found {head!r}", self.text, hpos)
+    def _args(self, head, hpos, env):
+        """Parses expressions up to and including the `)` closing `(head ...`."""
         args = []
         while self._peek()[0] != ")":
             if self._peek()[0] is None:
                 raise ParseError(f"unclosed `({head}`", self.text, hpos)
             args.append(self._expr(env))
         self._next()
+        return args
+
+    def _action(self, head, hpos, env):
+        if head in ("(", "[", ")", "]") or _NUMBER.fullmatch(head) or head in FUNCTIONS:
+            raise ParseError(f"expected an action name, found {head!r}", self.text, hpos)
+        args = self._args(head, hpos, env)
         if len(args) != 1:
             raise ParseError(f"action `{head}` takes one argument (its parameter vector), got "
                              f"{len(args)}", self.text, hpos)
@@ -379,12 +384,7 @@ class _Parser:
                 raise ParseError(f"unknown function {head!r} (known: "
                                  f"{' '.join(sorted(FUNCTIONS))})", self.text, hpos)
             fn = FUNCTIONS[head]
-            args = []
-            while self._peek()[0] != ")":
-                if self._peek()[0] is None:
-                    raise ParseError(f"unclosed `({head}`", self.text, hpos)
-                args.append(self._expr(env))
-            self._next()
+            args = self._args(head, hpos, env)
             if len(args) != fn.arity:
                 raise ParseError(f"function `{head}` takes {fn.arity} arguments, got "
                                  f"{len(args)}", self.text, hpos)
