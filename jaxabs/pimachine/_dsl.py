@@ -226,7 +226,10 @@ class ParseError(ValueError):
         line_start = text.rfind("\n", 0, pos) + 1
         line_end = text.find("\n", pos)
         line = text[line_start:line_end if line_end >= 0 else len(text)]
-        super().__init__(f"{msg} at position {pos}:\n  {line}\n  {' ' * (pos - line_start)}^")
+        self.line = text.count("\n", 0, pos) + 1  # 1-based
+        self.column = pos - line_start + 1  # 1-based
+        super().__init__(f"{msg} at line {self.line}, column {self.column} (position {pos}):"
+                         f"\n  {line}\n  {' ' * (pos - line_start)}^")
         self.pos = pos
 
 
@@ -348,10 +351,16 @@ class _Parser:
                              f"{len(args)}", self.text, hpos)
         return Action(head, args[0])
 
+    def _check_finite(self, tok, pos):
+        with np.errstate(over="ignore"):
+            if not np.isfinite(np.float32(float(tok))):
+                raise ParseError(f"number {tok!r} is out of float32 range", self.text, pos)
+
     def _literal(self):
         tok, pos = self._peek()
         if tok is not None and _NUMBER.fullmatch(tok):
             self.i += 1
+            self._check_finite(tok, pos)
             return (float(tok),)
         if tok == "[":
             self.i += 1
@@ -363,6 +372,7 @@ class _Parser:
                 if not _NUMBER.fullmatch(t):
                     raise ParseError(f"vector literals hold numbers only, found {t!r}",
                                      self.text, p)
+                self._check_finite(t, p)
                 vals.append(float(t))
             if not vals:
                 raise ParseError("empty vector literal", self.text, pos)

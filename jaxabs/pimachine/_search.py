@@ -287,8 +287,14 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
         raise TypeError(f"induce: `trace` must be a pm.Trace, got {type(trace).__name__}.")
     if not isinstance(spec, Spec):
         raise TypeError(f"induce: `spec` must be a pm.Spec, got {type(spec).__name__}.")
-    if max_iterations < 1:
-        raise ValueError(f"induce: `max_iterations` must be >= 1, got {max_iterations}.")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) \
+            or max_iterations < 1:
+        raise ValueError(f"induce: `max_iterations` must be an int >= 1, got {max_iterations!r}.")
+    k = getattr(key, "dtype", None)
+    if k is None or not (jnp.issubdtype(k, jax.dtypes.prng_key) or
+                         (k == jnp.uint32 and tuple(key.shape) == (2,))):
+        raise TypeError("induce: `key` must be a PRNG key (jax.random.key(seed)), got "
+                        f"{type(key).__name__}{'' if k is None else f' of dtype {k}'}.")
     unknown = sorted(set(trace.actions) - set(spec.actions))
     if unknown:
         raise ValueError(f"induce: trace actions {unknown} are not in `spec.actions`.")

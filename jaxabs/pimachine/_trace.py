@@ -7,13 +7,24 @@ dimension.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS
+from jaxabs.pimachine._dsl import _NUMBER, FUNCTIONS, KEYWORDS
 
 __all__ = ["Trace", "Spec"]
+
+_SYMBOL = re.compile(r"[^\s()\[\]]+")
+
+
+def _as_float_array(value, what: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float32)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"Trace: {what} must be a numeric array, got "
+                        f"{type(value).__name__} ({e}).") from None
 
 
 class Trace:
@@ -38,7 +49,12 @@ class Trace:
         for name, v in variables.items():
             if not isinstance(name, str):
                 raise TypeError(f"Trace: variable names must be str, got {name!r}.")
-            a = np.asarray(v, dtype=np.float32)
+            if not _SYMBOL.fullmatch(name) or _NUMBER.fullmatch(name) or name in KEYWORDS \
+                    or name in FUNCTIONS:
+                raise ValueError(f"Trace: variable name {name!r} cannot appear in a program "
+                                 "(expected a symbol without spaces or brackets that is not a "
+                                 "number, a keyword or a function name).")
+            a = _as_float_array(v, f"variable {name!r}")
             if a.ndim == 1:
                 a = a[:, None]
             if a.ndim != 2:
@@ -50,7 +66,13 @@ class Trace:
         if isinstance(actions, str):
             raise TypeError("Trace: `actions` must be a sequence of action names, not a str.")
         actions = list(actions)
-        th = np.asarray(thetas, dtype=np.float32)
+        if not actions:
+            raise ValueError("Trace: `actions` must hold at least one observed action, got none.")
+        bad = [a for a in actions if not isinstance(a, str)]
+        if bad:
+            raise TypeError(f"Trace: `actions` must be action names (str), got {bad[0]!r} of "
+                            f"type {type(bad[0]).__name__}.")
+        th = _as_float_array(thetas, "`thetas`")
         if th.ndim == 1:
             th = th[:, None]
         if th.ndim != 2:
@@ -160,7 +182,8 @@ class Spec:
             raise TypeError("Spec: `actions` must be a non-empty dict name -> dimension.")
         acts = {}
         for k, d in self.actions.items():
-            if not isinstance(k, str) or int(d) < 1:
+            if not isinstance(k, str) or isinstance(d, bool) \
+                    or not isinstance(d, (int, np.integer)) or int(d) < 1:
                 raise ValueError(f"Spec: `actions` entry {k!r}: {d!r} must map a name to a "
                                  "positive dimension.")
             acts[k] = int(d)
@@ -181,10 +204,18 @@ class Spec:
                              f"got {self.length_error!r}.")
         if self.e_max is not None and not self.e_max > 0:
             raise ValueError(f"Spec: `e_max` must be positive, got {self.e_max}.")
+        if self.d_max is not None and not (np.isfinite(self.d_max) and self.d_max > 0):
+            raise ValueError(f"Spec: `d_max` must be positive and finite, got {self.d_max}.")
+        if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"Spec: `learning_rate` must be positive, got {self.learning_rate}.")
         if self.steps is None:
             object.__setattr__(self, "steps", 100 if self.mode == "sequence" else 200)
-        if self.restarts < 1 or self.steps < 1 or self.k_best < 1:
-            raise ValueError("Spec: `restarts`, `steps` and `k_best` must be >= 1.")
+        for name in ("restarts", "steps", "k_best", "max_size", "batch_size"):
+            v = getattr(self, name)
+            if v is None and name == "batch_size":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"Spec: `{name}` must be an int >= 1, got {v!r}.")
         if not 0.0 <= self.snap_fraction <= 1.0:
             raise ValueError(f"Spec: `snap_fraction` must be in [0, 1], got {self.snap_fraction}")
         object.__setattr__(self, "complexity_weights",
