@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import cv2
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -62,6 +63,15 @@ def ray_to_plane(gaze_px, intrinsics, camera_to_world, plane_point, plane_normal
     if pose.shape != (gaze_px.shape[0], 4, 4):
         raise ValueError("ray_to_plane: `camera_to_world` must be [4, 4] or [N, 4, 4], got "
                          f"{pose.shape}.")
+    for name, v in (("plane_point", plane_point), ("plane_normal", plane_normal)):
+        if jnp.shape(v) != (3,):
+            raise ValueError(f"ray_to_plane: `{name}` must be [3], got shape {jnp.shape(v)}.")
+    try:  # a value check only where the normal is concrete (not under jit)
+        zero_normal = not np.any(np.asarray(plane_normal, np.float64))
+    except jax.errors.TracerArrayConversionError:
+        zero_normal = False
+    if zero_normal:
+        raise ValueError("ray_to_plane: `plane_normal` must be non-zero, got [0, 0, 0].")
     p0 = jnp.asarray(plane_point, dtype=gaze_px.dtype).reshape(3)
     n = jnp.asarray(plane_normal, dtype=gaze_px.dtype).reshape(3)
     ones = jnp.ones(gaze_px.shape[:1] + (1,), gaze_px.dtype)

@@ -456,6 +456,15 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
     if method not in ("is", "dp", "mixture"):
         raise ValueError(f"infer_segments: `method` must be 'is', 'dp' or 'mixture', got "
                          f"{method!r}.")
+    for name, v in (("lambda_m", lambda_m), ("lambda_s", lambda_s), ("d_max", d_max)):
+        if not (np.ndim(v) == 0 and np.isfinite(v) and v > 0):
+            raise ValueError(f"infer_segments: `{name}` must be a positive finite number, got "
+                             f"{v!r}.")
+    if isinstance(bucket, bool) or not isinstance(bucket, (int, np.integer)) or bucket < 1:
+        raise ValueError(f"infer_segments: `bucket` must be an int >= 1, got {bucket!r}.")
+    if plan_log_prior is not None and np.shape(plan_log_prior) != (len(plans),):
+        raise ValueError(f"infer_segments: `plan_log_prior` must be [P] = [{len(plans)}] (one "
+                         f"per plan), got shape {np.shape(plan_log_prior)}.")
     plans = [tuple(tuple(s) for s in p) for p in plans]
     f = _check_inputs(fixations, plans)
     t = int(f.shape[0])
