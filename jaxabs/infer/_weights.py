@@ -32,7 +32,7 @@ class WeightStats(NamedTuple):
     """Summary of a set of log-weights."""
 
     log_normalized_weights: jax.Array  # [N] log p_i, logsumexp == 0
-    ess: jax.Array  # [] effective sample size 1 / sum_i p_i^2, in [1, N]
+    ess: jax.Array  # [] effective sample size 1 / sum_i p_i^2, in [1, N] (0: all w_i = 0)
     log_evidence: jax.Array  # [] log Z_hat = logsumexp(log w) - log N
     log_evidence_stderr: jax.Array  # [] Monte Carlo standard error of log Z_hat (delta method)
 
@@ -57,7 +57,8 @@ def weight_stats(log_weights: jax.Array) -> WeightStats:
     `se(log Z_hat) = sqrt((N sum_i p_i^2 - 1) / (N - 1)) = sqrt((N / ESS - 1) / (N - 1))`.
 
     Args:
-      log_weights: `[N]` unnormalised log-weights (may contain `-inf`; not all).
+      log_weights: `[N]` unnormalised log-weights (may contain `-inf`; if all are `-inf`
+        the result has ESS 0, log-evidence `-inf`, zero weights and an infinite stderr).
 
     Returns:
       `WeightStats(log_normalized_weights [N], ess [], log_evidence [],
@@ -66,15 +67,18 @@ def weight_stats(log_weights: jax.Array) -> WeightStats:
     log_weights = _check_log_weights(log_weights)
     n = log_weights.shape[0]
     log_total = logsumexp(log_weights)
-    log_p = log_weights - log_total
+    # Every weight zero (all -inf, e.g. an impossible observation): report it as ESS 0,
+    # log Z = -inf and zero weights instead of the NaNs of -inf - (-inf).
+    none = log_total == -jnp.inf
+    log_p = jnp.where(none, -jnp.inf, log_weights - jnp.where(none, 0.0, log_total))
     log_sum_p2 = logsumexp(2.0 * log_p)
-    ess = jnp.exp(-log_sum_p2)
+    ess = jnp.where(none, 0.0, jnp.exp(-log_sum_p2))
     rel_var = jnp.maximum(n * jnp.exp(log_sum_p2) - 1.0, 0.0) / max(n - 1, 1)
     return WeightStats(
         log_normalized_weights=log_p,
         ess=ess,
         log_evidence=log_total - jnp.log(jnp.asarray(n, log_weights.dtype)),
-        log_evidence_stderr=jnp.sqrt(rel_var),
+        log_evidence_stderr=jnp.where(none, jnp.inf, jnp.sqrt(rel_var)),
     )
 
 
