@@ -49,7 +49,9 @@ from jaxabs.glide._model import pair_prefix as pair_prefix
 from jaxabs.glide._model import segmentation_loglik as segmentation_loglik
 from jaxabs.glide._pipeline import calibrate_from_tags as calibrate_from_tags
 from jaxabs.glide._pipeline import camera_pose_from_tags as camera_pose_from_tags
+from jaxabs.glide._pipeline import correct_parallax as correct_parallax
 from jaxabs.glide._pipeline import fixations_from_gaze as fixations_from_gaze
+from jaxabs.glide._pipeline import surface_heights as surface_heights
 from jaxabs.glide._planner import BUILDING_AREA as BUILDING_AREA
 from jaxabs.glide._planner import Plan as Plan
 from jaxabs.glide._planner import TowerTask as TowerTask
@@ -66,11 +68,12 @@ __all__ = [
     "Appearance", "BUILDING_AREA", "ChainResult", "Demo", "DemoConfig", "InstanceModels",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
     "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
-    "calibrate_slam", "camera_pose_from_tags", "chain_forward_backward", "chain_sample",
+    "calibrate_slam", "camera_pose_from_tags", "correct_parallax", "chain_forward_backward",
+    "chain_sample",
     "chain_viterbi", "cube_location", "cuts_from_proportions", "density_peaks",
     "detect_tag_poses", "enumerate_plans", "fit_diagonal_normal", "fit_rates",
     "fixation_model", "fixations_from_gaze", "infer_segments", "labels_from_cuts",
     "learn_instances", "localise", "location_group", "look_at", "pair_prefix",
     "plan_log_prior", "project_points", "ray_to_plane", "segmentation_loglik", "simulate",
-    "tag_object_points", "thesis_scores", "umeyama",
+    "surface_heights", "tag_object_points", "thesis_scores", "umeyama",
 ]

@@ -64,6 +64,23 @@ class Segmentation:
     method: str = struct.field(pytree_node=False, default="is")
     items: tuple = struct.field(pytree_node=False, default=())
 
+    @classmethod
+    def from_cuts(cls, plans: Sequence[Plan], cuts, *, plan_index: int = 0,
+                  method: str = "given") -> Segmentation:
+        """A segmentation given by `[K+1]` cut points of `plans[plan_index]` (ground truth,
+        a labelled demonstration or an external segmenter)."""
+        plans = tuple(tuple(tuple(s) for s in p) for p in plans)
+        c = jnp.asarray(cuts, jnp.int32)
+        n_act = len(plans[plan_index])
+        if c.shape != (2 * n_act,):
+            raise ValueError(f"Segmentation.from_cuts: `cuts` must be [{2 * n_act}] for a plan "
+                             f"of {n_act} actions, got {c.shape}.")
+        probs = jax.nn.one_hot(plan_index, len(plans))
+        return cls(jnp.int32(plan_index), probs, c, c.astype(jnp.float32), jnp.float32(np.nan),
+                   jnp.zeros((0,)), jnp.zeros((0, c.shape[0]), jnp.int32),
+                   jnp.zeros((0,), jnp.int32), jnp.zeros((0, 0)), jnp.zeros((len(plans),)),
+                   jnp.zeros((0, 2)), plans, method, plan_items(plans)[0])
+
     @property
     def plan(self) -> Plan:
         """The chosen plan."""

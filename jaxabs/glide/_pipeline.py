@@ -9,8 +9,10 @@ import cv2
 import numpy as np
 
 from jaxabs.glide._geometry import SlamCalibration, calibrate_slam, ray_to_plane
+from jaxabs.glide._infer import labels_from_cuts
 
-__all__ = ["camera_pose_from_tags", "calibrate_from_tags", "fixations_from_gaze"]
+__all__ = ["camera_pose_from_tags", "calibrate_from_tags", "fixations_from_gaze",
+           "surface_heights", "correct_parallax"]
 
 
 def camera_pose_from_tags(image: np.ndarray, intrinsics, tag_map: dict, *,
@@ -107,3 +109,73 @@ def fixations_from_gaze(gaze_px, intrinsics, camera_to_world, *, plane_height: f
     kept = np.nonzero(valid)[0]
     return pts[kept].astype(np.float64), kept
 
+
+
+def surface_heights(plan, cube_size: float) -> np.ndarray:
+    """`[L]` height above the table of the surface looked at during each action of a tower plan.
+
+    A `pick` looks at the top face of the cube (`cube_size`); the j-th `place` (0-based) at the
+    top of the tower it builds on (`j * cube_size`, the table for the first one).
+    """
+    out, level = [], 0
+    for act, _, _ in plan:
+        if act == "pick":
+            out.append(cube_size)
+        else:
+            out.append(level * cube_size)
+            level += 1
+    return np.asarray(out, np.float64)
+
+
+def correct_parallax(gaze_px, intrinsics, camera_to_world, segmentation, *, cube_size: float,
+                     base_height: float = 0.0, heights=None):
+    """Re-casts each action segment's gaze rays onto the surface its item presents (beyond 3.4.1).
+
+    Ray casting every fixation onto one plane `z = base_height` (the thesis uses the table top)
+    moves a fixation on a surface at height `h` by `(h - base_height) / (z_eye - h)` times its
+    horizontal distance from the eye, away from the person: about 3.8 cm for the top of a
+    6.5 cm cube seen from 0.75 m above the table and 0.8 m away with `base_height = 3.25 cm`,
+    and growing with every tower level (the "diagonal cluster" of the building area, thesis
+    3.5.1). Once the fixation program is segmented, the item of each action is known, so its
+    rays are intersected with the plane of that item's surface (`surface_heights`); transition
+    fixations stay on `z = base_height`.
+
+    Args:
+      gaze_px: `[T, 2]` gaze pixels of the kept fixations (`gaze_px[kept]`).
+      intrinsics: `[3, 3]`.
+      camera_to_world: `[T, 4, 4]` their metric world poses.
+      segmentation: the `Segmentation` of the fixations (its chosen plan and cuts).
+      cube_size: cube side (metres).
+      base_height: the plane the fixations were segmented on.
+      heights: `[L]` surface height per action (default `surface_heights(plan, cube_size)`).
+
+    Returns:
+      `(fixations [T, 2], heights [T])`: the re-cast fixations and the plane height used for
+      each (rays that miss their plane keep their `base_height` point).
+    """
+    gaze = np.asarray(gaze_px, np.float32)
+    poses = np.asarray(camera_to_world, np.float32)
+    t = gaze.shape[0]
+    if gaze.ndim != 2 or gaze.shape[1] != 2 or poses.shape != (t, 4, 4):
+        raise ValueError(f"correct_parallax: `gaze_px` must be [T, 2] and `camera_to_world` "
+                         f"[T, 4, 4], got {gaze.shape} and {poses.shape}.")
+    plan = segmentation.plan
+    h_act = (surface_heights(plan, cube_size) if heights is None
+             else np.asarray(heights, np.float64).reshape(len(plan)))
+    seg = labels_from_cuts(segmentation.cuts, t)
+    h = np.where(seg % 2 == 0, h_act[np.clip(seg // 2, 0, len(plan) - 1)], base_height)
+    # Intersecting a ray with z = h is intersecting the ray of a camera lowered by h with z = 0:
+    # one `ray_to_plane` call (one compiled shape) for all the heights.
+    def cast(levels):
+        lowered = poses.copy()
+        lowered[:, 2, 3] -= levels.astype(np.float32)
+        pts = ray_to_plane(gaze, np.asarray(intrinsics, np.float32), lowered,
+                           np.zeros(3, np.float32), np.array([0.0, 0.0, 1.0], np.float32))
+        return np.asarray(pts, np.float64)[:, :2]
+
+    out = cast(h)
+    miss = ~np.all(np.isfinite(out), axis=1)
+    if np.any(miss):
+        out[miss] = cast(np.full(t, base_height))[miss]
+        h = np.where(miss, base_height, h)
+    return out, h.astype(np.float64)

@@ -81,7 +81,15 @@ class DemoConfig:
       transition_step_60hz: mean consecutive step in transitions at 60 Hz (thesis: 6.29 cm).
       transition_curvature: lateral bow of transition paths relative to their length.
       anchor_offset: probability that a dwell is on a cube edge or grasp point instead of the
-        centre of the top face.
+        centre of the top face (half of it each).
+      edge_probs: `(near, far, lateral)` probabilities of the top edge an edge dwell is on
+        (0.45 cube sides from the centre; lateral picks a side at random). The default is
+        symmetric, so edge dwells add spread but no bias; `(0.6, 0.0, 0.4)` prefers the near edge.
+      grasp_height: height of a grasp-point dwell on a lateral face, as a fraction of the cube
+        side above the cube's bottom. Fixations on it, like all fixations, are ray-cast onto
+        planes (`fixations_from_gaze`, `correct_parallax` at the top face), so a grasp point
+        below the top face moves toward the person by about `(1 - grasp_height)` cube sides
+        times (horizontal distance / eye height): about -1.3 cm on average at the defaults.
       glance_rate: probability that an action (but the last) contains a look-ahead glance to
         the next item.
       glance_s: range of a glance's duration.
@@ -100,6 +108,8 @@ class DemoConfig:
     transition_step_60hz: float = 0.0629
     transition_curvature: float = 0.15
     anchor_offset: float = 0.7
+    edge_probs: tuple[float, float, float] = (0.25, 0.25, 0.5)
+    grasp_height: float = 0.5
     glance_rate: float = 0.0
     glance_s: tuple[float, float] = (0.2, 0.35)
     noise_px: float = 1.0
@@ -185,7 +195,7 @@ def _tags(scene: SceneConfig):
     return out
 
 
-def _anchor(rng, centre_xy, z_top, size, offset_prob, person_xy):
+def _anchor(rng, centre_xy, z_top, size, offset_prob, person_xy, config: DemoConfig):
     """3D gaze anchor on a cube (or tower top): top centre, a top edge or a grasp point."""
     c = np.array([centre_xy[0], centre_xy[1], z_top])
     u = rng.uniform()
@@ -194,11 +204,14 @@ def _anchor(rng, centre_xy, z_top, size, offset_prob, person_xy):
     toward = np.asarray(person_xy) - np.asarray(centre_xy)
     toward = toward / max(np.linalg.norm(toward), 1e-9)
     side = np.array([-toward[1], toward[0]])
-    if u < offset_prob / 2:  # a top edge (near or lateral)
-        d = toward if rng.uniform() < 0.6 else side * rng.choice([-1, 1])
+    if u < offset_prob / 2:  # a top edge: near, far or lateral
+        p = np.asarray(config.edge_probs, np.float64)
+        which = rng.choice(3, p=p / p.sum())
+        d = (toward, -toward, side * rng.choice([-1, 1]))[which]
         return c + np.array([*(0.45 * size * d), 0.0])
-    d = side * rng.choice([-1, 1])  # a grasp point on a side face, mid height
-    return np.array([c[0] + 0.5 * size * d[0], c[1] + 0.5 * size * d[1], z_top - size / 2])
+    d = side * rng.choice([-1, 1])  # a grasp point on a lateral face
+    return np.array([c[0] + 0.5 * size * d[0], c[1] + 0.5 * size * d[1],
+                     z_top - (1.0 - config.grasp_height) * size])
 
 
 def _look_at_np(eye, target):
@@ -258,7 +271,7 @@ def simulate(key, scene: SceneConfig = SceneConfig(), config: DemoConfig = DemoC
         xy, ztop = item_xy[k]
         n = max(int(round(rng.uniform(*config.dwell_s) / dt)), 3)
         anchor = _anchor(rng, xy, ztop if act == "pick" else height * hc, hc,
-                         config.anchor_offset if act == "pick" else 0.3, person)
+                         config.anchor_offset if act == "pick" else 0.3, person, config)
         if act == "place":
             height += 1
         pts = anchor[None] + rng.normal(0, sig, (n, 3)) * np.array([1, 1, 0.3])

@@ -153,3 +153,39 @@ def test_idt_and_dwell_segmentation():
     np.testing.assert_array_equal(cuts, [0, 20, 22, 52])
     with pytest.raises(ValueError, match="points"):
         idt_fixations(np.zeros((3, 3)), max_dispersion=1.0, min_samples=2)
+
+
+def test_parallax_correction_puts_noise_free_fixations_on_the_cubes():
+    """Noise-free dwells on the cubes' top faces, ray-cast back, land on the cubes within 1 cm
+    once each action's rays are cast onto its item's surface; the single mid-cube plane puts
+    them ~4 cm beyond the cubes, away from the person (the bias seen in Fig. 18)."""
+    cfg = glide.DemoConfig(noise_px=0.0, outlier_rate=0.0, offtable_rate=0.0, anchor_offset=0.0)
+    demo = glide.simulate(jax.random.key(11), config=cfg, render=False)
+    h0 = demo.scene.cube_size / 2
+    f, kept = glide.fixations_from_gaze(demo.gaze_px, demo.intrinsics, demo.camera_to_world,
+                                        plane_height=h0, table_radius=demo.scene.table_radius)
+    labels = demo.labels[kept]
+    cuts = np.append(np.searchsorted(labels, np.arange(2 * len(demo.plan) - 1)), len(f))
+    seg = glide.Segmentation.from_cuts([demo.plan], cuts)
+    fc, heights = glide.correct_parallax(demo.gaze_px[kept], demo.intrinsics,
+                                         demo.camera_to_world[kept], seg,
+                                         cube_size=demo.scene.cube_size, base_height=h0)
+    np.testing.assert_allclose(glide.surface_heights(demo.plan, 0.065)[:4], [0.065, 0, 0.065,
+                                                                             0.065])
+    assert set(np.unique(heights)) <= {h0, *glide.surface_heights(demo.plan, 0.065)}
+    person = demo.camera_to_world[:, :2, 3].mean(0)
+    loc, loc_mid = glide.localise(fc, seg), glide.localise(f, seg)
+    outward = []
+    for cube, pos in demo.cube_positions.items():
+        sym = glide.cube_location(cube)
+        assert np.linalg.norm(loc[sym][0] - pos) < 0.01, cube
+        assert np.linalg.norm(loc_mid[sym][0] - pos) > 0.01, cube
+        outward.append((loc_mid[sym][0] - pos) @ (pos - person) / np.linalg.norm(pos - person))
+    assert min(outward) > 0.01 and np.mean(outward) > 0.025, outward
+    # the tower levels line up again on the building area
+    ba = demo.item_positions[glide.BUILDING_AREA]
+    assert np.linalg.norm(loc[glide.BUILDING_AREA][0] - ba) < 0.02
+    assert np.linalg.norm(loc_mid[glide.BUILDING_AREA][0] - ba) > 0.05
+    with pytest.raises(ValueError, match="gaze_px"):
+        glide.correct_parallax(demo.gaze_px, demo.intrinsics, demo.camera_to_world[:3], seg,
+                               cube_size=0.065)
