@@ -10,8 +10,6 @@ from __future__ import annotations
 import re
 import tempfile
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import jax
@@ -20,15 +18,7 @@ import numpy as np
 
 import jaxabs
 from benchmarks import register
-
-
-@dataclass(frozen=True)
-class Case:
-    area: str
-    name: str
-    expected: type[BaseException]
-    pattern: str  # regex the message must match
-    run: Callable[[], object]
+from benchmarks.suites._reliability_cases import Case, subpackage_cases
 
 
 def _host(fn, shape=(1,), dtype=jnp.float32, **kw):
@@ -177,21 +167,25 @@ def run_case(case: Case) -> dict:
     t0 = time.perf_counter()
     try:
         out = case.run()
-        observed, ok = f"no error (returned {str(out)[:60]})", False
+        if case.expected is None:
+            ok = bool(case.check(out))
+            observed = "as expected" if ok else f"returned {str(out)[:80]}"
+        else:
+            observed, ok = f"no error (returned {str(out)[:60]})", False
     except Exception as e:  # noqa: BLE001 - the point is to see what comes out
         lines = [ln.strip() for ln in str(e).strip().splitlines()]
         # jax wraps errors raised in host callbacks: show our own line, not the wrapper's.
         ours = [ln for ln in lines if "HostProgramError: " in ln]
         msg = ours[-1].split(": ", 1)[1] if ours else (lines[0] if lines else "")
         # jax wraps callback errors; search the whole text for the pattern.
-        ok = isinstance(e, case.expected) and re.search(case.pattern, str(e), re.S) is not None
+        ok = case.expected is not None and isinstance(e, case.expected) \
+            and re.search(case.pattern, str(e), re.S) is not None
         observed = f"{type(e).__name__}: {msg[:110]}"
     return {
         "area": case.area,
         "case": case.name,
-        "expected": f"{case.expected.__name__} /{case.pattern}/"
-        if case.pattern
-        else case.expected.__name__,
+        "expected": case.pattern if case.expected is None
+        else f"{case.expected.__name__} /{case.pattern}/",
         "observed": observed,
         "pass": "PASS" if ok else "FAIL",
         "ms": (time.perf_counter() - t0) * 1e3,
@@ -199,7 +193,7 @@ def run_case(case: Case) -> dict:
 
 
 def all_cases() -> list[Case]:
-    return foundation_cases()
+    return foundation_cases() + subpackage_cases()
 
 
 @register(

@@ -5,7 +5,7 @@ import pytest
 from benchmarks.suites import reliability
 
 
-@pytest.mark.parametrize("case", reliability.all_cases(), ids=lambda c: f"{c.area}:{c.name}")
+@pytest.mark.parametrize("case", reliability.foundation_cases(), ids=lambda c: f"{c.area}:{c.name}")
 def test_case_passes(case):
     row = reliability.run_case(case)
     assert row["pass"] == "PASS", row

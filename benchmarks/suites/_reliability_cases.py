@@ -1,0 +1,379 @@
+"""Bad-input and numerical-fault cases of the subpackages' public entry points (issue 9).
+
+Each case is something a user can get wrong; the expected answer is an exception of a given
+type whose message matches a pattern naming the argument (and, for the parser, the line,
+column and offending token), or, for numerical faults, a result that passes a check (no NaN).
+The `reliability` suite runs them and `tests/reliability/test_bad_input.py` asserts them.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Case:
+    """One reliability case.
+
+    Attributes:
+      area: the subsystem, e.g. `"pm.parse"`.
+      name: what is wrong.
+      expected: the exception type, or `None` when `run` must return normally.
+      pattern: a regex the message must match (exceptions), or a description (`check`).
+      run: the call.
+      check: for `expected=None`: `check(result) -> bool`.
+    """
+
+    area: str
+    name: str
+    expected: type[BaseException] | None
+    pattern: str
+    run: Callable[[], object]
+    check: Callable[[object], bool] | None = None
+
+
+T = 10
+
+
+@functools.cache
+def _x():
+    return np.linspace(0.0, 1.0, T, dtype=np.float32)
+
+
+def _trace(**kw):
+    from jaxabs import pimachine as pm
+    args = {"variables": {"x": _x()}, "actions": ["accel"] * T, "thetas": np.zeros(T)}
+    args.update(kw)
+    return pm.Trace(**args)
+
+
+def _parse(text):
+    from jaxabs import pimachine as pm
+    return lambda: pm.parse(text)
+
+
+def pimachine_cases() -> list[Case]:
+    from jaxabs import pimachine as pm
+
+    spec = lambda **kw: (lambda: pm.Spec(**{"actions": {"accel": 1}, **kw}))  # noqa: E731
+    induce = lambda tr, sp, **kw: (  # noqa: E731
+        lambda: pm.induce(tr(), sp, **{"key": jax.random.key(0), "max_iterations": 1, **kw}))
+    P = pm.ParseError
+    return [
+        Case("pm.parse", "empty text", P, r"empty program at line 1, column 1", _parse("")),
+        Case("pm.parse", "unclosed parenthesis", P, r"unclosed `\(accel` at line 1, column 2",
+             _parse("(accel (+ x 1.0)")),
+        Case("pm.parse", "unknown function on line 2", P,
+             r"unknown function 'foo'.* at line 2, column 9", _parse("(accel\n  (+ x (foo 1)))")),
+        Case("pm.parse", "token after the program", P,
+             r"unexpected 'y' after the end of the program at line 1, column 11",
+             _parse("(accel x) y")),
+        Case("pm.parse", "wrong arity", P, r"function `\+` takes 2 arguments, got 1 at line 1",
+             _parse("(accel (+ x))")),
+        Case("pm.parse", "number out of float32 range", P,
+             r"number '1e40' is out of float32 range at line 1, column 8", _parse("(accel 1e40)")),
+        Case("pm.parse", "symbol in a vector literal", P,
+             r"vector literals hold numbers only, found 'x' at line 1, column 11",
+             _parse("(accel [1 x])")),
+        Case("pm.parse", "action inside an expression", P, r"`do` is only allowed at the top",
+             _parse("(accel (do x))")),
+        Case("pm.parse", "not an action at the top", P, r"a program must be an action.*found 'x'",
+             _parse("x")),
+        Case("pm.parse", "text not a str", TypeError, r"parse: `text` must be a str, got int",
+             lambda: pm.parse(3)),
+        Case("pm.Trace", "thetas rows != actions", ValueError,
+             r"`thetas` has 9 rows but `actions` has 10", lambda: _trace(thetas=np.zeros(T - 1))),
+        Case("pm.Trace", "memory shorter than actions", ValueError,
+             r"memory has 10 steps, fewer than the 11 actions",
+             lambda: _trace(actions=["accel"] * (T + 1), thetas=np.zeros(T + 1))),
+        Case("pm.Trace", "variables of different lengths", ValueError,
+             r"`variables` have different lengths \[5, 10\]",
+             lambda: _trace(variables={"x": _x(), "v": _x()[:5]})),
+        Case("pm.Trace", "NaN in a variable", ValueError, r"must be finite",
+             lambda: _trace(variables={"x": np.where(_x() > 0.5, np.nan, _x())})),
+        Case("pm.Trace", "inf in thetas", ValueError, r"must be finite",
+             lambda: _trace(thetas=np.full(T, np.inf))),
+        Case("pm.Trace", "3-D variable", ValueError, r"variable 'x' must be \[T, d\]",
+             lambda: _trace(variables={"x": np.zeros((T, 1, 1))})),
+        Case("pm.Trace", "non-numeric variable", TypeError,
+             r"variable 'x' must be a numeric array", lambda: _trace(variables={"x": ["a"] * T})),
+        Case("pm.Trace", "no actions", ValueError, r"`actions` must hold at least one",
+             lambda: _trace(variables={"x": np.zeros((1, 1))}, actions=[],
+                            thetas=np.zeros((0, 1)))),
+        Case("pm.Trace", "action name not a str", TypeError,
+             r"`actions` must be action names \(str\), got 1", lambda: _trace(actions=[1] * T)),
+        Case("pm.Trace", "actions given as one str", TypeError, r"not a str",
+             lambda: _trace(actions="a" * T)),
+        Case("pm.Trace", "variable named like a function", ValueError,
+             r"variable name '\+' cannot appear in a program",
+             lambda: _trace(variables={"+": _x()})),
+        Case("pm.Trace", "empty variables", TypeError, r"`variables` must be a non-empty dict",
+             lambda: _trace(variables={})),
+        Case("pm.Spec", "no actions", TypeError, r"`actions` must be a non-empty dict",
+             spec(actions={})),
+        Case("pm.Spec", "action dimension 0", ValueError, r"'accel': 0 must map a name to a "
+             r"positive dimension", spec(actions={"accel": 0})),
+        Case("pm.Spec", "unknown function", ValueError, r"unknown function 'sin'",
+             spec(functions=("sin",))),
+        Case("pm.Spec", "unknown mode", ValueError, r"`mode` must be 'per_step' or 'sequence'",
+             spec(mode="seq")),
+        Case("pm.Spec", "e_max NaN", ValueError, r"`e_max` must be positive, got nan",
+             spec(e_max=float("nan"))),
+        Case("pm.Spec", "d_max negative", ValueError, r"`d_max` must be positive",
+             spec(d_max=-1.0)),
+        Case("pm.Spec", "restarts not an int", ValueError, r"`restarts` must be an int >= 1, got "
+             r"2.5", spec(restarts=2.5)),
+        Case("pm.Spec", "batch_size 0", ValueError, r"`batch_size` must be an int >= 1",
+             spec(batch_size=0)),
+        Case("pm.Spec", "two complexity weights", ValueError, r"needs 3 weights",
+             spec(complexity_weights=(1.0, 2.0))),
+        Case("pm.induce", "trace action missing from the Spec", ValueError,
+             r"trace actions \['accel'\] are not in `spec.actions`",
+             induce(_trace, pm.Spec(actions={"move": 1}))),
+        Case("pm.induce", "thetas wider than the Spec's actions", ValueError,
+             r"thetas have D=3 > the largest action dimension 1",
+             induce(lambda: _trace(thetas=np.zeros((T, 3))), pm.Spec(actions={"accel": 1}))),
+        Case("pm.induce", "int key", TypeError, r"`key` must be a PRNG key",
+             induce(_trace, pm.Spec(actions={"accel": 1}), key=0)),
+        Case("pm.induce", "max_iterations 0", ValueError, r"`max_iterations` must be an int >= 1",
+             induce(_trace, pm.Spec(actions={"accel": 1}), max_iterations=0)),
+        Case("pm.induce", "trace not a Trace", TypeError, r"`trace` must be a pm.Trace",
+             induce(lambda: {"x": _x()}, pm.Spec(actions={"accel": 1}))),
+        Case("pm.execute", "unknown variable", TypeError,
+             r"unknown variable `v` \(memory holds: x\)",
+             lambda: pm.execute(pm.parse("(accel (* 2.0 v))"), _trace())),
+        Case("pm.execute", "dimension mismatch", TypeError,
+             r"action `accel` takes a parameter of dimension 1, but its argument `\[1.0 2.0\]` has "
+             r"dimension 2", lambda: pm.execute(pm.parse("(accel [1 2])"), _trace(),
+                                                pm.Spec(actions={"accel": 1}))),
+        Case("pm.execute", "program given as text", TypeError, r"`program` must be a pm.Program",
+             lambda: pm.execute("(accel x)", _trace())),
+    ]
+
+
+# ----------------------------------------------------------------------------- perceptor
+def _tiny_config(**kw):
+    from jaxabs import perceptor as pc
+    args = {"iterations": 2, "num_episodes": 2, "episode_length": 5, "conv_features": (4,),
+            "hidden": 8, "chunk_size": 1, "verbose": False}
+    args.update(kw)
+    return pc.TrainConfig(**args)
+
+
+class _NoReset:
+    observation_size = 4
+
+    def step(self, state, action):
+        return state
+
+
+class _DictReset(_NoReset):
+    def reset(self, key):
+        return {"obs": jnp.zeros(4)}
+
+
+class _WrongObs(_NoReset):
+    def reset(self, key):
+        from brax.envs.base import State
+        return State(None, jnp.zeros(5), jnp.zeros(()), jnp.zeros(()), {}, {})
+
+
+class _StepChangesDtype(_NoReset):
+    def reset(self, key):
+        from brax.envs.base import State
+        return State(None, jnp.zeros(4), jnp.zeros(()), jnp.zeros(()), {}, {})
+
+    def step(self, state, action):
+        return state.replace(done=jnp.zeros((), bool))
+
+
+def perceptor_cases() -> list[Case]:
+    from jaxabs import perceptor as pc
+    from jaxabs.perceptor._checks import check_env, check_program
+
+    env = pc.envs.CartPoleTwin()
+    g4 = pc.GaussianSymbols(4)
+    key = jax.random.key(0)
+    train = lambda **kw: (lambda: pc.train(  # noqa: E731
+        **{"env": env, "program": None, "symbols": g4, "key": key, "config": _tiny_config(),
+           **kw}))
+    prog = lambda fn, n=2: (lambda: check_program(env, fn, g4, num_episodes=n))  # noqa: E731
+    return [
+        Case("pc.train", "config given as a dict", TypeError,
+             r"`config` must be a TrainConfig, got dict", train(config={"iterations": 2})),
+        Case("pc.train", "symbols given as an int", TypeError,
+             r"`symbols` must be a GaussianSymbols or CategoricalSymbols, got int",
+             train(symbols=4)),
+        Case("pc.train", "program not callable", TypeError, r"`program` must be callable, got int",
+             train(program=3)),
+        Case("pc.TrainConfig", "iterations given as a str", ValueError,
+             r"`iterations` must be a positive int, got '2'",
+             lambda: pc.TrainConfig(iterations="2")),
+        Case("pc.TrainConfig", "num_episodes 0", ValueError, r"`num_episodes` must be a positive",
+             lambda: pc.TrainConfig(num_episodes=0)),
+        Case("pc.TrainConfig", "gamma 1.5", ValueError, r"`gamma` must be in \[0, 1\], got 1.5",
+             lambda: pc.TrainConfig(gamma=1.5)),
+        Case("pc.TrainConfig", "learning rate 0", ValueError, r"`learning_rate` must be > 0",
+             lambda: pc.TrainConfig(learning_rate=0.0)),
+        Case("pc.GaussianSymbols", "dim 0", ValueError, r"`dim` must be a positive int, got 0",
+             lambda: pc.GaussianSymbols(0)),
+        Case("pc.CategoricalSymbols", "no sizes", ValueError, r"`sizes` must be ints >= 2",
+             lambda: pc.CategoricalSymbols(())),
+        Case("pc.perceive", "observation of another shape", ValueError,
+             r"`obs` must end in \(32, 128, 4\), got \(3, 3\)",
+             lambda: pc.perceive(pc.init(env, g4, key=key, config=_tiny_config()),
+                                 jnp.zeros((3, 3)))),
+        Case("env protocol", "env class instead of instance", TypeError,
+             r"must be an env instance, got the class CartPoleTwin",
+             lambda: check_env(pc.envs.CartPoleTwin)),
+        Case("env protocol", "no reset method", TypeError,
+             r"Brax's Env protocol .* _NoReset has no callable `reset`",
+             lambda: check_env(_NoReset())),
+        Case("env protocol", "reset returns a dict", TypeError,
+             r"must return a brax State .* returned dict without obs, reward, done, info",
+             lambda: check_env(_DictReset())),
+        Case("env protocol", "obs shape != observation_size", ValueError,
+             r"`env.reset\(key\).obs` has shape \(5,\) but `env.observation_size` is \(4,\)",
+             lambda: check_env(_WrongObs())),
+        Case("env protocol", "step changes a dtype", ValueError,
+             r"`env.step` changed state.done from float32\[\] \(reset\) to bool\[\]",
+             lambda: check_program(_StepChangesDtype(), lambda s: s, pc.GaussianSymbols(1),
+                                   num_episodes=2)),
+        Case("program", "actions of the wrong shape", ValueError,
+             r"`env.step` of CartPoleTwin rejected the actions .*float32\[2, 3\]",
+             prog(lambda s: jnp.zeros((s.shape[0], 3)))),
+        Case("program", "no batch axis", ValueError,
+             r"must return actions \[N, \*A\] with N=2 .* got float32\[1, 1\]",
+             prog(lambda s: jnp.zeros((1, 1)))),
+        Case("program", "fails on the symbols' shape", ValueError,
+             r"failed on symbols float32\[2, 4\]", prog(lambda s: s @ jnp.zeros((3, 1)))),
+    ]
+
+
+# ----------------------------------------------------------------------------- glide
+_PLAN = (("pick", "cube-1", "cube-1-loc"), ("place", "cube-1", "building-area"))
+
+
+@functools.cache
+def _fix():
+    return np.random.default_rng(0).uniform(size=(20, 2)).astype(np.float32)
+
+
+def glide_cases() -> list[Case]:
+    from jaxabs import glide
+
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    n = np.array([0.0, 0, 1])
+    z2, z3, eye4 = np.zeros((3, 2)), np.zeros(3), np.eye(4)
+    ray = lambda gaze=z2, k=K, pose=eye4, p0=z3, nn=n: (  # noqa: E731
+        lambda: glide.ray_to_plane(gaze, k, pose, p0, nn))
+    seg = lambda fix=None, plans=(_PLAN,), **kw: (lambda: glide.infer_segments(  # noqa: E731
+        _fix() if fix is None else fix, list(plans),
+        **{"key": jax.random.key(0), "lambda_m": 1.0, "lambda_s": 1.0, "d_max": 1.0,
+           "method": "dp", **kw}))
+    V = ValueError
+    return [
+        Case("glide.ray_to_plane", "gaze [N, 3]", V, r"`gaze_px` must be \[N, 2\], got \(3, 3\)",
+             ray(gaze=np.zeros((3, 3)))),
+        Case("glide.ray_to_plane", "intrinsics [3, 4]", V, r"`intrinsics` must be \[3, 3\]",
+             ray(k=np.zeros((3, 4)))),
+        Case("glide.ray_to_plane", "pose [3, 3]", V,
+             r"`camera_to_world` must be \[4, 4\] or \[N, 4, 4\], got \(3, 3\)",
+             ray(pose=np.eye(3))),
+        Case("glide.ray_to_plane", "poses for another N", V, r"`camera_to_world` must be",
+             ray(pose=np.stack([np.eye(4)] * 2))),
+        Case("glide.ray_to_plane", "plane point [2]", V, r"`plane_point` must be \[3\], got shape "
+             r"\(2,\)", ray(p0=np.zeros(2))),
+        Case("glide.ray_to_plane", "zero plane normal", V, r"`plane_normal` must be non-zero",
+             ray(nn=np.zeros(3))),
+        Case("glide.infer_segments", "no plans", V, r"`plans` must be a non-empty list",
+             seg(plans=())),
+        Case("glide.infer_segments", "an empty plan", V, r"each plan must be a non-empty",
+             seg(plans=((),))),
+        Case("glide.infer_segments", "plan steps of 2 symbols", V,
+             r"\(action, object, location\) triples", seg(plans=([("pick", "cube-1")],))),
+        Case("glide.infer_segments", "too few fixations", V,
+             r"need at least 4 fixations for plans of 3 segments, got 3", seg(fix=_fix()[:3])),
+        Case("glide.infer_segments", "NaN fixation", V, r"`fixations` contains NaN/inf",
+             seg(fix=np.where(_fix() > 0.9, np.nan, _fix()))),
+        Case("glide.infer_segments", "fixations [T, 1]", V, r"`fixations` must be \[T, 2\]",
+             seg(fix=_fix()[:, :1])),
+        Case("glide.infer_segments", "negative lambda_m", V,
+             r"`lambda_m` must be a positive finite number, got -1.0", seg(lambda_m=-1.0)),
+        Case("glide.infer_segments", "d_max 0", V, r"`d_max` must be a positive finite",
+             seg(d_max=0.0)),
+        Case("glide.infer_segments", "prior for 3 plans, 1 given", V,
+             r"`plan_log_prior` must be \[P\] = \[1\]", seg(plan_log_prior=np.zeros(3))),
+        Case("glide.infer_segments", "bucket 0", V, r"`bucket` must be an int >= 1",
+             seg(bucket=0)),
+        Case("glide.infer_segments", "unknown method", V, r"`method` must be 'is', 'dp' or",
+             seg(method="hmm")),
+        Case("glide.infer_segments", "num_samples 0", V, r"`num_samples` must be >= 1",
+             seg(method="is", num_samples=0)),
+        Case("glide.localise", "fixations [T, 1]", V, r"`fixations` must be \[T, 2\]",
+             lambda: glide.localise(_fix()[:, :1], None)),
+        Case("glide.enumerate_plans", "task given as a str", TypeError,
+             r"`task` must be a TowerTask, got str", lambda: glide.enumerate_plans("tower")),
+    ]
+
+
+# ----------------------------------------------------------------------------- infer
+def _all_finite(tree) -> bool:
+    return all(bool(jnp.all(~jnp.isnan(x))) for x in jax.tree_util.tree_leaves(tree))
+
+
+def infer_cases() -> list[Case]:
+    from jaxabs import infer
+
+    def impossible(y):
+        import numpyro
+        import numpyro.distributions as dist
+        z = numpyro.sample("z", dist.Uniform(0.0, 1.0))
+        numpyro.sample("y", dist.Uniform(0.0, z), obs=y)  # y = 2 is impossible
+
+    def underflow():
+        res = infer.Importance(impossible, num_samples=64).run(jax.random.key(0), 2.0)
+        return res
+
+    return [
+        Case("infer.Importance", "num_samples 0", ValueError,
+             r"`num_samples` must be a positive int; got 0",
+             lambda: infer.Importance(infer.coin_flip_model, num_samples=0)),
+        Case("infer.Importance", "model not callable", TypeError,
+             r"`model` must be callable; got int", lambda: infer.Importance(3, num_samples=10)),
+        Case("infer.Importance", "int key", TypeError, r"`key` must be a PRNG key",
+             lambda: infer.Importance(infer.coin_flip_model, num_samples=10).run(0, 1.0)),
+        Case("infer.Importance", "batch_size 0", ValueError, r"`batch_size` must be a positive",
+             lambda: infer.Importance(infer.coin_flip_model, num_samples=10, batch_size=0)),
+        Case("infer.weight_stats", "log-weights [2, 2]", ValueError,
+             r"`log_weights` must have shape \[N\]; got shape \(2, 2\)",
+             lambda: infer.weight_stats(jnp.zeros((2, 2)))),
+        Case("infer.weight_stats", "integer log-weights", TypeError, r"must be floating point",
+             lambda: infer.weight_stats(jnp.zeros(3, jnp.int32))),
+        Case("infer.resample_indices", "0 draws", ValueError, r"`num_draws` must be a positive",
+             lambda: infer.resample_indices(jax.random.key(0), jnp.zeros(3), 0)),
+        Case("numerical", "all importance weights zero (impossible data)", None,
+             "ESS 0, log Z -inf, weights 0, no NaN", underflow,
+             check=lambda r: float(r.ess) == 0.0 and float(r.log_evidence) == -np.inf
+             and _all_finite((r.ess, r.log_normalized_weights, r.log_evidence))
+             and bool(jnp.all(r.weights == 0.0))),
+        Case("numerical", "one finite log-weight among -inf", None, "ESS 1, no NaN",
+             lambda: infer.weight_stats(jnp.array([-jnp.inf, -1e30, -jnp.inf])),
+             check=lambda s: abs(float(s.ess) - 1.0) < 1e-6 and _all_finite(s)),
+        Case("numerical", "log-weights of -1e4 (underflow of exp)", None,
+             "ESS N, log Z -1e4 (log-space, no underflow)",
+             lambda: infer.weight_stats(jnp.full((8,), -1e4)),
+             check=lambda s: abs(float(s.ess) - 8) < 0.08
+             and abs(float(s.log_evidence) + 1e4) < 1e-2),
+    ]
+
+
+def subpackage_cases() -> list[Case]:
+    """All bad-input and numerical cases of pimachine, perceptor, glide and infer."""
+    return pimachine_cases() + perceptor_cases() + glide_cases() + infer_cases()
