@@ -7,6 +7,10 @@ Import as `from jaxabs import pimachine as pm`:
     actions, thetas = pm.execute(res.program, trace)
 """
 
+from jaxabs.pimachine._batched import BatchedSearch as BatchedSearch
+from jaxabs.pimachine._batched import induce_batched as induce_batched
+from jaxabs.pimachine._batched import param_degree as param_degree
+from jaxabs.pimachine._batched import regress as regress
 from jaxabs.pimachine._dsl import FUNCTIONS as FUNCTIONS
 from jaxabs.pimachine._dsl import Action as Action
 from jaxabs.pimachine._dsl import Call as Call
@@ -19,18 +23,38 @@ from jaxabs.pimachine._dsl import ProgramTypeError as ProgramTypeError
 from jaxabs.pimachine._dsl import Var as Var
 from jaxabs.pimachine._dsl import parse as parse
 from jaxabs.pimachine._dsl import register_function as register_function
+from jaxabs.pimachine._functions_ext import DOMAINS as DOMAINS
+from jaxabs.pimachine._functions_ext import EXTENDED_FUNCTIONS as EXTENDED_FUNCTIONS
+from jaxabs.pimachine._functions_ext import SR_FUNCTIONS as SR_FUNCTIONS
+from jaxabs.pimachine._functions_ext import define_constant as define_constant
+from jaxabs.pimachine._functions_ext import define_function as define_function
+from jaxabs.pimachine._functions_ext import disable_extended_functions as disable_extended_functions
+from jaxabs.pimachine._functions_ext import enable_extended_functions as enable_extended_functions
+from jaxabs.pimachine._functions_ext import unregister_function as unregister_function
 from jaxabs.pimachine._interpreter import execute as execute
+from jaxabs.pimachine._masked import DomainReport as DomainReport
+from jaxabs.pimachine._masked import domain_mask as domain_mask
+from jaxabs.pimachine._masked import domain_report as domain_report
+from jaxabs.pimachine._masked import numpy_eval as numpy_eval
 from jaxabs.pimachine._search import InductionResult as InductionResult
 from jaxabs.pimachine._search import Scored as Scored
 from jaxabs.pimachine._search import induce as induce
+from jaxabs.pimachine._simplify import canonical_key as canonical_key
+from jaxabs.pimachine._simplify import fast_key as fast_key
+from jaxabs.pimachine._simplify import to_sympy as to_sympy
 from jaxabs.pimachine._trace import Spec as Spec
 from jaxabs.pimachine._trace import Trace as Trace
 
 __all__ = [
+    "DOMAINS",
+    "EXTENDED_FUNCTIONS",
     "FUNCTIONS",
+    "SR_FUNCTIONS",
     "Action",
+    "BatchedSearch",
     "Call",
     "Do",
+    "DomainReport",
     "Function",
     "InductionResult",
     "Param",
@@ -41,8 +65,22 @@ __all__ = [
     "Spec",
     "Trace",
     "Var",
+    "canonical_key",
+    "define_constant",
+    "define_function",
+    "disable_extended_functions",
+    "domain_mask",
+    "domain_report",
+    "enable_extended_functions",
     "execute",
+    "fast_key",
     "induce",
+    "induce_batched",
+    "numpy_eval",
+    "param_degree",
     "parse",
+    "regress",
     "register_function",
+    "to_sympy",
+    "unregister_function",
 ]

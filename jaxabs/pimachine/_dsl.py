@@ -135,7 +135,7 @@ def iter_nodes(node) -> Iterator:
 def expr_depth(node) -> int:
     """Depth of an expression: a leaf is 0, a call is 1 + its deepest argument."""
     if isinstance(node, Call):
-        return 1 + max(expr_depth(a) for a in node.args)
+        return 1 + max((expr_depth(a) for a in node.args), default=-1)  # (pi): depth 0
     return 0
 
 
@@ -198,8 +198,8 @@ def register_function(fn: Function) -> Function:
     """Adds a function to the DSL registry (a name may be registered once)."""
     if not isinstance(fn, Function):
         raise TypeError(f"register_function: `fn` must be a pm.Function, got {type(fn)}.")
-    if fn.arity not in (1, 2):
-        raise ValueError(f"register_function: `fn.arity` must be 1 or 2, got {fn.arity}.")
+    if fn.arity not in (0, 1, 2):  # arity 0: a named constant such as `(pi)`
+        raise ValueError(f"register_function: `fn.arity` must be 0, 1 or 2, got {fn.arity}.")
     if fn.name in FUNCTIONS and FUNCTIONS[fn.name] is not fn:
         raise ValueError(f"register_function: function {fn.name!r} is already registered.")
     if fn.name in KEYWORDS or _NUMBER.fullmatch(fn.name):

@@ -1,0 +1,695 @@
+"""Batched A* for large function sets: top-k frontier expansion, dedup, closed-form constants.
+
+The thesis's A* pops one program per iteration and proposes every type-compatible depth-1
+subtree at one leaf; with the richer function set (`SR_FUNCTIONS`) that is hundreds of
+children per leaf, most of them algebraically equal to one already seen. `induce_batched`:
+
+1. pops the `top_k` lowest-cost programs of the open list per iteration and expands them
+   together: every leaf (variable or parameter) is replaced by every depth-1 subtree over the
+   concrete variables (each argument a new parameter or a variable), and the whole program is
+   wrapped, `(f root s)` / `(f s root)` / `(g root)`, with s a leaf or a unary subtree;
+2. deduplicates the children by canonical form (`fast_key`: equal up to parameter values,
+   e.g. `(* p (* x y))` = `(* (* y x) q)`, `(* x x)` = `(square x)`), against each other
+   and against everything evaluated before;
+3. fits their constants without wasted steps: programs *linear in their parameters* get the
+   closed-form least-squares fit (one batched basis evaluation on device, a float64 normal
+   equation solve on the host; `linear_fit=True`, the default), the others a few
+   Levenberg-Marquardt steps with warm starts from the parent's values (vmapped, jitted);
+   out-of-domain points are masked out of the fit and charged a penalty;
+4. scores f = C(rho) + loss_weight * L (eq. 56; L the mean absolute error, loss weight 10 per
+   percent of relative error by default) and returns the first popped program that matches
+   within e_max, after a float64 refit and re-check on all points.
+
+The search runs on a random subsample of `fit_points` steps (matches are re-checked on the
+whole trace), and every jitted call has bucketed shapes (batch, tape) independent of the
+problem, so compiles are shared by all problems of a process.
+
+Limitations: per-step programs with one scalar action and scalar memory variables (laws
+y = f(x_1..x_n)); use `pm.induce` for vector programs and sequences.
+
+Letters: B candidates, P parameter slots, V variable leaves, Tt fit points, W = 1.
+
+References: thesis sec. 5.4.3 (A* over ASTs), eq. 56 (priority), eq. 55 (loss).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import itertools
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Param, Program, Var
+from jaxabs.pimachine._masked import (
+    LMConfig,
+    basis_values,
+    levenberg_marquardt,
+    numpy_eval,
+    run_tape_masked,
+)
+from jaxabs.pimachine._search import InductionResult, Scored
+from jaxabs.pimachine._simplify import fast_key
+from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
+from jaxabs.pimachine._trace import Spec, Trace
+
+__all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree"]
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchedSearch:
+    """Settings of `induce_batched`.
+
+    Attributes:
+      top_k: open-list programs expanded together per iteration.
+      dedup: drop children equal (up to parameter values) to a program already evaluated.
+      linear_fit: closed-form least squares for programs linear in their parameters (else
+        every candidate gets the Levenberg-Marquardt fit).
+      fit_points: subsample of time steps the search fits on (all of them when fewer).
+      lm_steps: Levenberg-Marquardt steps for programs nonlinear in their parameters.
+      restarts: LM restarts for nonlinear programs (new parameters from 1, then N(0, 1);
+        inherited ones warm-start from the parent's fitted values).
+      max_children: most children evaluated per iteration (children of better parents first).
+      max_nonlinear: most nonlinear children fitted per iteration (better parents first; the
+        rest are dropped: LM costs ~10x a closed-form fit).
+      wrap_partners: `"unary"`: the root is wrapped with leaves and unary subtrees;
+        `"all"`: with every depth-1 subtree as well (larger expansions).
+      penalty: loss charged per masked (out-of-domain) point, in units of RMS(target).
+      batch: candidates per jitted call (padded; one compile per tape bucket).
+    """
+
+    top_k: int = 8
+    dedup: bool = True
+    linear_fit: bool = True
+    fit_points: int = 256
+    lm_steps: int = 12
+    restarts: int = 2
+    max_children: int = 6000
+    max_nonlinear: int = 384
+    wrap_partners: str = "unary"
+    penalty: float = 10.0
+    batch: int = 512
+
+    def __post_init__(self):
+        if self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1:
+            raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1 and "
+                             "`fit_points` >= 2.")
+        if self.wrap_partners not in ("unary", "all"):
+            raise ValueError(f"BatchedSearch: `wrap_partners` must be 'unary' or 'all', got "
+                             f"{self.wrap_partners!r}.")
+
+
+# ----------------------------------------------------------------------------- structure
+def param_degree(node) -> float:
+    """Polynomial degree of an expression in its parameters (inf: not polynomial).
+
+    A program is linear in its parameters (closed-form least squares applies) iff its degree
+    is <= 1; `let`-shared and vector parameters count as nonlinear (inf).
+    """
+    if isinstance(node, Param):
+        return 1.0 if (node.dim == 1 and (node.name is None or _is_new(node))) else math.inf
+    if isinstance(node, Var):
+        return 0.0
+    ds = [param_degree(a) for a in node.args]
+    if node.fn in ("+", "-"):
+        return max(ds)
+    if node.fn in ("*", "mul"):
+        return ds[0] + ds[1]
+    if node.fn == "/":
+        return ds[0] if ds[1] == 0 else math.inf
+    return 0.0 if all(d == 0 for d in ds) else math.inf
+
+
+def _leaf_paths(node, path=()):
+    if isinstance(node, Call):
+        if not node.args:
+            return []
+        out = []
+        for i, a in enumerate(node.args):
+            out += _leaf_paths(a, path + (i,))
+        return out
+    return [path]
+
+
+def _replace(node, path, new):
+    if not path:
+        return new
+    args = list(node.args)
+    args[path[0]] = _replace(args[path[0]], path[1:], new)
+    return Call(node.fn, tuple(args))
+
+
+_NEW = "__new"  # name prefix marking a new parameter until it is fitted (unique per leaf)
+_NEW_IDS = itertools.count()
+
+
+def _newp():
+    return Param((1.0,), f"{_NEW}{next(_NEW_IDS)}")
+
+
+def _is_new(p: Param) -> bool:
+    return p.name is not None and p.name.startswith(_NEW)
+
+
+class _Proposals:
+    """Leaves and depth-1 subtrees over concrete variables (scalar DSL)."""
+
+    def __init__(self, variables, functions, wrap_partners):
+        self.vars = [Var(v) for v in variables]
+        self.functions = [f for f in functions if FUNCTIONS[f].arity > 0]
+        self.consts = [Call(f, ()) for f in functions if FUNCTIONS[f].arity == 0]
+        leaves = ["P", *self.vars, *self.consts]
+        subs = []
+        for fname in self.functions:
+            fn = FUNCTIONS[fname]
+            if fn.arity == 1:
+                subs += [("u", fname, v) for v in self.vars]
+                continue
+            for i, a in enumerate(leaves):
+                for j, b in enumerate(leaves):
+                    has_var = isinstance(a, Var) or isinstance(b, Var)
+                    if not has_var or (fn.commutative and j < i):
+                        continue
+                    if a == b and fname in ("-", "/"):
+                        continue
+                    subs.append(("b", fname, a, b))
+        self.subtrees = subs
+        self.leaves = leaves
+        unary = [s for s in subs if s[0] == "u"]
+        self.wrap = leaves + (unary if wrap_partners == "unary" else subs)
+
+    @staticmethod
+    def build(s):
+        if s == "P":
+            return _newp()
+        if isinstance(s, (Var, Call)):
+            return s
+        if s[0] == "u":
+            return Call(s[1], (s[2],))
+        return Call(s[1], (_Proposals.build(s[2]), _Proposals.build(s[3])))
+
+    def children(self, expr):
+        """All children expressions of `expr` (None: the empty program)."""
+        if expr is None:
+            return [self.build(s) for s in self.leaves + self.subtrees]
+        out = []
+        for path in _leaf_paths(expr):
+            for s in self.subtrees:
+                out.append(_replace(expr, path, self.build(s)))
+        for fname in self.functions:
+            fn = FUNCTIONS[fname]
+            if fn.arity == 1:
+                out.append(Call(fname, (expr,)))
+                continue
+            for s in self.wrap:
+                node = self.build(s)
+                out.append(Call(fname, (expr, node)))
+                if not fn.commutative:
+                    out.append(Call(fname, (node, expr)))
+        return out
+
+
+def _finalise_params(expr, values):
+    """Replaces parameter leaves (preorder) by fitted values; marks none as new."""
+    it = iter(values)
+
+    def go(n):
+        if isinstance(n, Param):
+            return Param((float(next(it)),))
+        if isinstance(n, Call):
+            return Call(n.fn, tuple(go(a) for a in n.args))
+        return n
+    return go(expr)
+
+
+def _param_values(expr):
+    out = []
+
+    def go(n):
+        if isinstance(n, Param):
+            out.append((n.value[0], _is_new(n)))
+        elif isinstance(n, Call):
+            for a in n.args:
+                go(a)
+    go(expr)
+    return out
+
+
+# ----------------------------------------------------------------------------- context
+class _Ctx:
+    def __init__(self, trace: Trace, spec: Spec, cfg: BatchedSearch, key):
+        (self.action,) = spec.actions
+        self.trace, self.spec, self.cfg = trace, spec, cfg
+        self.var_order = list(trace.variables)
+        self.var_index = {n: i for i, n in enumerate(self.var_order)}
+        self.var_dims = trace.var_dims
+        self.functions = tuple(dict.fromkeys(spec.functions))
+        self.props = _Proposals(self.var_order, self.functions, cfg.wrap_partners)
+        rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
+        self.rng = rng
+        T = trace.length
+        y_all = trace.thetas[:, 0].astype(np.float64)
+        idx = np.sort(rng.choice(T, size=cfg.fit_points, replace=False)) \
+            if T > cfg.fit_points else np.arange(T)
+        self.idx = idx
+        self.Tt = bucket(len(idx), 8)
+        self.y = np.zeros(self.Tt)
+        self.y[:len(idx)] = y_all[idx]
+        self.w = np.zeros(self.Tt)
+        self.w[:len(idx)] = 1.0
+        self.n_fit = len(idx)
+        mem = np.zeros((len(self.var_order), self.Tt), np.float32)
+        for i, n in enumerate(self.var_order):
+            mem[i, :len(idx)] = trace.variables[n][idx, 0]
+        self.mem = mem
+        self.y_all = y_all
+        self.rms = float(np.sqrt(np.mean(y_all ** 2))) or 1.0
+        self.e_max = spec.resolve_e_max(trace)
+        lw = spec.loss_weight
+        self.loss_weight = 1000.0 / self.rms if lw is None else float(lw) * T
+        self.penalty = cfg.penalty * self.rms
+        self.weights = spec.complexity_weights
+        self.evaluations = 0
+        self.linear_evals = 0
+        self.nonlinear_evals = 0
+        self.duplicates = 0
+        self.compile_seconds = 0.0
+
+    def capacity(self, needs):
+        return Capacity(1, bucket(needs[:, 1].max(), 8), bucket(needs[:, 2].max(), 4),
+                        bucket(needs[:, 3].max(), 4), bucket(needs[:, 4].max(), 4), 1)
+
+    def program(self, expr) -> Program:
+        return Program(Action(self.action, expr))
+
+    def complexity(self, prog: Program) -> float:
+        return prog.complexity(self.weights)
+
+
+_SEEN_SHAPES: set = set()
+
+
+def _timed(ctx, key, fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = jax.tree_util.tree_map(np.asarray, fn(*args, **kw))
+    if key not in _SEEN_SHAPES:
+        _SEEN_SHAPES.add(key)
+        ctx.compile_seconds += time.perf_counter() - t0
+    return out
+
+
+def _encode_batch(ctx: _Ctx, progs):
+    needs = np.array([measure(p) for p in progs])
+    cap = ctx.capacity(needs)
+    encs = [encode(p, cap, functions=ctx.functions, var_index=ctx.var_index,
+                   var_dims=ctx.var_dims, action_index={ctx.action: 0}) for p in progs]
+    return cap, encs
+
+
+def _pad_rows(rows, B):
+    n = len(rows)
+    n_pad = -(-n // B) * B
+    return rows + [rows[0]] * (n_pad - n)
+
+
+def _vvals(ctx, vidx):
+    # vidx [B, 1, V] -> [B, 1, V, Tt, 1]
+    return ctx.mem[vidx][..., None]
+
+
+def _fit_linear(ctx: _Ctx, exprs):
+    """Closed-form least squares for expressions linear in their parameters."""
+    progs = [ctx.program(e) for e in exprs]
+    cap, encs = _encode_batch(ctx, progs)
+    B = min(ctx.cfg.batch, bucket(len(encs), 64))
+    rows = _pad_rows(list(range(len(encs))), B)
+    tape = Tape(*[np.stack([getattr(encs[i].tape, f) for i in rows]) for f in Tape._fields])
+    vidx = np.stack([encs[i].vidx for i in rows])
+    out_loss, out_params = [], []
+    for c in range(len(rows) // B):
+        sl = slice(c * B, (c + 1) * B)
+        tb = Tape(*[jnp.asarray(x[sl]) for x in tape])
+        phi, ok = _timed(ctx, ("basis", cap, B, ctx.Tt, ctx.functions), basis_values, tb,
+                         jnp.asarray(_vvals(ctx, vidx[sl])), functions=ctx.functions, S=cap.S)
+        phi = phi[..., 0].astype(np.float64)                     # [B, P+1, Tt]
+        active = tape.pdim[sl] > 0                                # [B, P]
+        w = ctx.w[None, :] * ok                                   # [B, Tt]
+        A = phi[:, 1:] * active[:, :, None]                       # [B, P, Tt]
+        r0 = ctx.y[None, :] - phi[:, 0]
+        scale = np.sqrt(np.einsum("bpt,bt,bpt->bp", A, w, A)) + 1e-300
+        An = A / scale[:, :, None]
+        H = np.einsum("bpt,bt,bqt->bpq", An, w, An)
+        g = np.einsum("bpt,bt,bt->bp", An, w, r0)
+        P = H.shape[-1]
+        H = H + (1e-10 + 1e-12 * np.trace(H, axis1=1, axis2=2))[:, None, None] * np.eye(P)
+        H = H + np.eye(P)[None] * (~active)[:, :, None]
+        with np.errstate(all="ignore"):
+            q = np.linalg.solve(H, g[..., None])[..., 0] / scale * active
+            resid = r0 - np.einsum("bp,bpt->bt", q, A)
+        q = np.where(np.isfinite(q), q, 0.0)
+        out_loss.append(_loss(ctx, resid, ok))
+        out_params.append(q)
+    loss = np.concatenate(out_loss)[:len(encs)]
+    params = np.concatenate(out_params)[:len(encs)]
+    return loss, [params[i, :progs[i].num_params] for i in range(len(encs))], encs
+
+
+def _loss(ctx, resid, ok):
+    """Mean absolute error over the fit points; masked points cost the penalty."""
+    valid = ctx.w[None, :] > 0
+    err = np.where(ok, np.abs(resid), ctx.penalty)
+    with np.errstate(all="ignore"):
+        loss = np.sum(np.where(valid, err, 0.0), -1) / ctx.n_fit
+    return np.where(np.isfinite(loss), loss, np.inf)
+
+
+def _fit_nonlinear(ctx: _Ctx, exprs):
+    """Levenberg-Marquardt (restarts x candidates in one call) for the other programs."""
+    progs = [ctx.program(e) for e in exprs]
+    cap, encs = _encode_batch(ctx, progs)
+    R = ctx.cfg.restarts
+    init = []
+    owner = []
+    for i, e in enumerate(exprs):
+        vals = _param_values(e)
+        for r in range(R):
+            p = np.zeros((cap.P, 1), np.float32)
+            for j, (v, new) in enumerate(vals):
+                if new:
+                    p[j, 0] = 1.0 if r == 0 else ctx.rng.normal()
+                else:
+                    p[j, 0] = v
+            init.append(p)
+            owner.append(i)
+    B = min(ctx.cfg.batch, bucket(len(init), 64))
+    rows = _pad_rows(list(range(len(init))), B)
+    tape = Tape(*[np.stack([getattr(encs[owner[i]].tape, f) for i in rows])
+                  for f in Tape._fields])
+    vidx = np.stack([encs[owner[i]].vidx for i in rows])
+    p0 = np.stack([init[i] for i in rows])
+    lcfg = LMConfig(ctx.functions, cap.S, steps=ctx.cfg.lm_steps)
+    fitted, sse = [], []
+    for c in range(len(rows) // B):
+        sl = slice(c * B, (c + 1) * B)
+        tb = Tape(*[jnp.asarray(x[sl]) for x in tape])
+        p, s = _timed(ctx, ("lm", cap, B, ctx.Tt, lcfg), levenberg_marquardt, tb,
+                      jnp.asarray(p0[sl]), jnp.asarray(_vvals(ctx, vidx[sl])),
+                      jnp.asarray(ctx.y, jnp.float32), jnp.asarray(ctx.w, jnp.float32), lcfg)
+        fitted.append(p)
+        sse.append(s)
+    fitted = np.concatenate(fitted)[:len(init)]
+    # score every restart with the masked mean absolute error (basis pass at the solution)
+    losses = _score_params(ctx, cap, encs, owner, fitted)
+    best_loss, best_p = [], []
+    owner = np.array(owner)
+    for i in range(len(exprs)):
+        rows_i = np.nonzero(owner == i)[0]
+        r = rows_i[np.argmin(losses[rows_i])]
+        best_loss.append(losses[r])
+        best_p.append(fitted[r, :progs[i].num_params, 0].astype(np.float64))
+    return np.array(best_loss), best_p, encs
+
+
+def _score_params(ctx, cap, encs, owner, params):
+    B = min(ctx.cfg.batch, bucket(len(owner), 64))
+    rows = _pad_rows(list(range(len(owner))), B)
+    tape = Tape(*[np.stack([getattr(encs[owner[i]].tape, f) for i in rows])
+                  for f in Tape._fields])
+    vidx = np.stack([encs[owner[i]].vidx for i in rows])
+    pp = np.stack([params[i] for i in rows])
+    out = []
+    for c in range(len(rows) // B):
+        sl = slice(c * B, (c + 1) * B)
+        tb = Tape(*[jnp.asarray(x[sl]) for x in tape])
+        o, ok = _timed(ctx, ("eval", cap, B, ctx.Tt, ctx.functions), _EVAL, tb,
+                       jnp.asarray(pp[sl]), jnp.asarray(_vvals(ctx, vidx[sl])),
+                       functions=ctx.functions, S=cap.S)
+        out.append(_loss(ctx, ctx.y[None, :] - o[:, 0, :, 0], ok[:, 0]))
+    return np.concatenate(out)[:len(owner)]
+
+
+def _eval_batch(tape, params, vvals, functions, S):
+    return jax.vmap(lambda t, p, v: run_tape_masked(t, p, v, functions, S))(tape, params,
+                                                                          vvals)
+
+
+_EVAL = jax.jit(_eval_batch, static_argnames=("functions", "S"))
+
+
+# ----------------------------------------------------------------------------- full refit
+def _refit_full(ctx: _Ctx, expr):
+    """Float64 refit on all trace points: (expr with fitted params, mean abs error, ok frac)."""
+    from scipy.optimize import least_squares
+    variables = ctx.trace.variables
+    y = ctx.y_all
+    n_p = len(_param_values(expr))
+    vals = [v for v, _ in _param_values(expr)]
+
+    def evaluate(p):
+        val, ok = numpy_eval(_finalise_params(expr, p), variables)
+        return val[:, 0], ok
+
+    if n_p and param_degree(expr) <= 1:
+        base, ok = evaluate(np.zeros(n_p))
+        cols = [evaluate(np.eye(n_p)[j])[0] - base for j in range(n_p)]
+        A = np.stack(cols, 1)[ok]
+        p, *_ = np.linalg.lstsq(A, (y - base)[ok], rcond=None)
+    elif n_p:
+        def res(p):
+            v, ok = evaluate(p)
+            return np.where(ok, v - y, ctx.penalty)
+        try:
+            p = least_squares(res, np.asarray(vals, np.float64), method="lm",
+                              max_nfev=200 * (n_p + 1)).x
+        except (ValueError, np.linalg.LinAlgError):
+            p = np.asarray(vals, np.float64)
+    else:
+        p = np.zeros(0)
+    p = np.where(np.isfinite(p), p, 0.0)
+    val, ok = evaluate(p)
+    err = np.where(ok, np.abs(val - y), ctx.penalty)
+    return _finalise_params(expr, p), float(np.mean(err)), float(np.mean(ok))
+
+
+# ----------------------------------------------------------------------------- search
+@dataclasses.dataclass
+class _Node:
+    expr: object
+    scored: Scored
+
+
+def _check(trace, spec):
+    if not isinstance(trace, Trace):
+        raise TypeError(f"induce_batched: `trace` must be a pm.Trace, got {type(trace).__name__}.")
+    if not isinstance(spec, Spec):
+        raise TypeError(f"induce_batched: `spec` must be a pm.Spec, got {type(spec).__name__}.")
+    if spec.mode != "per_step" or len(spec.actions) != 1:
+        raise ValueError("induce_batched: needs a per-step `spec` with exactly one action "
+                         "(use pm.induce for sequences and several actions).")
+    (a, d), = spec.actions.items()
+    if d != 1 or any(v != 1 for v in trace.var_dims.values()):
+        raise ValueError("induce_batched: needs a scalar action and scalar memory variables "
+                         "(use pm.induce for vector programs).")
+    if set(trace.actions) - {a}:
+        raise ValueError(f"induce_batched: every trace action must be {a!r}.")
+
+
+def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
+                   config: BatchedSearch | None = None, max_iterations: int = 100,
+                   max_seconds: float | None = None, verbose: bool = False) -> InductionResult:
+    """Induces a per-step law `y = f(x_1..x_n)` with the batched A* (see the module doc).
+
+    Args:
+      trace: per-step trace with scalar variables and one scalar action.
+      spec: `pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=...)`; its
+        `complexity_weights`, `e_max`, `loss_weight` are used (`loss_weight` None: 10 per
+        percent of mean relative error).
+      key: PRNG key (fit subsample, LM restarts).
+      config: `BatchedSearch` settings.
+      max_iterations: most iterations (each pops `top_k` programs).
+      max_seconds: optional wall-time limit (checked between iterations).
+      verbose: one line per iteration.
+
+    Returns:
+      `pm.InductionResult`; `history` also holds per-iteration `duplicates`, `linear` and
+      `nonlinear` fits, and `found_seconds` (when the returned structure was first
+      evaluated); `evaluations` counts candidate fits (LM restarts included).
+
+    Example:
+      >>> spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS)
+      >>> res = pm.induce_batched(trace, spec, key=jax.random.key(0), max_seconds=10)
+      >>> print(res.program)   # (y (* 1.5 (* pr V)))
+    """
+    _check(trace, spec)
+    cfg = config or BatchedSearch()
+    if not isinstance(cfg, BatchedSearch):
+        raise TypeError("induce_batched: `config` must be a pm.BatchedSearch.")
+    if max_iterations < 1:
+        raise ValueError(f"induce_batched: `max_iterations` must be >= 1, got {max_iterations}.")
+    t0 = time.perf_counter()
+    ctx = _Ctx(trace, spec, cfg, key)
+    counter = itertools.count()
+    queue: list = []
+    seen: set = set()
+    best: list[Scored] = []
+    found_at: dict = {}
+    history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss", "best_cost",
+                               "seconds", "candidates", "duplicates", "linear", "nonlinear")}
+    best_loss = math.inf
+    result: Scored | None = None
+    frontier = [None]  # the empty program
+    iterations = 0
+    rejected: set = set()
+    pending: list = []  # nonlinear children deferred because a linear sibling matched
+    timing: dict = {}
+    while iterations < max_iterations:
+        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+            break
+        iterations += 1
+        children, n_dup = pending, 0  # deferred nonlinear children come first
+        pending = []
+        for parent in frontier:
+            for ch in ctx.props.children(parent):
+                if len(children) >= cfg.max_children:
+                    break
+                prog = ctx.program(ch)
+                if prog.size > spec.max_size:
+                    continue
+                k = fast_key(ch) if cfg.dedup else str(ch)
+                if k in seen:
+                    n_dup += 1
+                    continue
+                seen.add(k)
+                children.append(ch)
+        ctx.duplicates += n_dup
+        lin = [c for c in children if cfg.linear_fit and param_degree(c) <= 1]
+        non = [c for c in children if not (cfg.linear_fit and param_degree(c) <= 1)]
+        if cfg.linear_fit:
+            non = non[:cfg.max_nonlinear]
+        scored = []
+        for group, fit in ((lin, _fit_linear), (non, _fit_nonlinear)):
+            if not group:
+                continue
+            if fit is _fit_nonlinear and any(nd.scored.matched for nd in scored):
+                # a linear child already matches: fit the nonlinear ones only if needed
+                pending.extend(group)
+                continue
+            tg = time.perf_counter()
+            loss, params, _ = fit(ctx, group)
+            n_rows = len(group) * (cfg.restarts if fit is _fit_nonlinear else 1)
+            ctx.evaluations += n_rows
+            if fit is _fit_linear:
+                ctx.linear_evals += len(group)
+            else:
+                ctx.nonlinear_evals += n_rows
+            now = time.perf_counter() - t0
+            timing[fit.__name__] = timing.get(fit.__name__, 0.0) + time.perf_counter() - tg
+            for e, lo, p in zip(group, loss, params, strict=True):
+                expr = _finalise_params(e, p)
+                prog = ctx.program(expr)
+                c = ctx.complexity(prog)
+                lo = float(lo)
+                sc = Scored(prog, lo, c, lo <= ctx.e_max, iterations, c + ctx.loss_weight * lo)
+                found_at.setdefault(fast_key(expr), now)
+                scored.append(_Node(expr, sc))
+        for nd in scored:
+            best_loss = min(best_loss, nd.scored.loss)
+            heapq.heappush(queue, (nd.scored.cost, next(counter), nd))
+            _keep_best(best, nd.scored, spec.k_best)
+        # pop the next frontier; a matched program popped first is verified and returned
+        frontier, popped = [], []
+        while queue and len(frontier) < cfg.top_k:
+            _, _, nd = heapq.heappop(queue)
+            if nd.scored.matched:
+                key_s = fast_key(nd.expr)
+                if key_s in rejected:
+                    frontier.append(nd.expr)
+                    popped.append(nd)
+                    continue
+                expr, loss_full, _ = _refit_full(ctx, nd.expr)
+                if loss_full <= ctx.e_max:
+                    prog = ctx.program(expr)
+                    c = ctx.complexity(prog)
+                    result = Scored(prog, loss_full, c, True, nd.scored.iteration,
+                                    c + ctx.loss_weight * loss_full)
+                    found_at.setdefault(fast_key(expr), found_at.get(key_s, 0.0))
+                    found_at["__result__"] = found_at.get(key_s, 0.0)
+                    break
+                rejected.add(key_s)
+            frontier.append(nd.expr)
+            popped.append(nd)
+        history["iteration"].append(iterations)
+        history["popped"].append(str(ctx.program(popped[0].expr)) if popped else "<none>")
+        history["popped_loss"].append(float(popped[0].scored.loss) if popped else math.inf)
+        history["best_loss"].append(float(best_loss))
+        history["best_cost"].append(float(best[0].cost) if best else math.inf)
+        history["seconds"].append(time.perf_counter() - t0)
+        history["candidates"].append(len(children))
+        history["duplicates"].append(n_dup)
+        history["linear"].append(len(lin))
+        history["nonlinear"].append(len(non))
+        if verbose:
+            print(f"[pm.induce_batched] it {iterations}: {len(children)} children "
+                  f"({n_dup} duplicates), best L={best_loss:.4g}, popped "
+                  f"{history['popped'][-1]}", flush=True)
+        if result is not None or not (frontier or pending):
+            break
+    if result is None:
+        if not best:
+            raise RuntimeError("induce_batched: nothing was evaluated (max_seconds too small?).")
+        expr, loss_full, _ = _refit_full(ctx, best[0].program.root.arg)
+        prog = ctx.program(expr)
+        c = ctx.complexity(prog)
+        result = Scored(prog, loss_full, c, loss_full <= ctx.e_max, best[0].iteration,
+                        c + ctx.loss_weight * loss_full)
+        found_at["__result__"] = found_at.get(fast_key(best[0].program.root.arg), math.nan)
+    history["found_seconds"] = found_at["__result__"]
+    history["fit_seconds"] = timing
+    history["compile_seconds"] = ctx.compile_seconds
+    history["total_duplicates"] = ctx.duplicates
+    history["linear_fits"] = ctx.linear_evals
+    history["nonlinear_fits"] = ctx.nonlinear_evals
+    return InductionResult(program=result.program, loss=float(result.loss),
+                           iterations=iterations, seconds=time.perf_counter() - t0,
+                           history=history, best=list(best), matched=bool(result.matched),
+                           evaluations=ctx.evaluations, compile_seconds=ctx.compile_seconds,
+                           e_max=ctx.e_max)
+
+
+def _keep_best(best, s: Scored, k: int):
+    best.append(s)
+    best.sort(key=lambda b: b.cost)
+    del best[k:]
+
+
+def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
+            config: BatchedSearch | None = None, max_iterations: int = 100,
+            max_seconds: float | None = None, output: str = "y") -> InductionResult:
+    """Symbolic regression `y ~ f(X)` with `induce_batched` (a convenience wrapper).
+
+    Args:
+      X: dict name -> `[T]` values.
+      y: `[T]` targets.
+      key: PRNG key.
+      functions: function names (default `pm.SR_FUNCTIONS`).
+      e_max: match threshold on the mean absolute error (default 1% of RMS(y)).
+      config, max_iterations, max_seconds: as `induce_batched`.
+      output: the action name of the returned program.
+
+    Example:
+      >>> x = np.linspace(1, 5, 200)
+      >>> res = pm.regress({"x": x}, 2.5 * np.sin(x), key=jax.random.key(0))
+      >>> print(res.program)   # (y (* 2.5 (sin x)))
+    """
+    from jaxabs.pimachine._functions_ext import SR_FUNCTIONS, enable_extended_functions
+    enable_extended_functions()
+    y = np.asarray(y, np.float32).reshape(-1)
+    trace = Trace({k: np.asarray(v, np.float32).reshape(-1) for k, v in X.items()},
+                  [output] * len(y), y)
+    spec = Spec(actions={output: 1}, functions=tuple(functions or SR_FUNCTIONS), e_max=e_max)
+    return induce_batched(trace, spec, key=key, config=config, max_iterations=max_iterations,
+                          max_seconds=max_seconds)
