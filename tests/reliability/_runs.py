@@ -1,0 +1,177 @@
+"""Small, seeded runs of the three drivers, shared by the determinism tests and a subprocess.
+
+`python -m tests.reliability._runs OUT.npz` runs them all (plus sharded variants of the
+batched pieces) in a fresh process, e.g. with
+`XLA_FLAGS=--xla_force_host_platform_device_count=4`, and saves the results.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def physics_trace(T: int = 40):
+    """x'' = -4 x - 0.3 v, sampled every 0.05 s (the thesis's spring-damper, Fig. 41)."""
+    from jaxabs import pimachine as pm
+    dt = 0.05
+    x, v = np.empty(T), np.empty(T)
+    x[0], v[0] = 1.0, 0.0
+    for t in range(T - 1):
+        a = -4.0 * x[t] - 0.3 * v[t]
+        x[t + 1], v[t + 1] = x[t] + dt * v[t], v[t] + dt * a
+    acc = -4.0 * x - 0.3 * v
+    return pm.Trace({"x": x, "v": v}, ["accel"] * T, acc)
+
+
+def induce_run(seed: int = 0, max_iterations: int = 3) -> dict:
+    from jaxabs import pimachine as pm
+    spec = pm.Spec(actions={"accel": 1}, steps=40, restarts=2, batch_size=16)
+    res = pm.induce(physics_trace(), spec, key=jax.random.key(seed),
+                    max_iterations=max_iterations)
+    return {"induce_program": np.array(str(res.program)),
+            "induce_loss": np.float64(res.loss),
+            "induce_best": np.array([str(s.program) for s in res.best]),
+            "induce_best_loss": np.array([s.loss for s in res.best], np.float64),
+            "induce_popped_loss": np.array(res.history["popped_loss"], np.float64)}
+
+
+def tiny_train_config(**kw):
+    from jaxabs import perceptor as pc
+    args = {"iterations": 3, "num_episodes": 2, "episode_length": 5, "conv_features": (4,),
+            "hidden": 8, "chunk_size": 1, "verbose": False}
+    args.update(kw)
+    return pc.TrainConfig(**args)
+
+
+def flat_params(params) -> np.ndarray:
+    return np.concatenate([np.asarray(x).ravel() for x in jax.tree_util.tree_leaves(params)])
+
+
+def train_run(seed: int = 0, callback=None, **kw) -> dict:
+    """`pc.train` on CartPoleTwin through the pure-JAX LQR program (tiny net, 3 updates)."""
+    from jaxabs import perceptor as pc
+    state, hist = pc.train(pc.envs.CartPoleTwin(), pc.programs.lqr_jax(),
+                           symbols=pc.GaussianSymbols(4), key=jax.random.key(seed),
+                           config=tiny_train_config(**kw), callback=callback)
+    return {"train_params": flat_params(state.params),
+            "train_return": np.asarray(hist["mean_return"]),
+            "train_loss": np.asarray(hist["loss"]),
+            "train_key": np.asarray(state.key)}
+
+
+@functools.cache
+def train_run_cached(seed: int = 0) -> dict:
+    """`train_run(seed)`, computed once per process (shared by the determinism/resume tests)."""
+    return train_run(seed)
+
+
+def segment_fixations(seed: int = 0) -> np.ndarray:
+    """Three dwell clusters (pick at A, transition, place at B) on the table plane."""
+    rng = np.random.default_rng(seed)
+    a, b = np.array([0.2, 0.3]), np.array([0.7, 0.6])
+    parts = [a + 0.01 * rng.standard_normal((12, 2)),
+             np.linspace(a, b, 6) + 0.01 * rng.standard_normal((6, 2)),
+             b + 0.01 * rng.standard_normal((12, 2))]
+    return np.concatenate(parts).astype(np.float32)
+
+
+PLANS = [[("pick", "cube-1", "cube-1-loc"), ("place", "cube-1", "building-area")],
+         [("pick", "cube-1", "cube-1-loc"), ("place", "cube-1", "building-area"),
+          ("pick", "cube-2", "cube-2-loc"), ("place", "cube-2", "building-area")]]
+RATES = {"lambda_m": 60.0, "lambda_s": 5.0, "d_max": 1.2}
+
+
+def segments_run(seed: int = 0, method: str = "is", num_samples: int = 2000) -> dict:
+    from jaxabs import glide
+    seg = glide.infer_segments(segment_fixations(), PLANS, key=jax.random.key(seed),
+                               num_samples=num_samples, method=method, bucket=64, **RATES)
+    out = {f"seg_{method}_cuts": np.asarray(seg.cuts),
+           f"seg_{method}_plan_probs": np.asarray(seg.plan_probs),
+           f"seg_{method}_log_evidence": np.asarray(seg.log_evidence)}
+    if method == "is":
+        out["seg_is_log_weights"] = np.asarray(seg.log_weights)
+        out["seg_is_ess"] = np.asarray(seg.ess)
+    return out
+
+
+def importance_run(shard: bool, seed: int = 0) -> dict:
+    from jaxabs import infer
+    imp = infer.Importance(infer.coin_flip_model,
+                           num_samples=4096, batch_size=1024, shard=shard)
+    res = imp.run(jax.random.key(seed), 1.0)
+    tag = "sharded" if shard else "single"
+    return {f"is_{tag}_log_weights": np.asarray(res.log_weights),
+            f"is_{tag}_ess": np.asarray(res.ess),
+            f"is_{tag}_log_evidence": np.asarray(res.log_evidence)}
+
+
+def induce_with_batch(seed: int = 0, max_iterations: int = 3) -> tuple[dict, tuple]:
+    """`induce_run`, also returning the first candidate batch given to the optimiser."""
+    from jaxabs.pimachine import _search
+    captured = []
+    real = _search.optimise
+
+    def spy(*args, **kwargs):
+        captured.append(args)
+        return real(*args, **kwargs)
+
+    _search.optimise = spy
+    try:
+        out = induce_run(seed, max_iterations)
+    finally:
+        _search.optimise = real
+    return out, captured[0]
+
+
+def optimise_sharded(batch: tuple) -> dict:
+    """One batch of pi-machine candidates optimised on one device and split over all."""
+    from jaxabs import shard_batch
+    from jaxabs.pimachine._optimise import optimise
+    tape, params, vidx, newp, tr, cfg = batch
+    one = optimise(tape, params, vidx, newp, tr, cfg=cfg)
+    sharded = optimise(*shard_batch((tape, params, vidx, newp)), tr, cfg=cfg)
+    return {"opt_single_loss": np.asarray(one.loss), "opt_sharded_loss": np.asarray(sharded.loss),
+            "opt_single_params": np.asarray(one.params),
+            "opt_sharded_params": np.asarray(sharded.params),
+            "opt_sharded_devices": np.int64(len(sharded.loss.sharding.device_set))}
+
+
+def quick_runs() -> dict:
+    """The sharded pieces and induce: sharded optimiser batch, sharded IS (about 10 s)."""
+    out = {"device_count": np.int64(jax.device_count())}
+    _, batch = induce_with_batch(max_iterations=1)
+    out.update(optimise_sharded(batch))
+    out.update(importance_run(shard=False))
+    out.update(importance_run(shard=True))
+    return out
+
+
+def all_runs() -> dict:
+    out = quick_runs()
+    out.update(induce_run())
+    out.update(train_run())
+    out.update(segments_run(method="is"))
+    out.update(segments_run(method="dp"))
+    return out
+
+
+def train_until_killed(ckpt_dir: str, pause_s: float) -> None:
+    """`train_run` with a checkpoint after every update and a pause after each (to be killed)."""
+    import time
+    train_run(callback=lambda step, state, metrics: time.sleep(pause_s),
+              checkpoint_dir=ckpt_dir, checkpoint_every=1)
+
+
+if __name__ == "__main__":
+    jax.config.update("jax_platforms", "cpu")
+    jax.config.update("jax_numpy_rank_promotion", "raise")
+    if sys.argv[1] == "train-until-killed":
+        train_until_killed(sys.argv[2], float(sys.argv[3]))
+        sys.exit(0)
+    np.savez(sys.argv[1], **(all_runs() if "--full" in sys.argv else quick_runs()))
+    print("ok", jnp.zeros(()).devices())

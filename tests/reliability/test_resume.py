@@ -1,0 +1,111 @@
+"""Kill-and-resume of `pc.train`; corrupted checkpoints are refused; faults keep the last good
+checkpoint (issue 9).
+
+`pm.induce` has no checkpointing (its state is a Python priority queue of ASTs), so only
+`pc.train` is killed and resumed here.
+"""
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import jaxabs
+from jaxabs import perceptor as pc
+from tests.reliability import _runs
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _steps(ckpt_dir: Path) -> list[int]:
+    return sorted(int(re.fullmatch(r"ckpt_(\d+)\.msgpack", p.name)[1])
+                  for p in ckpt_dir.glob("ckpt_*.msgpack"))
+
+
+@pytest.fixture(scope="module")
+def killed_run(tmp_path_factory):
+    """A `pc.train` subprocess (3 updates, a checkpoint after each, 3 s pause after each),
+    SIGKILLed as soon as its first checkpoint is on disk."""
+    ckpt = tmp_path_factory.mktemp("killed") / "ckpt"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    env.pop("XLA_FLAGS", None)
+    proc = subprocess.Popen([sys.executable, "-m", "tests.reliability._runs",
+                             "train-until-killed", str(ckpt), "3.0"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _runs.train_run_cached(0)  # the uninterrupted reference, while the child compiles
+    deadline = time.monotonic() + 240
+    while not (ckpt.exists() and _steps(ckpt)):
+        if proc.poll() is not None:
+            pytest.fail(f"the training subprocess ended before a checkpoint: "
+                        f"{proc.stdout.read()[-3000:]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail("no checkpoint within 240 s")
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    return ckpt, proc.returncode
+
+
+def test_sigkill_then_resume_equals_uninterrupted(killed_run):
+    ckpt, rc = killed_run
+    assert rc == -signal.SIGKILL
+    done = _steps(ckpt)
+    assert 1 <= done[-1] < 3  # killed mid-way
+    assert not list(ckpt.glob("*.tmp"))  # atomic writes leave no partial files
+    resumed = _runs.train_run(0, checkpoint_dir=str(ckpt), checkpoint_every=1)
+    ref = _runs.train_run_cached(0)
+    np.testing.assert_array_equal(resumed["train_params"], ref["train_params"])
+    np.testing.assert_array_equal(resumed["train_key"], ref["train_key"])
+    # this call's history covers only the iterations after the checkpoint
+    np.testing.assert_array_equal(resumed["train_loss"], ref["train_loss"][done[-1]:])
+    assert _steps(ckpt)[-1] == 3
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip"])
+def test_damaged_latest_checkpoint_is_refused(killed_run, tmp_path, damage):
+    src, _ = killed_run
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(src, ckpt)
+    latest = ckpt / f"ckpt_{_steps(ckpt)[-1]}.msgpack"
+    data = bytearray(latest.read_bytes())
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    else:
+        data[len(data) // 2] ^= 0x55
+    latest.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=re.escape(latest.name) + r".*(not a valid|corrupted)"):
+        _runs.train_run(0, checkpoint_dir=str(ckpt), checkpoint_every=1)
+    assert latest.read_bytes() == bytes(data)  # refused, not overwritten
+
+
+def test_faulty_host_program_keeps_last_good_checkpoint(tmp_path):
+    """A host program that raises on its 9th call (update 2 of 3, 5 steps each): a clear error
+    naming the program, and the checkpoint of update 1 stays loadable."""
+    calls = [0]
+    gain = -np.asarray(pc.programs.THESIS_K, np.float32)
+
+    def flaky(symbols):
+        calls[0] += 1
+        if calls[0] == 9:
+            raise RuntimeError("sensor dropout")
+        return (np.asarray(symbols) @ gain > 0).astype(np.int32)
+
+    prog = pc.host_program(flaky, (), np.int32, name="flaky-lqr")
+    cfg = _runs.tiny_train_config(checkpoint_dir=str(tmp_path), checkpoint_every=1)
+    with pytest.raises(Exception, match=r"'flaky-lqr' raised RuntimeError: sensor dropout"):
+        pc.train(pc.envs.CartPoleTwin(), prog, symbols=pc.GaussianSymbols(4),
+                 key=jax.random.key(0), config=cfg)
+    assert _steps(tmp_path) == [1]
+    state = pc.init(pc.envs.CartPoleTwin(), pc.GaussianSymbols(4), key=jax.random.key(0),
+                    config=cfg)
+    _, step, _ = jaxabs.restore_checkpoint(tmp_path / "ckpt_1.msgpack", state)
+    assert step == 1
