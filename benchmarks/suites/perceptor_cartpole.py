@@ -17,14 +17,14 @@ import numpy as np
 
 from benchmarks import register
 
-QUICK = dict(episode_length=100, episodes=16, iters=60, pg_iters=60, ppo_iters=20, ppo_epochs=2,
-             lr="3e-3",
-             pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64, tp_batch=128, tp_steps=50,
-             vae_episodes=8, vae_steps=150, mjx_iters=0, chunk=10, min_log_std=-1.0)
+QUICK = dict(episode_length=100, episodes=16, iters=60, pg_iters=60, ppo_iters=30, ppo_epochs=2,
+             ppo_p_iters=30, lr="3e-3", pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64,
+             tp_batch="128", tp_steps=50, vae_episodes=8, vae_steps=150, mjx_iters=0, chunk=10,
+             min_log_std=-1.0)
 FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=250, ppo_iters=150, ppo_epochs=4,
-            lr="1e-3,3e-3", pg_lr=1e-3, ppo_lr=5e-4, feat="16,32,32", hidden=256, tp_batch=1024,
-            tp_steps=200, vae_episodes=50, vae_steps=2000, mjx_iters=200, chunk=10,
-            min_log_std=-1.0)
+            ppo_p_iters=150, lr="1e-3,3e-3", pg_lr=1e-3, ppo_lr=5e-4, feat="16,32,32",
+            hidden=256, tp_batch="1024,8192", tp_steps=200, vae_episodes=50, vae_steps=2000,
+            mjx_iters=200, chunk=10, min_log_std=-1.0)
 
 
 def _sizes(quick: bool) -> dict:
@@ -101,19 +101,26 @@ def run(ctx):
     table, timings, notes, metrics = [], {}, [], {}
     ctx.log(f"sizes: {sz}; device {jax.devices()[0].device_kind}")
 
-    # 1. Env throughput (rendered steps/s), pure-JAX LQR vs host-callback LQR.
+    # 1. Env throughput (rendered steps/s), pure-JAX LQR vs host-callback LQR. The first batch
+    # size is the one the host-callback cost is quoted at; larger ones show the env's peak.
     mjx = pc.envs.CartPole(params)
-    for name, env in (("twin", twin), ("mjx", mjx)):
-        for host in (False, True):
-            tp = _throughput(ctx, env, host, sz["tp_batch"], sz["tp_steps"])
-            label = f"throughput/{name}/{'host' if host else 'jax'}"
-            timings[label] = tp
-            metrics[f"steps_per_s_{name}_{'host' if host else 'jax'}"] = tp["steps_per_s"]
-            table.append({"experiment": "throughput", "env": name,
-                          "program": "LQR host callback" if host else "LQR pure JAX",
-                          "batch": sz["tp_batch"], "steps_per_s": tp["steps_per_s"],
-                          "compile_s": tp["compile_s"]})
-            ctx.log(f"{label}: {tp['steps_per_s']:.3e} steps/s")
+    tp_batches = [int(b) for b in str(sz["tp_batch"]).split(",")]
+    for b_i, batch in enumerate(tp_batches):
+        for name, env in (("twin", twin), ("mjx", mjx)):
+            for host in (False, True):
+                tp = _throughput(ctx, env, host, batch, sz["tp_steps"])
+                label = f"throughput/{name}/{'host' if host else 'jax'}/B{batch}"
+                timings[label] = tp
+                kind = "host" if host else "jax"
+                if b_i == 0:
+                    metrics[f"steps_per_s_{name}_{kind}"] = tp["steps_per_s"]
+                best = f"peak_steps_per_s_{name}_{kind}"
+                metrics[best] = max(metrics.get(best, 0.0), tp["steps_per_s"])
+                table.append({"experiment": "throughput", "env": name,
+                              "program": "LQR host callback" if host else "LQR pure JAX",
+                              "batch": batch, "steps_per_s": tp["steps_per_s"],
+                              "compile_s": tp["compile_s"]})
+                ctx.log(f"{label}: {tp['steps_per_s']:.3e} steps/s")
     for name in ("twin", "mjx"):
         metrics[f"host_over_jax_cost_{name}"] = (metrics[f"steps_per_s_{name}_jax"]
                                                  / metrics[f"steps_per_s_{name}_host"])
@@ -142,6 +149,15 @@ def run(ctx):
     runs["PPO"] = pc.train_ppo(twin, key=jax.random.key(0), config=pc.PPOConfig(
         iterations=sz["ppo_iters"], learning_rate=sz["ppo_lr"], epochs=sz["ppo_epochs"], **common))
     ctx.log(f"PPO done in {time.perf_counter() - t0:.1f}s")
+    if sz["ppo_p_iters"] > 0:
+        # The same PPO update on the perceptor's symbol likelihood through the LQR program:
+        # separates what the program's structure buys from what the optimiser does.
+        t0 = time.perf_counter()
+        runs["perceptor (LQR), PPO update"] = pc.train_ppo(
+            twin, pc.programs.lqr_jax(), symbols=symbols, key=jax.random.key(0),
+            config=pc.PPOConfig(iterations=sz["ppo_p_iters"], learning_rate=sz["ppo_lr"],
+                                epochs=sz["ppo_epochs"], ent_coef=0.0, **common))
+        ctx.log(f"perceptor with the PPO update done in {time.perf_counter() - t0:.1f}s")
     if sz["mjx_iters"] > 0:
         t0 = time.perf_counter()
         runs["perceptor (LQR), MJX env"] = pc.train(
@@ -170,6 +186,7 @@ def run(ctx):
                "s_per_iter": float(hist["wall_s"][-1]) / len(r)}
         table.append(row)
         key = name.split(" ")[0].lower() + ("_mjx" if "MJX" in name else "") + (
+            "_ppo_update" if "PPO update" in name else "") + (
             "_lr" + name.split("lr ")[1] if "lr " in name else "")
         metrics[f"{key}_final_return"] = row["final_mean_return(last10)"]
         metrics[f"{key}_env_steps_to_threshold"] = reach[name]["env_steps"]
@@ -182,6 +199,9 @@ def run(ctx):
         o = reach[other]["env_steps"]
         metrics[f"env_step_ratio_{k}_over_perceptor"] = (
             (o / p_steps) if (o and p_steps) else None)
+    if "perceptor (LQR), PPO update" in reach:
+        o, p = reach["PPO"]["env_steps"], reach["perceptor (LQR), PPO update"]["env_steps"]
+        metrics["env_step_ratio_ppo_over_perceptor_ppo_update"] = (o / p) if (o and p) else None
     metrics["threshold"] = threshold
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))

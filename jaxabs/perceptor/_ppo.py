@@ -1,6 +1,7 @@
-"""PPO from pixels (PureJaxRL-style, one jitted iteration), the perceptor's strongest baseline.
+"""PPO from pixels (PureJaxRL-style, one jitted iteration): the perceptor's strongest baseline,
+and PPO's update rule applied to a perceptor through a program.
 
-Letters: T time steps, N episodes, O observation shape.
+Letters: T time steps, N episodes, O observation shape, S symbol shape.
 
 The policy is the perceptor's own network (`PerceptorNet`, the Fig. 24 CNN with
 its baseline head as the value function) with a categorical action head, so PPO
@@ -8,6 +9,12 @@ and perceptor gradients differ only in the learning rule and the program. Each
 iteration rolls out N fresh episodes of T steps (the same `rollout` as
 perceptor gradients), computes GAE advantages, then runs `epochs` passes of
 `minibatches` clipped-surrogate updates over the valid (not-yet-done) steps.
+
+With a `program` and `symbols`, the same update trains a perceptor: Thm 4.1 shows
+that the policy gradient of `rho o psi_theta` only involves `log psi_theta(sigma | s)`,
+so the program can be folded into the environment and PPO's clipped surrogate is
+taken on the likelihood ratio of the sampled *symbols* (the program stays a black
+box). This isolates what the program's structure buys from what the optimiser does.
 
 References: Schulman et al. 2017 (PPO); Lu et al. 2022 (PureJaxRL).
 """
@@ -24,7 +31,7 @@ import numpy as np
 import optax
 
 from jaxabs._progress import run_chunked
-from jaxabs.perceptor._symbols import CategoricalSymbols
+from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
@@ -89,14 +96,20 @@ def _gae(reward, value, mask, gamma, lam):
     return adv, adv + value
 
 
-def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
+def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
+              config: PPOConfig = PPOConfig(), symbols=None,
               callback: Callable | None = None) -> tuple[PerceptorState, dict[str, np.ndarray]]:
-    """Trains a pixel policy with PPO on a Brax-protocol env with discrete actions.
+    """Trains a pixel policy with PPO; with a program, a perceptor with PPO's update.
 
     Args:
-        env: env whose action is an int in `[0, num_actions)` (e.g. `pc.envs.CartPoleTwin()`).
+        env: a Brax-protocol env. Without a program its action is an int in
+            `[0, num_actions)` (e.g. `pc.envs.CartPoleTwin()`).
+        program: optional `rho(symbols [N, *S]) -> actions [N, *A]` (host or pure JAX);
+            `None` is plain PPO (the symbols are the actions).
         key: PRNG key.
         config: `PPOConfig`.
+        symbols: the perceptor's latent space (required with a program; default
+            `CategoricalSymbols((num_actions,))` without one).
         callback: `callback(step, state, metrics)` after every chunk.
 
     Returns:
@@ -104,7 +117,20 @@ def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
         `mean_length`, `env_steps`, `wall_s`, `compile_s`, `iteration`, losses).
         `pc.perceive(state, obs)` gives the greedy action.
     """
-    symbols = CategoricalSymbols((config.num_actions,))
+    if not isinstance(config, PPOConfig):
+        raise TypeError(f"train_ppo: `config` must be a PPOConfig, got {type(config).__name__}.")
+    if program is None:
+        if symbols is not None:
+            raise ValueError("train_ppo: `symbols` needs a `program` (plain PPO acts with "
+                             "CategoricalSymbols((num_actions,))).")
+        symbols, program = CategoricalSymbols((config.num_actions,)), identity()
+    else:
+        if not callable(program):
+            raise TypeError(f"train_ppo: `program` must be callable, got "
+                            f"{type(program).__name__}.")
+        if not isinstance(symbols, (GaussianSymbols, CategoricalSymbols)):
+            raise TypeError("train_ppo: with a `program`, `symbols` must be a GaussianSymbols or "
+                            f"CategoricalSymbols, got {type(symbols).__name__}.")
     tcfg = TrainConfig(iterations=config.iterations, num_episodes=config.num_episodes,
                        episode_length=config.episode_length, conv_features=config.conv_features,
                        hidden=config.hidden)
@@ -115,7 +141,7 @@ def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
                      optax.adam(config.learning_rate, eps=1e-5))
     state = _init(env, symbols, key=key, config=tcfg, network=network)
     state = state.replace(opt_state=tx.init(state.params))
-    program = identity()
+    sym_shape = tuple(symbols.symbol_shape)
     n, t = config.num_episodes, config.episode_length
     size = n * t
     mb = size // config.minibatches
@@ -140,11 +166,11 @@ def train_ppo(env, *, key: jax.Array, config: PPOConfig = PPOConfig(),
                        episode_length=t)
         obs = traj.obs.reshape((size, *obs_shape))
         head, value = network.apply(state.params, obs)
-        old_logp = symbols.log_prob(head, traj.symbols.reshape((size, 1)))
+        old_logp = symbols.log_prob(head, traj.symbols.reshape((size, *sym_shape)))
         scale = 1.0 - config.gamma if config.gamma < 1 else 1.0 / t  # O(1) value targets
         adv, ret = _gae(traj.reward * scale, value.reshape((t, n)), traj.mask, config.gamma,
                         config.gae_lambda)
-        data = (obs, traj.symbols.reshape((size, 1)), old_logp, adv.reshape(size),
+        data = (obs, traj.symbols.reshape((size, *sym_shape)), old_logp, adv.reshape(size),
                 ret.reshape(size), traj.mask.reshape(size))
 
         # Epochs and minibatches are unrolled (static, small counts): on XLA:CPU convolutions

@@ -7,7 +7,7 @@ import pytest
 import scipy.stats
 
 from jaxabs import perceptor as pc
-from tests.perceptor.test_train import Point
+from tests.perceptor.test_train import Point, _point_program
 
 
 def test_similarity_alignment_recovers_scale_and_rotation():
@@ -50,6 +50,23 @@ def test_ppo_learns_point_task(key):
     r = hist["mean_return"]
     assert r[:3].mean() < -3.5 and r[-10:].mean() > -2.0
     assert hist["env_steps"][-1] == 40 * 16 * 10
+
+
+def test_ppo_update_trains_a_perceptor_through_a_program(key):
+    cfg = pc.PPOConfig(iterations=40, num_episodes=16, episode_length=10, learning_rate=3e-3,
+                       hidden=16, minibatches=2, epochs=4, chunk_size=20, verbose=False,
+                       ent_coef=0.0)
+    state, hist = pc.train_ppo(Point(), _point_program, symbols=pc.GaussianSymbols(1), key=key,
+                               config=cfg)
+    r = hist["mean_return"]
+    assert r[:3].mean() < -3.5 and r[-10:].mean() > -2.0
+    xs = jnp.linspace(-0.9, 0.9, 7)[:, None]
+    perceived = np.asarray(pc.perceive(state, xs))[:, 0]
+    assert np.corrcoef(perceived, np.asarray(xs[:, 0]))[0, 1] > 0.9  # the symbol tracks x
+    with pytest.raises(TypeError, match="symbols"):
+        pc.train_ppo(Point(), _point_program, key=key, config=cfg)
+    with pytest.raises(ValueError, match="symbols"):
+        pc.train_ppo(Point(), symbols=pc.GaussianSymbols(1), key=key, config=cfg)
 
 
 def test_beta_vae_fits_frames(key):
