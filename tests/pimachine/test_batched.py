@@ -1,0 +1,177 @@
+"""Batched A*: canonical-form deduplication, closed-form constants, LM, masked fits, search."""
+
+import jax
+import numpy as np
+import pytest
+
+from jaxabs import pimachine as pm
+from jaxabs.pimachine._batched import _Proposals
+from jaxabs.pimachine._simplify import canonical_key
+
+P = pm.parse
+FNS = ("+", "-", "*", "sin", "log")  # one function table: the searches share their compiles
+
+
+@pytest.fixture(autouse=True, scope="module")
+def extended():
+    pm.enable_extended_functions()
+    yield
+    pm.disable_extended_functions()
+
+
+EQUAL = [
+    ("(y (* 2.0 (* x z)))", "(y (* (* z -1.0) x))"),
+    ("(y (+ x 1.0))", "(y (- x 3.0))"),
+    ("(y (+ x (- 1.0 2.0)))", "(y (+ x 4.0))"),
+    ("(y (* x x))", "(y (square x))"),
+    ("(y (* x (square x)))", "(y (cube x))"),
+    ("(y (+ (* 1.0 x) (* 2.0 x)))", "(y (* 3.0 x))"),
+    ("(y (/ x (* 2.0 z)))", "(y (* 3.0 (/ x z)))"),
+    ("(y (* (* x z) (sin w)))", "(y (* (sin w) (* z x)))"),
+    ("(y (log (exp x)))", "(y x)"),
+    ("(y (sin (* 2.0 x)))", "(y (sin (* x 5.0)))"),
+]
+DIFFERENT = [
+    ("(y (+ x (- 1.0 2.0)))", "(y x)"),
+    ("(y (/ x z))", "(y (* x z))"),
+    ("(y (- x x))", "(y 1.0)"),
+    ("(y (+ (* 1.0 x) (* 2.0 z)))", "(y (* 3.0 (+ x z)))"),
+    ("(y (* (pi) x))", "(y x)"),
+    ("(y (sin (* 2.0 x)))", "(y (sin x))"),
+    ("(y (- x z))", "(y (+ x z))"),
+    ("(y (+ x x))", "(y x)"),
+    ("(y (/ x x))", "(y 1.0)"),
+]
+
+
+@pytest.mark.parametrize("a,b", EQUAL)
+def test_equal_families_share_a_key(a, b):
+    assert pm.fast_key(P(a)) == pm.fast_key(P(b))
+    if "log" not in a:  # sympy keeps log(exp(x)) for a symbol of unknown sign
+        assert canonical_key(P(a)) == canonical_key(P(b))
+
+
+@pytest.mark.parametrize("a,b", DIFFERENT)
+def test_different_families_differ(a, b):
+    assert pm.fast_key(P(a)) != pm.fast_key(P(b))
+    assert canonical_key(P(a)) != canonical_key(P(b))
+
+
+def test_fast_key_invariant_to_parameter_values_and_argument_order():
+    rng = np.random.default_rng(0)
+    props = _Proposals(["x", "z"], ("+", "*", "sin", "/"), "unary")
+    exprs = props.children(props.children(None)[7])[:300]
+
+    def perturb(n):
+        if isinstance(n, pm.Param):
+            return pm.Param((float(rng.normal()),))
+        if isinstance(n, pm.Call):
+            args = tuple(perturb(a) for a in n.args)
+            if n.fn in ("+", "*") and rng.random() < 0.5:
+                args = args[::-1]
+            return pm.Call(n.fn, args)
+        return n
+    for e in exprs:
+        assert pm.fast_key(e) == pm.fast_key(perturb(e)), e
+
+
+def test_expansion_deduplication_counts():
+    """Children of the empty program over {x, z} and {+, *}: brute-force count of families."""
+    props = _Proposals(["x", "z"], ("+", "*"), "unary")
+    kids = props.children(None)
+    keys = {pm.fast_key(k) for k in kids}
+    # leaves P, x, z; (+ P x) (+ P z) (+ x x)=2x (+ x z) (+ z z)=2z; (* P x) (* P z)
+    # (* x x) (* x z) (* z z)
+    assert len(kids) == 13 and len(keys) == 13
+    grand = [c for k in kids for c in props.children(k)]
+    gkeys = {pm.fast_key(c) for c in grand}
+    assert len(gkeys) < len(grand) / 2  # most grandchildren are duplicates
+    # a duplicate key really is the same family: (+ P x) and (+ x P) wrapped both ways
+    assert pm.fast_key(P("(y (+ (+ 1.0 x) 2.0))")) == pm.fast_key(P("(y (+ x 7.0))"))
+
+
+def test_param_degree():
+    deg = pm.param_degree
+    assert deg(P("(y (* 2.0 (* x z)))").root.arg) == 1
+    assert deg(P("(y (+ (* 2.0 x) (/ 3.0 z)))").root.arg) == 1
+    assert deg(P("(y (* 2.0 (+ x 1.0)))").root.arg) == 2
+    assert deg(P("(y (/ x (+ z 1.0)))").root.arg) == np.inf
+    assert deg(P("(y (sin (* 2.0 x)))").root.arg) == np.inf
+    assert deg(P("(y (sin x))").root.arg) == 0
+
+
+def _data(n=200, seed=0):
+    rng = np.random.default_rng(seed)
+    return {"x": rng.uniform(1, 5, n), "z": rng.uniform(1, 5, n)}
+
+
+def test_search_finds_a_linear_law_with_dedup():
+    X = _data()
+    y = 2.0 * X["x"] * X["z"] - 0.5 * X["x"]
+    cfg = pm.BatchedSearch(fit_points=64, top_k=4)
+    res = pm.regress(X, y, key=jax.random.key(0), functions=FNS, config=cfg,
+                     e_max=1e-4 * np.sqrt(np.mean(y ** 2)), max_iterations=6)
+    assert res.matched
+    pred = pm.numpy_eval(res.program, X)[0][:, 0]
+    np.testing.assert_allclose(pred, y, rtol=1e-5)
+    err = np.abs(pm.numpy_eval(res.program, X)[0][:, 0] - y).max()
+    assert err < 1e-4, res.program  # closed form: constants exact to float precision
+    h = res.history
+    assert h["total_duplicates"] > 0 and h["linear_fits"] > h["nonlinear_fits"]
+    assert 0 <= h["found_seconds"] <= res.seconds
+
+
+def test_search_with_nonlinear_parameter_and_masked_domain():
+    X = _data(seed=1)
+    X["x"] = X["x"] - 3.0  # x in [-2, 2]: log(x) / sqrt(x) leave their domains
+    y = np.sin(1.3 * X["x"])
+    cfg = pm.BatchedSearch(fit_points=64, top_k=4, restarts=2)
+    res = pm.regress(X, y, key=jax.random.key(1), functions=FNS, config=cfg,
+                     e_max=1e-3, max_iterations=5)
+    assert res.matched, res.program
+    assert str(res.program.rounded(3)) in ("(y (sin (* 1.3 x)))", "(y (sin (* x 1.3)))")
+    assert res.history["nonlinear_fits"] > 0
+    # the best programs never include a log(x) fit through out-of-domain points
+    for b in res.best:
+        assert pm.domain_report(b.program, pm.Trace(
+            {k: v.astype(np.float32) for k, v in X.items()}, ["y"] * 200, y)).ok
+
+
+def test_linear_fit_option_off_uses_lm_everywhere():
+    X = _data(seed=2)
+    y = 3.0 * X["x"]
+    cfg = pm.BatchedSearch(fit_points=64, top_k=2, linear_fit=False, lm_steps=12)
+    res = pm.regress(X, y, key=jax.random.key(0), functions=FNS, config=cfg,
+                     e_max=1e-3, max_iterations=3)
+    assert res.matched and res.history["linear_fits"] == 0
+    np.testing.assert_allclose(res.program.params()[0].value[0], 3.0, rtol=1e-4)
+
+
+def test_bad_inputs():
+    X = _data(20)
+    tr = pm.Trace({"x": X["x"]}, ["y"] * 20, X["z"])
+    with pytest.raises(TypeError, match="trace"):
+        pm.induce_batched("x", pm.Spec(actions={"y": 1}), key=jax.random.key(0))
+    with pytest.raises(ValueError, match="one action"):
+        pm.induce_batched(tr, pm.Spec(actions={"y": 1}, mode="sequence"), key=jax.random.key(0))
+    tr2 = pm.Trace({"a": np.zeros((20, 2))}, ["y"] * 20, np.zeros((20, 2)))
+    with pytest.raises(ValueError, match="scalar"):
+        pm.induce_batched(tr2, pm.Spec(actions={"y": 2}), key=jax.random.key(0))
+    with pytest.raises(ValueError, match="top_k"):
+        pm.BatchedSearch(top_k=0)
+    with pytest.raises(ValueError, match="wrap_partners"):
+        pm.BatchedSearch(wrap_partners="some")
+    with pytest.raises(ValueError, match="max_iterations"):
+        pm.induce_batched(tr, pm.Spec(actions={"y": 1}), key=jax.random.key(0),
+                          max_iterations=0)
+
+
+def test_to_sympy():
+    import sympy
+    x, z = sympy.symbols("x z")
+    e = pm.to_sympy(P("(y (+ (* 1.5 (sin x)) (/ z (pi))))"))
+    assert sympy.simplify(e - (1.5 * sympy.sin(x) + z / sympy.pi)) == 0
+    with pytest.raises(ValueError, match="sequence"):
+        pm.to_sympy(P("(do (a x) (a z))"))
+
+
