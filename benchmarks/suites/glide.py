@@ -4,9 +4,12 @@ Full pipeline per demonstration: AprilTag calibration of the up-to-scale SLAM tr
 ray casting of the gaze pixels -> fixation program -> segmentation against the plan ->
 localisation of every cube -> instance learning on the ceiling image -> detection of every
 cube in a new image. Segmenters compared on the same fixations: the thesis's prior-proposal
-importance sampling (Alg. 1), the exact DP posterior of the same model, our better-specified
-mixture model, ruptures Dynp (known number of change points), a left-to-right Gaussian HMM
-(hmmlearn) and I-DT fixation detection with dwell grouping.
+importance sampling (Alg. 1), the same importance sampler with the exact DP posterior as
+proposal, the exact DP posterior (integer prior), our better-specified mixture model, ruptures
+Dynp (known number of change points), a left-to-right Gaussian HMM (hmmlearn) and I-DT fixation
+detection with dwell grouping. Segmentation runs on fixations ray-cast onto the mid-cube plane;
+localisation and instance learning on the parallax-corrected fixations (`correct_parallax`:
+each action's rays re-cast onto its item's surface).
 """
 
 from __future__ import annotations
@@ -19,8 +22,10 @@ import numpy as np
 
 from benchmarks import register
 
-SIZE = dict(quick=dict(participants=2, demos=3, sweep_demos=3, samples=100_000),
-            full=dict(participants=5, demos=10, sweep_demos=10, samples=100_000))
+SIZE = dict(quick=dict(participants=2, demos=3, sweep_demos=3, samples=100_000,
+                       dp_samples=10_000),
+            full=dict(participants=5, demos=10, sweep_demos=10, samples=100_000,
+                      dp_samples=10_000))
 D_MAX = 1.2  # the table diameter, as in the thesis
 
 
@@ -34,14 +39,22 @@ def _participant_config(rng, base):
 
 
 def _pipeline(demo, glide):
-    """Tag calibration + ray casting: fixations [T, 2], kept indices, calibration."""
+    """Tag calibration + ray casting: fixations [T, 2], kept indices, metric poses [N, 4, 4],
+    calibration."""
     cal = glide.calibrate_from_tags(demo.calib_images, demo.intrinsics, dict(demo.tags),
                                     demo.calib_slam_poses)
     poses = glide.apply_similarity(cal, demo.slam_poses)
     f, kept = glide.fixations_from_gaze(demo.gaze_px, demo.intrinsics, poses,
                                         plane_height=demo.scene.cube_size / 2,
                                         table_radius=demo.scene.table_radius)
-    return f, kept, cal
+    return f, kept, poses, cal
+
+
+def _corrected(glide, demo, kept, poses, seg):
+    """Parallax-corrected fixations [T, 2] and their plane heights [T] for one segmentation."""
+    return glide.correct_parallax(demo.gaze_px[kept], demo.intrinsics, poses[kept], seg,
+                                  cube_size=demo.scene.cube_size,
+                                  base_height=demo.scene.cube_size / 2)
 
 
 def _true_cuts(labels, num_actions):
@@ -87,12 +100,7 @@ def _hmm(f, k, seed):
 
 
 def _seg_from_cuts(glide, plans, cuts, method):
-    c = jnp.asarray(cuts, jnp.int32)
-    z = jnp.zeros((0,))
-    return glide.Segmentation(jnp.int32(0), jnp.ones(1), c, c.astype(jnp.float32),
-                              jnp.float32(np.nan), z, jnp.zeros((0, c.shape[0]), jnp.int32),
-                              jnp.zeros((0,), jnp.int32), jnp.zeros((0, 0)), jnp.zeros(1),
-                              jnp.zeros((0, 2)), tuple(plans), method, ())
+    return glide.Segmentation.from_cuts(plans[:1], np.asarray(cuts), method=method)
 
 
 def _cube_errors(glide, f, seg, demo):
@@ -101,10 +109,10 @@ def _cube_errors(glide, f, seg, demo):
             for c, p in demo.cube_positions.items()]
 
 
-def _appearance_correct(glide, demo, f, seg):
+def _appearance_correct(glide, demo, f, heights, seg):
     from jaxabs.glide._render import project_np
 
-    f3 = np.concatenate([f, np.full((len(f), 1), demo.scene.cube_size / 2)], 1)
+    f3 = np.concatenate([f, np.asarray(heights, np.float64)[:, None]], 1)
     fpx = project_np(f3, demo.ceiling_intrinsics, demo.ceiling_pose)
     inst = glide.learn_instances(demo.ceiling_image, fpx, seg)
     found = inst.detect(demo.new_image)
@@ -121,16 +129,21 @@ def _appearance_correct(glide, demo, f, seg):
     return ok, inst
 
 
-SEGMENTERS = ("thesis IS", "exact DP", "mixture (ours)", "ruptures Dynp", "LR-HMM", "I-DT dwells")
+SEGMENTERS = ("thesis IS", "IS, DP proposal", "exact DP", "mixture (ours)", "ruptures Dynp",
+              "LR-HMM", "I-DT dwells")
+MODEL_METHODS = (("thesis IS", "is"), ("IS, DP proposal", "is-dp"), ("exact DP", "dp"),
+                 ("mixture (ours)", "mixture"))
 
 
-def _segment_all(glide, f, demo, rates, key, samples, *, peers=True, mixture_cfg=None):
+def _segment_all(glide, f, demo, rates, key, samples, *, peers=True, mixture_cfg=None,
+                 dp_samples=10_000, methods=MODEL_METHODS):
     out, times = {}, {}
     kw = dict(lambda_m=rates["lambda_m"], lambda_s=rates["lambda_s"], d_max=D_MAX)
-    for name, method in (("thesis IS", "is"), ("exact DP", "dp"), ("mixture (ours)", "mixture")):
+    for name, method in methods:
         t0 = time.perf_counter()
-        seg = glide.infer_segments(f, demo.plans, key=key, num_samples=samples, method=method,
-                                   mixture=mixture_cfg, **kw)
+        seg = glide.infer_segments(f, demo.plans, key=key, method=method, mixture=mixture_cfg,
+                                   num_samples=dp_samples if method == "is-dp" else samples,
+                                   **kw)
         jax.block_until_ready(seg.cuts)
         times[name] = time.perf_counter() - t0
         out[name] = seg
@@ -188,9 +201,9 @@ def _plot_program(ctx, glide, demo, f, seg):
     ax.set_ylim(-0.62, 0.62)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title("Fixation program and inferred item locations (mixture model)\n"
-                 "ellipses: 1 sd (black), 2 sd (colour); dashed: true cubes; x: transitions",
-                 fontsize=9)
+    ax.set_title("Fixation program and inferred item locations (mixture model, parallax-"
+                 "corrected)\nellipses: 1 sd (black), 2 sd (colour); dashed: true cubes; "
+                 "x: transitions", fontsize=9)
     ctx.savefig(fig, "fixation_program")
 
 
@@ -201,7 +214,7 @@ def _plot_hist(ctx, errors):
 
     fig, ax = plt.subplots(figsize=(7, 4))
     bins = np.linspace(0, 0.4, 21)
-    for name in ("thesis IS", "exact DP", "mixture (ours)"):
+    for name in ("thesis IS", "IS, DP proposal", "exact DP", "mixture (ours)"):
         e = np.clip(np.asarray(errors[name]), 0, 0.399)
         w = np.ones_like(e) / max(len(e), 1)
         ax.hist(e, bins=bins, weights=w, histtype="step", lw=2,
@@ -241,15 +254,18 @@ def _plot_instances(ctx, inst):
     ctx.savefig(fig, "instances")
 
 
+SWEEP_METHODS = (("thesis IS", "is"), ("exact DP", "dp"), ("mixture (ours)", "mixture"))
+
+
 def _sweep_point(glide, key, base_cfg, n, rates, samples):
     res = {m: [] for m in ("thesis IS", "exact DP", "mixture (ours)", "I-DT dwells")}
     for i in range(n):
         demo = glide.simulate(jax.random.fold_in(key, i), config=base_cfg, render=True)
-        f, kept, _ = _pipeline(demo, glide)
+        f, kept, poses, _ = _pipeline(demo, glide)
         segs, _ = _segment_all(glide, f, demo, rates, jax.random.fold_in(key, 10_000 + i),
-                               samples, peers="cheap")
+                               samples, peers="cheap", methods=SWEEP_METHODS)
         for m, s in segs.items():
-            res[m] += _cube_errors(glide, f, s, demo)
+            res[m] += _cube_errors(glide, _corrected(glide, demo, kept, poses, s)[0], s, demo)
     return {m: float(np.mean(np.asarray(v) < 0.1)) for m, v in res.items()}
 
 
@@ -263,22 +279,24 @@ def run(ctx):
     rng = np.random.default_rng(5)
     base = glide.DemoConfig()
     errors = {m: [] for m in SEGMENTERS}
+    errors_flat = {m: [] for m in SEGMENTERS}  # without parallax correction
     bound = {m: [] for m in SEGMENTERS}
     times = {m: [] for m in SEGMENTERS}
     appearance = {"thesis IS": [], "mixture (ours)": []}
-    ess, pose_err, tvals, stats = [], [], [], []
+    ess = {"thesis IS": [], "IS, DP proposal": []}
+    pose_err, tvals, stats = [], [], []
     first = None
     for p in range(size["participants"]):
         cfg = _participant_config(rng, base)
         demos = [glide.simulate(jax.random.fold_in(key, 100 * p + d), config=cfg)
                  for d in range(size["demos"])]
         # rates from one labelled demonstration per participant (thesis 3.5.1)
-        f0, kept0, _ = _pipeline(demos[0], glide)
+        f0, kept0, _, _ = _pipeline(demos[0], glide)
         rates = glide.fit_rates(f0, demos[0].labels[kept0], d_max=D_MAX)
         stats.append((rates["mean_step_action"], rates["mean_step_transition"]))
         for d, demo in enumerate(demos):
             t0 = time.perf_counter()
-            f, kept, cal = _pipeline(demo, glide)
+            f, kept, poses, cal = _pipeline(demo, glide)
             t_pipe = time.perf_counter() - t0
             pose_err.append(float(np.median(np.linalg.norm(
                 glide.apply_similarity(cal, demo.slam_poses)[:, :3, 3]
@@ -286,31 +304,38 @@ def run(ctx):
             tvals.append(len(f))
             truth = _true_cuts(demo.labels[kept], len(demo.plan))
             segs, tm = _segment_all(glide, f, demo, rates, jax.random.fold_in(key, 7 * p + d),
-                                    size["samples"])
+                                    size["samples"], dp_samples=size["dp_samples"])
+            corrected = {}
             for m, s in segs.items():
-                errors[m] += _cube_errors(glide, f, s, demo)
+                corrected[m] = _corrected(glide, demo, kept, poses, s)
+                errors[m] += _cube_errors(glide, corrected[m][0], s, demo)
+                errors_flat[m] += _cube_errors(glide, f, s, demo)
                 bound[m].append(float(np.mean(np.abs(np.asarray(s.cuts) - truth))))
                 times[m].append(tm[m] + t_pipe)
-            ess.append(float(segs["thesis IS"].ess))
+            for m in ess:
+                ess[m].append(float(segs[m].ess))
             for m in appearance:
-                ok, inst = _appearance_correct(glide, demo, f, segs[m])
+                ok, inst = _appearance_correct(glide, demo, *corrected[m], segs[m])
                 appearance[m] += ok
                 if first is None and m == "mixture (ours)":
-                    first = (demo, f, segs[m], inst)
+                    first = (demo, f, corrected[m][0], segs[m], inst)
             ctx.log(f"participant {p} demo {d}: T={len(f)}, within 10 cm: " + ", ".join(
                 f"{m} {np.mean(np.asarray(errors[m][-5:]) < 0.1):.0%}" for m in SEGMENTERS))
 
     table = []
+    n_samp = {"thesis IS": size["samples"], "IS, DP proposal": size["dp_samples"]}
     for m in SEGMENTERS:
         e = np.asarray(errors[m])
         row = {"segmenter": m, "cubes<10cm": float(np.mean(e < 0.1)),
                "median_err_cm": float(100 * np.median(e)),
+               "median_err_no_parallax_corr_cm": float(100 * np.median(errors_flat[m])),
                "boundary_err_fix": float(np.mean(bound[m])),
                "s_per_demo": float(np.median(times[m]))}
         if m in appearance:
             row["appearance_ok"] = float(np.mean(appearance[m]))
-        if m == "thesis IS":
-            row["ESS"] = float(np.median(ess))
+        if m in ess:
+            row["samples"] = n_samp[m]
+            row["ESS"] = float(np.median(ess[m]))
         table.append(row)
 
     # sweeps: look-ahead glances, tracker noise, sampling rate
@@ -318,8 +343,8 @@ def run(ctx):
     sweep_rates = rates
     sweeps = []
     n_sw = size["sweep_demos"]
-    glances = (0.0, 0.15, 0.3) if ctx.quick else (0.0, 0.1, 0.2, 0.3)
-    noises = (3.0, 6.0) if ctx.quick else (2.0, 4.0, 8.0)
+    glances = (0.0, 0.3) if ctx.quick else (0.0, 0.1, 0.2, 0.3)
+    noises = (6.0,) if ctx.quick else (2.0, 4.0, 8.0)
     for g in glances:
         r = _sweep_point(glide, jax.random.fold_in(key, 50_000 + int(100 * g)),
                          dataclasses.replace(base, glance_rate=g), n_sw, sweep_rates,
@@ -339,7 +364,7 @@ def run(ctx):
     ctx.log(f"sweep 30 Hz: {r}")
 
     # timing: IS samples/s (one vmapped call), DP and mixture, compile separately
-    demo, f, seg, inst = first
+    demo, f, f_corr, seg, inst = first
     from jaxabs.glide import _infer
     from jaxabs.glide._model import pair_prefix
 
@@ -363,10 +388,20 @@ def run(ctx):
                               num_segments=k_seg)
 
     _, t_dp = ctx.time_jitted(dp_call, prefix, repeats=2)
+    S_dp = size["dp_samples"]
+
+    def is_dp_call(k, pre):
+        return _infer._is_dp_run(k, pre, jnp.int32(len(f)), jnp.zeros((len(demo.plans),)),
+                                 jnp.float32(rates["lambda_m"]), jnp.float32(rates["lambda_s"]),
+                                 jnp.float32(D_MAX), num_samples=S_dp, num_actions=n_act)
+
+    _, t_isdp = ctx.time_jitted(is_dp_call, jax.random.key(0), prefix, repeats=2)
     timings = {"device": jax.devices()[0].device_kind, "T": len(f), "T_padded": n_pad,
                "is_samples": S, "is_compile_s": t_is["compile_s"], "is_run_s": t_is["run_s"],
                "is_samples_per_s": S / t_is["run_s"], "dp_compile_s": t_dp["compile_s"],
-               "dp_run_s": t_dp["run_s"]}
+               "dp_run_s": t_dp["run_s"], "is_dp_samples": S_dp,
+               "is_dp_compile_s": t_isdp["compile_s"], "is_dp_run_s": t_isdp["run_s"],
+               "is_dp_samples_per_s": S_dp / t_isdp["run_s"]}
     if not ctx.quick:
         # memory/time at T = 5000, 20 actions (K = 39): tables are rebuilt per segment
         big = np.cumsum(np.random.default_rng(0).normal(0, 0.01, (5000, 2)), axis=0)
@@ -376,17 +411,24 @@ def run(ctx):
             num_segments=39), pb, repeats=1, min_time=0.0)
         timings.update(dp_T5000_L20_compile_s=t_big["compile_s"], dp_T5000_L20_run_s=t_big["run_s"])
 
-    _plot_program(ctx, glide, demo, f, seg)
+    _plot_program(ctx, glide, demo, f_corr, seg)
     _plot_hist(ctx, errors)
     _plot_instances(ctx, inst)
 
+    rows = {r["segmenter"]: r for r in table}
     metrics = {
-        "cubes_within_10cm_mixture": table[2]["cubes<10cm"],
-        "cubes_within_10cm_thesis_is": table[0]["cubes<10cm"],
-        "cubes_within_10cm_exact_dp": table[1]["cubes<10cm"],
-        "appearance_correct_mixture": table[2]["appearance_ok"],
-        "appearance_correct_thesis_is": table[0]["appearance_ok"],
-        "is_ess_median": float(np.median(ess)),
+        "cubes_within_10cm_mixture": rows["mixture (ours)"]["cubes<10cm"],
+        "cubes_within_10cm_thesis_is": rows["thesis IS"]["cubes<10cm"],
+        "cubes_within_10cm_is_dp_proposal": rows["IS, DP proposal"]["cubes<10cm"],
+        "cubes_within_10cm_exact_dp": rows["exact DP"]["cubes<10cm"],
+        "median_err_cm_mixture": rows["mixture (ours)"]["median_err_cm"],
+        "median_err_cm_mixture_no_parallax_corr":
+            rows["mixture (ours)"]["median_err_no_parallax_corr_cm"],
+        "appearance_correct_mixture": rows["mixture (ours)"]["appearance_ok"],
+        "appearance_correct_thesis_is": rows["thesis IS"]["appearance_ok"],
+        "is_ess_median": float(np.median(ess["thesis IS"])),
+        "is_dp_ess_median": float(np.median(ess["IS, DP proposal"])),
+        "is_dp_ess_fraction_median": float(np.median(ess["IS, DP proposal"])) / S_dp,
         "is_samples_per_s": timings["is_samples_per_s"],
         "median_head_position_error_m": float(np.median(pose_err)),
         "mean_T": float(np.mean(tvals)),
@@ -400,12 +442,17 @@ def run(ctx):
         "within half a cube side of its true position in a new image with rearranged cubes.",
         "boundary_err_fix = mean |inferred cut - true cut| in fixations; s_per_demo includes "
         "calibration + ray casting and, for the first demos, compilation.",
-        f"IS with the prior as proposal collapses: median ESS {np.median(ess):.2f} of "
-        f"{size['samples']} samples.",
+        f"IS with the prior as proposal collapses: median ESS {np.median(ess['thesis IS']):.2f} "
+        f"of {size['samples']} samples; with the DP posterior as proposal (same model, same "
+        f"jaxabs.infer.Importance engine): {np.median(ess['IS, DP proposal']):.0f} of {S_dp}.",
+        "median_err_cm uses parallax-corrected fixations (each action's rays re-cast onto its "
+        "item's surface); median_err_no_parallax_corr_cm localises on the mid-cube plane.",
         "ruptures Dynp uses jump=5 (boundaries on a 5-sample grid) to keep it tractable.",
         "sweeps (cubes < 10 cm): " + "; ".join(
             f"{s['sweep']}: " + ", ".join(f"{k.removesuffix(' <10cm')} {v:.0%}"
                                           for k, v in s.items() if k != 'sweep')
             for s in sweeps),
     ]
-    return {"metrics": metrics, "table": table + sweeps, "timings": timings, "notes": notes}
+    return {"metrics": metrics, "table": table,
+            "tables": {"sweeps: cubes within 10 cm": sweeps}, "timings": timings,
+            "notes": notes}

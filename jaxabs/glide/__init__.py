@@ -2,9 +2,10 @@
 
 Pipeline: gaze pixels + head poses -> 3D fixations by ray casting (`ray_to_plane`, AprilTag
 calibration of an up-to-scale SLAM trajectory) -> plans (`enumerate_plans`) -> segmentation of
-the fixation program (`infer_segments`: the thesis's importance sampling, the exact DP, or the
-better-specified mixture model) -> item locations (`localise`) -> appearances and a detector
-(`learn_instances`). `simulate` is a synthetic demonstrator with ground truth.
+the fixation program (`infer_segments`: the thesis's importance sampling, the same sampler with
+the exact DP posterior as proposal, the exact DP, or the better-specified mixture model) ->
+parallax correction (`correct_parallax`) -> item locations (`localise`) -> appearances and a
+detector (`learn_instances`). `simulate` is a synthetic demonstrator with ground truth.
 
 Example:
   >>> import jax
@@ -18,7 +19,9 @@ Example:
 from jaxabs.glide._dp import ChainResult as ChainResult
 from jaxabs.glide._dp import SegmentScores as SegmentScores
 from jaxabs.glide._dp import chain_forward_backward as chain_forward_backward
+from jaxabs.glide._dp import chain_log_z as chain_log_z
 from jaxabs.glide._dp import chain_sample as chain_sample
+from jaxabs.glide._dp import chain_score as chain_score
 from jaxabs.glide._dp import chain_viterbi as chain_viterbi
 from jaxabs.glide._dp import thesis_scores as thesis_scores
 from jaxabs.glide._geometry import SlamCalibration as SlamCalibration
@@ -31,6 +34,7 @@ from jaxabs.glide._geometry import project_points as project_points
 from jaxabs.glide._geometry import ray_to_plane as ray_to_plane
 from jaxabs.glide._geometry import tag_object_points as tag_object_points
 from jaxabs.glide._geometry import umeyama as umeyama
+from jaxabs.glide._infer import DPCellProposal as DPCellProposal
 from jaxabs.glide._infer import MixtureConfig as MixtureConfig
 from jaxabs.glide._infer import Rates as Rates
 from jaxabs.glide._infer import Segmentation as Segmentation
@@ -65,11 +69,12 @@ from jaxabs.glide._simulate import SceneConfig as SceneConfig
 from jaxabs.glide._simulate import simulate as simulate
 
 __all__ = [
-    "Appearance", "BUILDING_AREA", "ChainResult", "Demo", "DemoConfig", "InstanceModels",
+    "Appearance", "BUILDING_AREA", "ChainResult", "DPCellProposal", "Demo", "DemoConfig",
+    "InstanceModels",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
     "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
     "calibrate_slam", "camera_pose_from_tags", "correct_parallax", "chain_forward_backward",
-    "chain_sample",
+    "chain_log_z", "chain_sample", "chain_score",
     "chain_viterbi", "cube_location", "cuts_from_proportions", "density_peaks",
     "detect_tag_poses", "enumerate_plans", "fit_diagonal_normal", "fit_rates",
     "fixation_model", "fixations_from_gaze", "infer_segments", "labels_from_cuts",

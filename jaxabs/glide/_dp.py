@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["SegmentScores", "ChainResult", "chain_log_z", "chain_forward_backward", "chain_viterbi",
-           "chain_sample", "thesis_scores"]
+           "chain_sample", "chain_score", "length_prior", "thesis_scores"]
 
 _NEG = -1e30
 
@@ -36,6 +36,7 @@ class SegmentScores(NamedTuple):
     pair_slope: jax.Array       # [K] float, g_j
     prior_power: jax.Array      # [K] float, α_j - 1
     prefix: jax.Array           # [T+1] float, Q
+    cell_prior: jax.Array | None = None  # [K] float 0/1: length prior `log g(l)` (see below)
 
 
 class ChainResult(NamedTuple):
@@ -47,8 +48,12 @@ class ChainResult(NamedTuple):
 
 
 def thesis_scores(prefix, num_segments: int, lambda_m, lambda_s, d_max, *,
-                  with_likelihood: bool = True) -> SegmentScores:
-    """Scores of the thesis model (eq. 13-15 and the Dirichlet(2L) prior) for K segments."""
+                  with_likelihood: bool = True, cell_prior: bool = False) -> SegmentScores:
+    """Scores of the thesis model (eq. 13-15 and the Dirichlet(2L) prior) for K segments.
+
+    `cell_prior` uses the cell-averaged length prior `log g(l)` (`length_prior`) instead of
+    `(α - 1) log l`: closer to the law of the rounded continuous cuts (used as IS proposal).
+    """
     k = num_segments
     dtype = prefix.dtype
     act = (jnp.arange(k) % 2 == 0)
@@ -62,7 +67,8 @@ def thesis_scores(prefix, num_segments: int, lambda_m, lambda_s, d_max, *,
     alpha = 2.0 * ((k + 1) // 2)
     power = jnp.full((k,), alpha - 1.0, dtype)
     return SegmentScores(jnp.zeros((k, prefix.shape[0]), dtype), c.astype(dtype),
-                         g.astype(dtype), power, prefix)
+                         g.astype(dtype), power, prefix,
+                         jnp.full((k,), 1.0 if cell_prior else 0.0, dtype))
 
 
 class _Base(NamedTuple):
@@ -85,14 +91,35 @@ def _base(scores: SegmentScores) -> _Base:
                  jnp.log(jnp.maximum(length, 1).astype(q.dtype)))
 
 
-def _table(base: _Base, e, c, g, p):
+def length_prior(logl, p, cell):
+    """Length prior of a segment: `p log l` or, where `cell > 0`, `log g(l)` with
+    `g(l) = E[(l + U' - U)^p]` for independent `U, U' ~ U(-1/2, 1/2)`: the continuous
+    Dirichlet density averaged over the rounding cells of the segment's two ends (thesis
+    model, whose cuts are rounded proportions). Closed form: the second difference
+    `g(l) = ((l+1)^(p+2) - 2 l^(p+2) + (l-1)^(p+2)) / ((p+1)(p+2))`, evaluated stably."""
+    plain = p * logl
+    inv = jnp.exp(-logl)
+    s = jnp.expm1((p + 2) * jnp.log1p(inv)) + jnp.expm1((p + 2) * jnp.log1p(-inv))
+    cellv = (p + 2) * logl + jnp.log(jnp.maximum(s, 1e-30)) - jnp.log((p + 1) * (p + 2))
+    return jnp.where(cell > 0, cellv, plain)
+
+
+def _table(base: _Base, e, c, g, p, cell):
     """`[T+1, T+1]` table of score_j(a, b) (rows a, columns b)."""
-    val = (e[None, :] - e[:, None]) + base.pairs * c + g * base.qs + p * base.logl
+    val = (e[None, :] - e[:, None]) + base.pairs * c + g * base.qs
+    val = val + length_prior(base.logl, p, cell)
     return jnp.where(base.ok, val, _NEG)
 
 
+def _cell(scores: SegmentScores):
+    if scores.cell_prior is None:
+        return jnp.zeros_like(scores.prior_power)
+    return jnp.asarray(scores.cell_prior, scores.prior_power.dtype)
+
+
 def _xs(scores: SegmentScores):
-    return (scores.emission_prefix, scores.pair_const, scores.pair_slope, scores.prior_power)
+    return (scores.emission_prefix, scores.pair_const, scores.pair_slope, scores.prior_power,
+            _cell(scores))
 
 
 def _start(scores: SegmentScores):
@@ -172,9 +199,19 @@ def chain_viterbi(scores: SegmentScores, num_valid=None):
     return cuts, delta[last]
 
 
+_CDF_BUDGET = 2 ** 25  # entries of the `[K, T+1, T+1]` CDF tables `chain_sample` may precompute
+
+
 def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
     """`[S, K+1]` exact posterior samples of the cut points (forward filtering, backward
-    sampling); each backward step needs only one column of the score table per sample."""
+    sampling).
+
+    When the K backward tables fit `_CDF_BUDGET` entries (T up to about 1300 with K = 19),
+    each step's conditional `P(c_j = a | c_{j+1} = b)` is precomputed as a CDF over a for
+    every b, and a draw is one uniform and a binary search (O(K log T) per sample, the fast
+    path when vmapped over many keys). Otherwise each backward step rebuilds one column of
+    the score table per sample (O(K T) per sample, O(S T) memory).
+    """
     base, n1, dtype, init = _start(scores)
 
     def fwd(alpha, x):
@@ -182,21 +219,62 @@ def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
         return nxt, alpha
 
     _, alphas_prev = jax.lax.scan(fwd, init, _xs(scores))          # [K, T+1]: alpha_j
-    keys = jax.random.split(key, alphas_prev.shape[0])
+    k_seg = alphas_prev.shape[0]
+    keys = jax.random.split(key, k_seg)
     q = scores.prefix
     a = jnp.arange(n1)
+    last = jnp.full((num_samples,), _last(n1, num_valid), jnp.int32)
+
+    if k_seg * n1 * n1 <= _CDF_BUDGET:
+        def cdf_table(inp):
+            alpha, *x = inp
+            m = alpha[:, None] + _table(base, *x)                   # [a, b]
+            p = jnp.exp(m - jnp.max(m, axis=0, keepdims=True))
+            return jnp.cumsum(p, axis=0).T                          # [b, a], unnormalised
+
+        cdfs = jax.lax.map(cdf_table, (alphas_prev, *_xs(scores)))  # [K, T+1, T+1]
+
+        def back_cdf(b, inp):
+            k, cdf = inp
+            rows = cdf[b]                                            # [S, T+1]
+            u = 1.0 - jax.random.uniform(k, b.shape, dtype)          # (0, 1]
+            v = u * rows[:, -1]
+            nxt = jax.vmap(lambda r, x: jnp.searchsorted(r, x, side="left"))(rows, v)
+            nxt = jnp.minimum(nxt, jnp.maximum(b - 1, 0)).astype(jnp.int32)
+            return nxt, nxt
+
+        _, prev = jax.lax.scan(back_cdf, last, (keys, cdfs), reverse=True)
+        return jnp.concatenate([prev.T, last[:, None]], axis=1)
 
     def back(b, inp):
-        k, alpha, e, c, g, p = inp
+        k, alpha, e, c, g, p, cell = inp
         length = b[:, None] - a[None, :]                            # [S, T+1]
         pairs = jnp.maximum(length - 1, 0).astype(dtype)
         qs = q[jnp.maximum(b[:, None] - 1, a[None, :])] - q[a][None, :]
         val = (e[b][:, None] - e[None, :]) + pairs * c + g * qs
-        val = val + p * jnp.log(jnp.maximum(length, 1).astype(dtype))
+        val = val + length_prior(jnp.log(jnp.maximum(length, 1).astype(dtype)), p, cell)
         logits = jnp.where(length > 0, alpha[None, :] + val, _NEG)
         nxt = jax.random.categorical(k, logits, axis=-1).astype(jnp.int32)
         return nxt, nxt
 
-    last = jnp.full((num_samples,), _last(n1, num_valid), jnp.int32)
     _, prev = jax.lax.scan(back, last, (keys, alphas_prev, *_xs(scores)), reverse=True)
     return jnp.concatenate([prev.T, last[:, None]], axis=1)
+
+
+def chain_score(scores: SegmentScores, cuts):
+    """Joint score `sum_j score_j(c_j, c_{j+1})` of `[..., K+1]` cut points (O(K); `-1e30`
+    where a segment is empty). `chain_score - chain_log_z` is the chain's log-probability."""
+    cuts = jnp.asarray(cuts, jnp.int32)
+    a, b = cuts[..., :-1], cuts[..., 1:]                               # [..., K]
+    q = scores.prefix
+    dtype = q.dtype
+    e = scores.emission_prefix                                         # [K, T+1]
+    lead = (1,) * (cuts.ndim - 1)
+    j = jnp.broadcast_to(jnp.arange(e.shape[0]).reshape(lead + (-1,)), a.shape)
+    per = lambda v: jnp.reshape(v, lead + (-1,))                       # noqa: E731  [..., K]
+    length = b - a
+    val = (e[j, b] - e[j, a]) + jnp.maximum(length - 1, 0).astype(dtype) * per(scores.pair_const)
+    val = val + per(scores.pair_slope) * (q[jnp.maximum(b - 1, a)] - q[a])
+    val = val + length_prior(jnp.log(jnp.maximum(length, 1).astype(dtype)),
+                             per(scores.prior_power), per(_cell(scores)))
+    return jnp.sum(jnp.where(length > 0, val, _NEG), axis=-1)

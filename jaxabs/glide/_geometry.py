@@ -74,6 +74,12 @@ def ray_to_plane(gaze_px, intrinsics, camera_to_world, plane_point, plane_normal
         raise ValueError("ray_to_plane: `plane_normal` must be non-zero, got [0, 0, 0].")
     p0 = jnp.asarray(plane_point, dtype=gaze_px.dtype).reshape(3)
     n = jnp.asarray(plane_normal, dtype=gaze_px.dtype).reshape(3)
+    pts, valid = _ray_to_plane(gaze_px, intrinsics.astype(gaze_px.dtype), pose, p0, n)
+    return (pts, valid) if return_valid else pts
+
+
+@jax.jit
+def _ray_to_plane(gaze_px, intrinsics, pose, p0, n):
     ones = jnp.ones(gaze_px.shape[:1] + (1,), gaze_px.dtype)
     pix = jnp.concatenate([gaze_px, ones], axis=-1)                    # [N, 3]
     d_cam = jnp.linalg.solve(intrinsics, pix.T).T                       # [N, 3]
@@ -87,7 +93,7 @@ def ray_to_plane(gaze_px, intrinsics, camera_to_world, plane_point, plane_normal
     valid = ok_dir & (t > 0)
     pts = origin + t[:, None] * d_world
     pts = jnp.where(valid[:, None], pts, jnp.nan)
-    return (pts, valid) if return_valid else pts
+    return pts, valid
 
 
 def project_points(points, intrinsics, camera_to_world):

@@ -3,9 +3,14 @@
 Three methods share one result type, `Segmentation`:
 
 * `"is"` — the thesis's importance sampling with the prior as proposal (Alg. 1): S draws of
-  the NumPyro `fixation_model` in one jitted, vmapped call (`seed`/`trace` handlers), weights
-  from its `numpyro.factor` site normalised with logsumexp, the weighted-average boundaries and
-  the effective sample size `1 / sum w^2`.
+  the NumPyro `fixation_model` in one jitted, vmapped call of the general engine
+  `jaxabs.infer.Importance` (`seed`/`trace` handlers), weights from its `numpyro.factor` site
+  normalised with logsumexp, the weighted-average boundaries and the effective sample size
+  `1 / sum w^2`. It collapses on real-sized problems (ESS ~ 1).
+* `"is-dp"` — the same model and engine with `DPCellProposal` as the guide: cut points from
+  the exact semi-Markov posterior (`_dp.py`), proportions uniform in their rounding cells. It
+  targets the thesis's own (continuous-Dirichlet) posterior with an ESS of a large fraction
+  of S.
 * `"dp"` — the exact posterior of the same model by semi-Markov forward-backward (`_dp.py`):
   plan posterior from the exact evidence, MAP boundaries, per-cut marginals.
 * `"mixture"` — a better-specified model, inferred by DP inside a hard EM over item locations:
@@ -30,15 +35,17 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpyro
+import numpyro.distributions as dist
 from flax import struct
-from numpyro import handlers
 
 from jaxabs.glide import _dp
-from jaxabs.glide._model import fixation_model, pair_prefix
+from jaxabs.glide._model import cuts_from_proportions, fixation_model, pair_prefix
 from jaxabs.glide._planner import Plan, location_group
+from jaxabs.infer import Importance
 
-__all__ = ["Segmentation", "MixtureConfig", "Rates", "infer_segments", "fit_rates",
-           "plan_items", "labels_from_cuts"]
+__all__ = ["Segmentation", "MixtureConfig", "Rates", "DPCellProposal", "infer_segments",
+           "fit_rates", "plan_items", "labels_from_cuts"]
 
 
 @struct.dataclass
@@ -157,41 +164,207 @@ def _pad(fix: jax.Array, n: int) -> jax.Array:
 # --------------------------------------------------------------------------- IS (thesis)
 
 
-def _model_padded(prefix, t_eff, plan_logits, plan_num_actions, lambda_m, lambda_s, d_max):
+def _thesis_model(prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *,
+                  num_actions: tuple[int, ...]):
     # The model's T is the real length; the padded prefix beyond it is never read.
-    return fixation_model(prefix, plan_logits, plan_num_actions, lambda_m, lambda_s, d_max,
-                          num_fixations=t_eff)
+    fixation_model(prefix, plan_logits, np.asarray(num_actions, np.int32), lambda_m, lambda_s,
+                   d_max, num_fixations=t_eff)
+
+
+_GRID = 16  # bins per cut offset in the DP proposal's rounding-cell chain
+
+
+def _offset_chain(lengths, power, grid: int):
+    """Grid chain over the K - 1 inner cut offsets `δ_j ∈ [-1/2, 1/2)` given integer segment
+    lengths `[K]`: potentials `φ_j = power log(l_j + δ_{j+1} - δ_j)` at bin centres, `δ_0 =
+    δ_K = 0`. Returns `(centres [G], forward messages [K-1, G], log Z)`."""
+    dtype = power.dtype
+    x = (jnp.arange(grid, dtype=dtype) + 0.5) / grid - 0.5                  # [G]
+    lf = lengths.astype(dtype)
+
+    def phi(j, xa, xb):
+        return power * jnp.log(jnp.maximum(lf[j] + xb - xa, 1e-6))
+
+    m0 = phi(0, 0.0, x)                                                      # [G]
+
+    def fwd(m, j):
+        nxt = jax.nn.logsumexp(m[:, None] + phi(j, x[:, None], x[None, :]), axis=0)
+        return nxt, nxt
+
+    k = lengths.shape[0]
+    _, ms = jax.lax.scan(fwd, m0, jnp.arange(1, k - 1))
+    msgs = jnp.concatenate([m0[None], ms], axis=0)                           # [K-1, G]
+    log_z = jax.nn.logsumexp(msgs[-1] + phi(k - 1, x, 0.0))
+    return x, msgs, log_z, phi
+
+
+class DPCellProposal(dist.Distribution):
+    """Proposal for the segment proportions of `fixation_model` from the exact DP posterior.
+
+    A draw samples cut points `c` from the semi-Markov posterior of the same likelihood with
+    the cell-averaged length prior `log g(l)` (`chain_sample` on `thesis_scores(...,
+    cell_prior=True)`), then the offsets `δ_j = T cumsum(w)_j - c_j ∈ [-1/2, 1/2)` of the
+    K - 1 inner cuts inside their rounding cells from a 16-bin grid chain with the Dirichlet's
+    potentials `(α - 1) log(l_j + δ_{j+1} - δ_j)` (forward filtering, backward sampling;
+    uniform inside a bin). So `q(w) = P_DP(c) P_grid(bins | c) (16 T)^(K-1)`, close to the
+    thesis posterior, and the ESS stays a large fraction of S. Segmentations with an empty
+    segment (allowed by the continuous prior, mass below `(1/T)^α`) are never proposed.
+
+    Args:
+      scores: `SegmentScores` of the K segments (`thesis_scores(..., cell_prior=True)`).
+      num_fixations: the real T (may be traced).
+    """
+
+    support = dist.constraints.simplex
+    pytree_data_fields = ("scores", "num_fixations", "log_z")
+
+    def __init__(self, scores: _dp.SegmentScores, num_fixations, *, validate_args=None):
+        self.scores = scores
+        self.num_fixations = jnp.asarray(num_fixations, jnp.int32)
+        self.log_z = _dp.chain_log_z(scores, self.num_fixations)
+        k = scores.pair_const.shape[0]
+        super().__init__(batch_shape=(), event_shape=(k,), validate_args=validate_args)
+
+    def sample(self, key, sample_shape=()):
+        if sample_shape:
+            raise ValueError("DPCellProposal.sample: draw one value per key (vmap over keys).")
+        k_cut, k_bin, k_in = jax.random.split(key, 3)
+        cuts = _dp.chain_sample(k_cut, self.scores, 1, self.num_fixations)[0]     # [K+1]
+        dtype = self.scores.prefix.dtype
+        t = self.num_fixations.astype(dtype)
+        k = cuts.shape[0] - 1
+        if k == 1:
+            return jnp.ones((1,), dtype)
+        x, msgs, _, phi = _offset_chain(jnp.diff(cuts), self.scores.prior_power[0], _GRID)
+        keys = jax.random.split(k_bin, k - 1)
+        g_last = jax.random.categorical(keys[-1], msgs[-1] + phi(k - 1, x, 0.0))
+
+        def back(g_next, inp):
+            j, kk, m = inp
+            g = jax.random.categorical(kk, m + phi(j, x, x[g_next]))
+            return g, g
+
+        _, gs = jax.lax.scan(back, g_last, (jnp.arange(1, k - 1), keys[:-1], msgs[:-1]),
+                             reverse=True)
+        bins = jnp.concatenate([gs, g_last[None]])                              # [K-1]
+        off = x[bins] + jax.random.uniform(k_in, (k - 1,), dtype, -0.5, 0.5) / _GRID
+        inner = cuts[1:-1].astype(dtype) + off
+        u = jnp.concatenate([jnp.zeros((1,), dtype), inner, t[None]]) / t
+        return jnp.diff(u)
+
+    def log_prob(self, value):
+        t_int = self.num_fixations
+        cuts = cuts_from_proportions(value, t_int)
+        k = value.shape[-1]
+        dtype = value.dtype
+        t = t_int.astype(dtype)
+        lp = _dp.chain_score(self.scores, cuts) - self.log_z
+        if k == 1:
+            return lp
+        off = t * jnp.cumsum(value)[:-1] - cuts[1:-1].astype(dtype)
+        bins = jnp.clip(jnp.floor((off + 0.5) * _GRID).astype(jnp.int32), 0, _GRID - 1)
+        x, _, log_zg, phi = _offset_chain(jnp.diff(cuts), self.scores.prior_power[0], _GRID)
+        xs = jnp.concatenate([jnp.zeros((1,), dtype), x[bins], jnp.zeros((1,), dtype)])
+        path = jnp.sum(jax.vmap(phi)(jnp.arange(k), xs[:-1], xs[1:]))
+        return lp + path - log_zg + (k - 1) * (jnp.log(t) + jnp.log(float(_GRID)))
+
+
+def _dp_guide(prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *,
+              num_actions: tuple[int, ...]):
+    # Plans of one length only: the thesis likelihood depends on the plan through L alone, so
+    # within such a group the plan posterior is its prior and the guide proposes from it.
+    if len(set(num_actions)) != 1:
+        raise ValueError("DP-proposal IS runs one plan length at a time.")
+    numpyro.sample("plan", dist.Categorical(logits=plan_logits))
+    k = 2 * num_actions[0] - 1
+    sc = _dp.thesis_scores(prefix, k, lambda_m, lambda_s, d_max, cell_prior=True)
+    numpyro.sample("proportions", DPCellProposal(sc, t_eff))
+
+
+@functools.lru_cache(maxsize=64)
+def _engine(num_samples: int, num_actions: tuple[int, ...], proposal: str) -> Importance:
+    """The general `jaxabs.infer.Importance` engine on GLIDE's model, cached per static
+    setting (so one compile per bucket length, S and plan lengths)."""
+    model = functools.partial(_thesis_model, num_actions=num_actions)
+    guide = None if proposal == "prior" else functools.partial(_dp_guide,
+                                                                num_actions=num_actions)
+    return Importance(model, guide, num_samples=num_samples)
+
+
+def _is_summary(res, num_plans, n_act):
+    plans, cuts = res.samples["plan"], res.samples["cuts"]
+    logw_n = res.log_normalized_weights
+    w = jnp.exp(logw_n)
+    onehot = jax.nn.one_hot(plans, num_plans, dtype=w.dtype)        # [S, P]
+    plan_probs = w @ onehot
+    # IS estimate of log p(F | plan) = log mean of the weights of the samples of that plan.
+    counts = jnp.sum(onehot, axis=0)
+    log_ev = jax.nn.logsumexp(res.log_weights[:, None] + jnp.log(onehot + 1e-38), axis=0) - \
+        jnp.log(jnp.maximum(counts, 1.0))
+    chosen = jnp.argmax(plan_probs).astype(jnp.int32)
+    same_len = n_act[plans] == n_act[chosen]
+    wc = jnp.where(same_len, w, 0.0)
+    wc = wc / jnp.maximum(jnp.sum(wc), 1e-38)
+    mean_cuts = wc @ cuts.astype(w.dtype)
+    return plans, cuts, logw_n, res.ess, plan_probs, log_ev, chosen, mean_cuts
 
 
 @functools.partial(jax.jit, static_argnames=("num_samples", "num_actions"))
 def _is_run(key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *, num_samples: int,
             num_actions: tuple[int, ...]):
+    """Thesis Alg. 1: prior-proposal IS, S samples in one vmapped call of `Importance.draw`."""
+    res = _engine(num_samples, num_actions, "prior").draw(
+        key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max)
+    return _is_summary(res, plan_logits.shape[0], jnp.asarray(num_actions, jnp.int32))
+
+
+@functools.partial(jax.jit, static_argnames=("num_samples", "num_actions"))
+def _is_dp_run(key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *,
+               num_samples: int, num_actions: tuple[int, ...]):
+    """IS of the thesis model with the exact DP posterior as proposal, per plan length.
+
+    Plans are grouped by length L; each group is one `Importance` run whose evidence estimate
+    `p(F | group)` combines the groups: `P(plan | F) ∝ P(plan) p(F | group(plan))`. The
+    samples and weights returned are those of the chosen plan's group.
+    """
     n_act = np.asarray(num_actions, np.int32)
-
-    def one(k):
-        tr = handlers.trace(handlers.seed(_model_padded, k)).get_trace(
-            prefix, t_eff, plan_logits, n_act, lambda_m, lambda_s, d_max)
-        site = tr["fixations"]
-        return tr["plan"]["value"], tr["cuts"]["value"], site["fn"].log_prob(site["value"])
-
-    keys = jax.random.split(key, num_samples)
-    plans, cuts, logw = jax.vmap(one)(keys)
-    log_norm = jax.nn.logsumexp(logw)
-    logw_n = logw - log_norm
-    w = jnp.exp(logw_n)
-    ess = 1.0 / jnp.sum(w ** 2)
-    num_plans = plan_logits.shape[0]
-    onehot = jax.nn.one_hot(plans, num_plans, dtype=w.dtype)        # [S, P]
-    plan_probs = w @ onehot
-    # IS estimate of log p(F | plan) = log mean of the weights of the samples of that plan.
-    counts = jnp.sum(onehot, axis=0)
-    log_ev = jax.nn.logsumexp(logw[:, None] + jnp.log(onehot + 1e-38), axis=0) - jnp.log(
-        jnp.maximum(counts, 1.0))
+    lengths = sorted(set(num_actions))
+    keys = jax.random.split(key, len(lengths))
+    log_prior = jax.nn.log_softmax(plan_logits)
+    runs, log_group = [], []
+    for i, length in enumerate(lengths):
+        idx = np.nonzero(n_act == length)[0]
+        sub = tuple(int(n) for n in n_act[idx])
+        res = _engine(num_samples, sub, "dp").draw(keys[i], prefix, t_eff, plan_logits[idx],
+                                                   lambda_m, lambda_s, d_max)
+        runs.append((idx, res))
+        log_group.append(jax.nn.logsumexp(log_prior[idx]) + res.log_evidence)
+    log_group = jnp.stack(log_group)
+    group_post = jax.nn.softmax(log_group)
+    plan_probs = jnp.zeros((plan_logits.shape[0],), log_prior.dtype)
+    log_ev = jnp.zeros((plan_logits.shape[0],), log_prior.dtype)
+    for g, (idx, res) in enumerate(runs):
+        within = jax.nn.softmax(log_prior[idx])
+        plan_probs = plan_probs.at[idx].set(group_post[g] * within)
+        log_ev = log_ev.at[idx].set(res.log_evidence)
     chosen = jnp.argmax(plan_probs).astype(jnp.int32)
-    same_len = jnp.asarray(n_act)[plans] == jnp.asarray(n_act)[chosen]
-    wc = jnp.where(same_len, w, 0.0)
-    wc = wc / jnp.maximum(jnp.sum(wc), 1e-38)
-    mean_cuts = wc @ cuts.astype(w.dtype)
+    # Return the chosen group's samples (padded to the longest plan's K + 1 cuts).
+    g_star = jnp.searchsorted(jnp.asarray(lengths), jnp.asarray(n_act)[chosen])
+    k1_max = 2 * max(lengths)
+
+    def pick(g):
+        idx, res = runs[g]
+        cuts = res.samples["cuts"]
+        cuts = jnp.pad(cuts, ((0, 0), (0, k1_max - cuts.shape[1])), mode="edge")
+        plans = jnp.asarray(idx, jnp.int32)[res.samples["plan"]]
+        w = jnp.exp(res.log_normalized_weights)
+        return (plans, cuts, res.log_normalized_weights, res.ess,
+                jnp.pad(w @ res.samples["cuts"].astype(w.dtype),
+                        (0, k1_max - res.samples["cuts"].shape[1]), mode="edge"))
+
+    outs = [pick(g) for g in range(len(runs))]
+    sel = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs)[g_star], *outs)
+    plans, cuts, logw_n, ess, mean_cuts = sel
     return plans, cuts, logw_n, ess, plan_probs, log_ev, chosen, mean_cuts
 
 
@@ -449,13 +622,14 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
     Args:
       fixations: `[T, 2]` fixations on the table plane (metres).
       plans: candidate plans (from `enumerate_plans`).
-      key: PRNG key (used by `"is"`).
-      num_samples: importance samples S (`"is"`).
+      key: PRNG key (used by `"is"`, `"is-dp"`).
+      num_samples: importance samples S (`"is"`, `"is-dp"`; per plan length for `"is-dp"`).
       lambda_m, lambda_s: rates of the action / transition exponentials (eq. 14-15), 1/metre.
       d_max: maximum distance between fixations (the table diameter in the thesis).
-      method: `"is"` (thesis Alg. 1), `"dp"` (exact posterior of the thesis model) or
-        `"mixture"` (better-specified model, the default: see the module docstring and the
-        `glide` benchmark for why).
+      method: `"is"` (thesis Alg. 1, prior proposal), `"is-dp"` (the same IS with the exact
+        DP posterior as proposal), `"dp"` (exact posterior of the thesis model's integer
+        restriction) or `"mixture"` (better-specified model, the default: see the module
+        docstring and the `glide` benchmark for why).
       plan_log_prior: `[P]` log p(plan) (default uniform; see `plan_log_prior`).
       mixture: `MixtureConfig` for `"mixture"`.
       bucket: pad T to a multiple of this to reuse compiled programs.
@@ -470,9 +644,9 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
 
     References: thesis 3.4.3, eq. 10-15, Alg. 1.
     """
-    if method not in ("is", "dp", "mixture"):
-        raise ValueError(f"infer_segments: `method` must be 'is', 'dp' or 'mixture', got "
-                         f"{method!r}.")
+    if method not in ("is", "is-dp", "dp", "mixture"):
+        raise ValueError(f"infer_segments: `method` must be 'is', 'is-dp', 'dp' or 'mixture', "
+                         f"got {method!r}.")
     for name, v in (("lambda_m", lambda_m), ("lambda_s", lambda_s), ("d_max", d_max)):
         if not (np.ndim(v) == 0 and np.isfinite(v) and v > 0):
             raise ValueError(f"infer_segments: `{name}` must be a positive finite number, got "
@@ -498,10 +672,11 @@ def infer_segments(fixations, plans: Sequence[Plan], *, key, num_samples: int = 
     empty_f = jnp.zeros((0,), jnp.float32)
     empty_i = jnp.zeros((0,), jnp.int32)
 
-    if method == "is":
+    if method in ("is", "is-dp"):
         if num_samples < 1:
             raise ValueError(f"infer_segments: `num_samples` must be >= 1, got {num_samples}.")
-        sp, sc, lw, ess, pp, lev, chosen, mean_cuts = _is_run(
+        run = _is_run if method == "is" else _is_dp_run
+        sp, sc, lw, ess, pp, lev, chosen, mean_cuts = run(
             key, prefix, t_eff, logits, lm, ls, dm, num_samples=int(num_samples),
             num_actions=n_act)
         k1 = 2 * n_act[int(chosen)]

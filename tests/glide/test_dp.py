@@ -32,12 +32,22 @@ def small():
     return fix
 
 
+@jax.jit
+def _passes(prefix):
+    """Every DP pass of the 3-segment thesis chain in one compiled call."""
+    sc = glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2)
+    fb = glide.chain_forward_backward(sc)
+    best, score = glide.chain_viterbi(sc)
+    prior_z = glide.chain_log_z(glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2,
+                                                    with_likelihood=False))
+    return fb, best, score, prior_z
+
+
 def test_forward_backward_and_viterbi_match_brute_force(small):
     k = 3
     cuts, joint, prior = _brute(small, k, 60.0, 3.0, 1.2)
     prefix = glide.pair_prefix(jnp.asarray(small, jnp.float32))
-    sc = glide.thesis_scores(prefix, k, 60.0, 3.0, 1.2)
-    fb = glide.chain_forward_backward(sc)
+    fb, best, score, prior_z = _passes(prefix)
     log_z = np.logaddexp.reduce(joint)
     np.testing.assert_allclose(float(fb.log_z), log_z, rtol=1e-5)
     post = np.exp(joint - log_z)
@@ -46,12 +56,13 @@ def test_forward_backward_and_viterbi_match_brute_force(small):
         np.add.at(marg, cuts[:, j], post)
         np.testing.assert_allclose(np.exp(np.asarray(fb.log_marginals[j])), marg, atol=1e-5)
     np.testing.assert_allclose(np.asarray(fb.mean_cuts), post @ cuts, rtol=1e-4)
-    best, score = glide.chain_viterbi(sc)
     np.testing.assert_array_equal(np.asarray(best), cuts[np.argmax(joint)])
     np.testing.assert_allclose(float(score), joint.max(), rtol=1e-5)
-    prior_fb = glide.chain_forward_backward(
-        glide.thesis_scores(prefix, k, 60.0, 3.0, 1.2, with_likelihood=False))
-    np.testing.assert_allclose(float(prior_fb.log_z), np.logaddexp.reduce(prior), rtol=1e-5)
+    np.testing.assert_allclose(float(prior_z), np.logaddexp.reduce(prior), rtol=1e-5)
+    # the joint score of every segmentation, minus log Z, is its log posterior
+    sc = glide.thesis_scores(prefix, k, 60.0, 3.0, 1.2)
+    np.testing.assert_allclose(np.asarray(glide.chain_score(sc, jnp.asarray(cuts))), joint,
+                               rtol=1e-5)
 
 
 def test_forward_filter_backward_sample_frequencies(small, key):
@@ -72,9 +83,9 @@ def test_padding_pins_last_cut(small):
     prefix = glide.pair_prefix(jnp.asarray(small, jnp.float32))
     padded = glide.pair_prefix(jnp.asarray(np.concatenate([small, np.repeat(small[-1:], 5, 0)]),
                                            jnp.float32))
-    a = glide.chain_forward_backward(glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2))
-    b = glide.chain_forward_backward(glide.thesis_scores(padded, 3, 60.0, 3.0, 1.2),
-                                     num_valid=len(small))
+    fb = jax.jit(lambda p, n: glide.chain_forward_backward(
+        glide.thesis_scores(p, 3, 60.0, 3.0, 1.2), num_valid=n))
+    a, b = fb(prefix, len(small)), fb(padded, len(small))
     np.testing.assert_allclose(float(a.log_z), float(b.log_z), rtol=1e-5)
     np.testing.assert_allclose(np.asarray(a.mean_cuts), np.asarray(b.mean_cuts), rtol=1e-4)
 
@@ -105,7 +116,42 @@ def test_importance_sampling_posterior_equals_dp(key):
     # the DP's evidence agrees with the IS estimate log mean(weights)
     np.testing.assert_allclose(float(seg_is.log_evidence[0]), float(seg_dp.log_evidence[0]),
                                atol=0.2)
-    jax.block_until_ready(seg_is.cuts)
+    # IS with the DP posterior as proposal targets the same (continuous-Dirichlet) posterior
+    # with a far higher ESS per sample
+    seg_q = glide.infer_segments(fix, plans, key=key, num_samples=4000, method="is-dp", **kw)
+    assert float(seg_q.ess) > 0.8 * 4000 and ess / 100_000 < 0.1
+    wq = np.exp(np.asarray(seg_q.log_weights, np.float64))
+    cq = np.asarray(seg_q.sample_cuts, np.float64)
+    mq = wq @ cq
+    sdq = np.sqrt(np.maximum(wq @ cq ** 2 - mq ** 2, 1e-12))
+    tol = 3 * np.sqrt(sd ** 2 / ess + sdq ** 2 / float(seg_q.ess))
+    assert np.all(np.abs(mq - mean)[1:-1] < tol[1:-1] + 0.05), (mq, mean, tol)
+    np.testing.assert_allclose(float(seg_q.log_evidence[0]), float(seg_is.log_evidence[0]),
+                               atol=0.05)
+
+
+def test_thesis_is_is_the_general_importance_engine(key):
+    """`infer_segments(method="is")` is `jaxabs.infer.Importance` on `fixation_model`:
+    the same key gives the same samples and weights."""
+    import functools
+
+    from jaxabs import infer
+
+    rng = np.random.default_rng(2)
+    fix = np.concatenate([rng.normal(0, 0.02, (20, 2)), rng.normal(0.2, 0.02, (12, 2))])
+    plans = [(("pick", "a", "a-location"), ("place", "a", "building-area"))]
+    kw = dict(lambda_m=40.0, lambda_s=2.0, d_max=0.6)
+    seg = glide.infer_segments(fix, plans, key=key, num_samples=3000, method="is", bucket=32,
+                               **kw)
+    model = functools.partial(glide.fixation_model, plan_num_actions=np.array([2]))
+    prefix = glide.pair_prefix(jnp.asarray(fix, jnp.float32))
+    res = infer.Importance(model, num_samples=3000).run(
+        key, prefix, jnp.zeros(1), lambda_m=40.0, lambda_s=2.0, d_max=0.6)
+    np.testing.assert_array_equal(np.asarray(seg.sample_cuts), np.asarray(res.samples["cuts"]))
+    np.testing.assert_allclose(np.asarray(seg.log_weights),
+                               np.asarray(res.log_normalized_weights), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(float(seg.ess), float(res.ess), rtol=1e-4)
+    np.testing.assert_allclose(float(seg.log_evidence[0]), float(res.log_evidence), rtol=1e-5)
 
 
 def test_dp_jit_vmap(small):

@@ -86,9 +86,12 @@ def test_cuts_from_proportions_rounding():
 def test_gamma_sampler_against_scipy(key):
     from jaxabs.glide._model import FastDirichlet, gamma_mt
 
-    for a in (0.5, 1.0, 2.0, 20.0):
-        g = np.asarray(gamma_mt(key, jnp.full((50_000,), a)))
+    alphas = (0.5, 1.0, 2.0, 20.0)
+    draws = np.asarray(jax.jit(gamma_mt)(key, jnp.repeat(jnp.array(alphas)[:, None], 20_000,
+                                                           axis=1)))
+    for a, g in zip(alphas, draws, strict=True):
         assert st.kstest(g, st.gamma(a).cdf).pvalue > 1e-3, a
-    w = np.asarray(FastDirichlet(jnp.array([2.0, 3.0, 5.0])).sample(key, (50_000,)))
+    w = np.asarray(jax.jit(lambda k: FastDirichlet(jnp.array([2.0, 3.0, 5.0])).sample(
+        k, (50_000,)))(key))
     np.testing.assert_allclose(w.sum(1), 1.0, rtol=1e-5)
     np.testing.assert_allclose(w.mean(0), [0.2, 0.3, 0.5], atol=5e-3)
