@@ -28,6 +28,7 @@ class Case:
       pattern: a regex the message must match (exceptions), or a description (`check`).
       run: the call.
       check: for `expected=None`: `check(result) -> bool`.
+      show: for `expected=None`: `show(result) -> str`, the observed column.
     """
 
     area: str
@@ -36,6 +37,7 @@ class Case:
     pattern: str
     run: Callable[[], object]
     check: Callable[[object], bool] | None = None
+    show: Callable[[object], str] | None = None
 
 
 T = 10
@@ -312,7 +314,7 @@ def glide_cases() -> list[Case]:
              r"`plan_log_prior` must be \[P\] = \[1\]", seg(plan_log_prior=np.zeros(3))),
         Case("glide.infer_segments", "bucket 0", V, r"`bucket` must be an int >= 1",
              seg(bucket=0)),
-        Case("glide.infer_segments", "unknown method", V, r"`method` must be 'is', 'dp' or",
+        Case("glide.infer_segments", "unknown method", V, r"`method` must be 'is'.* or 'mixture'",
              seg(method="hmm")),
         Case("glide.infer_segments", "num_samples 0", V, r"`num_samples` must be >= 1",
              seg(method="is", num_samples=0)),
@@ -326,6 +328,12 @@ def glide_cases() -> list[Case]:
 # ----------------------------------------------------------------------------- infer
 def _all_finite(tree) -> bool:
     return all(bool(jnp.all(~jnp.isnan(x))) for x in jax.tree_util.tree_leaves(tree))
+
+
+def _show_stats(r) -> str:
+    lw = np.asarray(r.log_normalized_weights)
+    return (f"ESS {float(r.ess):.4g}, log Z {float(r.log_evidence):.6g}, "
+            f"NaN weights: {int(np.isnan(lw).sum())}")
 
 
 def infer_cases() -> list[Case]:
@@ -362,15 +370,15 @@ def infer_cases() -> list[Case]:
              "ESS 0, log Z -inf, weights 0, no NaN", underflow,
              check=lambda r: float(r.ess) == 0.0 and float(r.log_evidence) == -np.inf
              and _all_finite((r.ess, r.log_normalized_weights, r.log_evidence))
-             and bool(jnp.all(r.weights == 0.0))),
+             and bool(jnp.all(r.weights == 0.0)), show=_show_stats),
         Case("numerical", "one finite log-weight among -inf", None, "ESS 1, no NaN",
              lambda: infer.weight_stats(jnp.array([-jnp.inf, -1e30, -jnp.inf])),
-             check=lambda s: abs(float(s.ess) - 1.0) < 1e-6 and _all_finite(s)),
+             check=lambda s: abs(float(s.ess) - 1.0) < 1e-6 and _all_finite(s), show=_show_stats),
         Case("numerical", "log-weights of -1e4 (underflow of exp)", None,
              "ESS N, log Z -1e4 (log-space, no underflow)",
              lambda: infer.weight_stats(jnp.full((8,), -1e4)),
              check=lambda s: abs(float(s.ess) - 8) < 0.08
-             and abs(float(s.log_evidence) + 1e4) < 1e-2),
+             and abs(float(s.log_evidence) + 1e4) < 1e-2, show=_show_stats),
     ]
 
 

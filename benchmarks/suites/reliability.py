@@ -169,7 +169,8 @@ def run_case(case: Case) -> dict:
         out = case.run()
         if case.expected is None:
             ok = bool(case.check(out))
-            observed = "as expected" if ok else f"returned {str(out)[:80]}"
+            observed = case.show(out) if case.show is not None else (
+                "as expected" if ok else f"returned {str(out)[:80]}")
         else:
             observed, ok = f"no error (returned {str(out)[:60]})", False
     except Exception as e:  # noqa: BLE001 - the point is to see what comes out
@@ -192,8 +193,93 @@ def run_case(case: Case) -> dict:
     }
 
 
-def all_cases() -> list[Case]:
-    return foundation_cases() + subpackage_cases()
+def determinism_cases(quick: bool = True) -> list[Case]:
+    """Same key -> same result, eager == jit, resumable runs (the heavy ones unless quick)."""
+    from benchmarks.suites import _reliability_runs as R
+    from jaxabs.pimachine import _optimise
+
+    def eager_vs_jit():
+        tape, params, vidx, _, tr, cfg = R.induce_with_batch(0)[1]
+        a = _optimise.value_and_grads(tape, params, vidx, tr, cfg=cfg.eval)
+        b = _optimise._value_and_grads(tape, params, vidx, tr, cfg.eval)
+        return max(float(np.max(np.abs(np.asarray(x) - np.asarray(y)) /
+                             (1e-6 + np.abs(np.asarray(y)))))
+                   for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b),
+                                   strict=True))
+
+    seg = lambda k: R.segments_run(k, method="is", num_samples=1000)  # noqa: E731
+    cases = [
+        Case("determinism", "pm.induce: same key twice", None,
+             "bitwise-identical program, loss, k best, history",
+             lambda: (R.induce_run(0), R.induce_run(0)), check=lambda r: R.same(*r),
+             show=lambda r: f"{r[0]['induce_program'].item()} twice; identical: {R.same(*r)}"),
+        Case("determinism", "pm.induce: another key", None, "other optimised losses",
+             lambda: (R.induce_run(0), R.induce_run(1)),
+             check=lambda r: not np.array_equal(r[0]["induce_best_loss"],
+                                                r[1]["induce_best_loss"]),
+             show=lambda r: f"best L {r[0]['induce_best_loss'][0]:.6g} vs "
+                            f"{r[1]['induce_best_loss'][0]:.6g}"),
+        Case("determinism", "glide.infer_segments (IS): same key twice", None,
+             "bitwise-identical cuts, weights, ESS", lambda: (seg(0), seg(0)),
+             check=lambda r: R.same(*r),
+             show=lambda r: f"cuts {r[0]['seg_is_cuts'].tolist()} twice; identical: "
+                            f"{R.same(*r)}"),
+        Case("determinism", "pi-machine candidate batch: eager vs jit", None,
+             "loss and gradients within rel. 1e-5", eager_vs_jit, check=lambda d: d < 1e-5,
+             show=lambda d: f"max rel. difference {d:.2g}"),
+    ]
+    if quick:
+        return cases
+    tmp = Path(tempfile.mkdtemp(prefix="jaxabs-reliability-"))
+
+    def four_devices():
+        out = tmp / "four.npz"
+        proc = R.launch_four_devices(out)
+        log, _ = proc.communicate(timeout=600)
+        if proc.returncode:
+            raise RuntimeError(log[-2000:])
+        d = dict(np.load(out))
+        return d
+
+    def four_ok(d):
+        close = lambda a, b: np.allclose(a, b, rtol=1e-5, atol=1e-6)  # noqa: E731
+        return (int(d["device_count"]) == 4 and int(d["opt_sharded_devices"]) == 4
+                and close(d["opt_sharded_loss"], d["opt_single_loss"])
+                and close(d["opt_sharded_params"], d["opt_single_params"])
+                and close(d["is_sharded_log_weights"], d["is_single_log_weights"])
+                and close(d["is_single_log_weights"],
+                          R.importance_run(shard=False)["is_single_log_weights"]))
+
+    cases += [
+        Case("determinism", "pc.train: same key twice", None, "bitwise-identical parameters",
+             lambda: (R.train_run_cached(0), R.train_run(0)), check=lambda r: R.same(*r),
+             show=lambda r: f"{r[0]['train_params'].size} params; identical: {R.same(*r)}"),
+        Case("resume", "pc.train: SIGKILL after 1st checkpoint, resume", None,
+             "killed mid-way (-9), final params and key == uninterrupted",
+             lambda: R.kill_and_resume(tmp / "kill"),
+             check=lambda r: r["rc"] == -9 and 1 <= r["killed_at"] < 3 and r["same_params"]
+             and r["same_key"],
+             show=lambda r: f"rc {r['rc']} at step {r['killed_at']}/3; params identical: "
+                            f"{r['same_params']}, key identical: {r['same_key']}"),
+        Case("resume", "pc.train: host program raises in update 2", None,
+             "error names the program; checkpoint of update 1 kept",
+             lambda: R.host_fault_in_training(tmp / "fault"),
+             check=lambda r: "'flaky-lqr' raised RuntimeError: sensor dropout" in r[0]
+             and r[1] == [1],
+             show=lambda r: f"checkpoints {r[1]}; "
+                            + next((ln.strip() for ln in r[0].splitlines()
+                                    if "flaky-lqr" in ln), r[0])[:100]),
+        Case("sharding", "4 fake CPU devices vs 1 (optimiser batch, IS)", None,
+             "sharded == single within 1e-5; 4-device process == this one", four_devices,
+             check=four_ok,
+             show=lambda d: f"{int(d['device_count'])} devices; max abs(sharded - single) loss "
+                            f"{np.abs(d['opt_sharded_loss'] - d['opt_single_loss']).max():.2g}"),
+    ]
+    return cases
+
+
+def all_cases(quick: bool = True) -> list[Case]:
+    return foundation_cases() + subpackage_cases() + determinism_cases(quick)
 
 
 @register(
@@ -202,7 +288,7 @@ def all_cases() -> list[Case]:
     thesis="(engineering; issue 9)",
 )
 def run(ctx):
-    rows = [run_case(c) for c in all_cases()]
+    rows = [run_case(c) for c in all_cases(quick=ctx.quick)]
     failed = [r for r in rows if r["pass"] != "PASS"]
     for r in failed:
         ctx.log(f"FAIL {r['area']}: {r['case']}: {r['observed']}")

@@ -5,28 +5,15 @@ set before jax starts) launched when this module's first test starts, so it over
 in-process tests.
 """
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import jax
 import numpy as np
 import pytest
 
+from benchmarks.suites import _reliability_runs as _runs
 from jaxabs import perceptor as pc
 from jaxabs.pimachine import _optimise
-from tests.reliability import _runs
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _launch(out: Path, *extra: str) -> subprocess.Popen:
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "tests.reliability._runs", str(out), *extra],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+_launch = _runs.launch_four_devices
 
 
 @pytest.fixture(scope="module")

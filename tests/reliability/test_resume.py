@@ -5,29 +5,19 @@ checkpoint (issue 9).
 `pc.train` is killed and resumed here.
 """
 
-import os
 import re
 import shutil
 import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
 import jaxabs
+from benchmarks.suites import _reliability_runs as _runs
 from jaxabs import perceptor as pc
-from tests.reliability import _runs
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _steps(ckpt_dir: Path) -> list[int]:
-    return sorted(int(re.fullmatch(r"ckpt_(\d+)\.msgpack", p.name)[1])
-                  for p in ckpt_dir.glob("ckpt_*.msgpack"))
+_steps = _runs.checkpoint_steps
 
 
 @pytest.fixture(scope="module")
@@ -35,24 +25,9 @@ def killed_run(tmp_path_factory):
     """A `pc.train` subprocess (3 updates, a checkpoint after each, 3 s pause after each),
     SIGKILLed as soon as its first checkpoint is on disk."""
     ckpt = tmp_path_factory.mktemp("killed") / "ckpt"
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
-    env.pop("XLA_FLAGS", None)
-    proc = subprocess.Popen([sys.executable, "-m", "tests.reliability._runs",
-                             "train-until-killed", str(ckpt), "3.0"], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = _runs.launch_killable_training(ckpt, pause_s=3.0)
     _runs.train_run_cached(0)  # the uninterrupted reference, while the child compiles
-    deadline = time.monotonic() + 240
-    while not (ckpt.exists() and _steps(ckpt)):
-        if proc.poll() is not None:
-            pytest.fail(f"the training subprocess ended before a checkpoint: "
-                        f"{proc.stdout.read()[-3000:]}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail("no checkpoint within 240 s")
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    return ckpt, proc.returncode
+    return ckpt, _runs.kill_after_first_checkpoint(proc, ckpt)
 
 
 def test_sigkill_then_resume_equals_uninterrupted(killed_run):

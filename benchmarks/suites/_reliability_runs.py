@@ -1,14 +1,22 @@
-"""Small, seeded runs of the three drivers, shared by the determinism tests and a subprocess.
+"""Small, seeded runs of the three drivers: determinism, sharding and kill-and-resume checks.
 
-`python -m tests.reliability._runs OUT.npz` runs them all (plus sharded variants of the
-batched pieces) in a fresh process, e.g. with
-`XLA_FLAGS=--xla_force_host_platform_device_count=4`, and saves the results.
+Shared by `tests/reliability` and the `reliability` suite.
+`python -m benchmarks.suites._reliability_runs OUT.npz [--full]` runs the sharded pieces (and
+with `--full` the drivers) in a fresh process, e.g. one started by `launch_four_devices` with
+`XLA_FLAGS=--xla_force_host_platform_device_count=4`, and saves the results;
+`... train-until-killed DIR PAUSE_S` trains with a checkpoint and a pause after every update.
 """
 
 from __future__ import annotations
 
 import functools
+import os
+import re
+import signal
+import subprocess
 import sys
+import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -162,9 +170,93 @@ def all_runs() -> dict:
 
 def train_until_killed(ckpt_dir: str, pause_s: float) -> None:
     """`train_run` with a checkpoint after every update and a pause after each (to be killed)."""
-    import time
     train_run(callback=lambda step, state, metrics: time.sleep(pause_s),
               checkpoint_dir=ckpt_dir, checkpoint_every=1)
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _launch(args: list[str], *, devices: int | None) -> subprocess.Popen:
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    env.pop("XLA_FLAGS", None)
+    if devices is not None:
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    return subprocess.Popen([sys.executable, "-m", "benchmarks.suites._reliability_runs", *args],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def launch_four_devices(out: Path, *extra: str) -> subprocess.Popen:
+    """Starts `quick_runs` (or `all_runs` with `--full`) in a process with 4 CPU devices."""
+    return _launch([str(out), *extra], devices=4)
+
+
+def checkpoint_steps(ckpt_dir: Path) -> list[int]:
+    return sorted(int(re.fullmatch(r"ckpt_(\d+)\.msgpack", p.name)[1])
+                  for p in Path(ckpt_dir).glob("ckpt_*.msgpack"))
+
+
+def launch_killable_training(ckpt_dir: Path, pause_s: float = 3.0) -> subprocess.Popen:
+    return _launch(["train-until-killed", str(ckpt_dir), str(pause_s)], devices=None)
+
+
+def kill_after_first_checkpoint(proc: subprocess.Popen, ckpt_dir: Path,
+                                timeout_s: float = 240.0) -> int:
+    """Waits for a checkpoint file, SIGKILLs `proc`; returns its exit status (-9)."""
+    deadline = time.monotonic() + timeout_s
+    ckpt_dir = Path(ckpt_dir)
+    while not (ckpt_dir.exists() and checkpoint_steps(ckpt_dir)):
+        if proc.poll() is not None:
+            raise RuntimeError("the training subprocess ended before a checkpoint: "
+                               f"{proc.stdout.read()[-3000:]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise TimeoutError(f"no checkpoint in {ckpt_dir} within {timeout_s} s")
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    return proc.returncode
+
+
+def same(a: dict, b: dict) -> bool:
+    """Bitwise equality of two result dicts."""
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def kill_and_resume(workdir: Path) -> dict:
+    """SIGKILLs a training subprocess after its first checkpoint and resumes it here."""
+    ckpt = Path(workdir) / "ckpt"
+    proc = launch_killable_training(ckpt, pause_s=3.0)
+    ref = train_run_cached(0)
+    rc = kill_after_first_checkpoint(proc, ckpt)
+    done = checkpoint_steps(ckpt)[-1]
+    resumed = train_run(0, checkpoint_dir=str(ckpt), checkpoint_every=1)
+    return {"rc": rc, "killed_at": done, "same_params": bool(np.array_equal(
+        resumed["train_params"], ref["train_params"])),
+        "same_key": bool(np.array_equal(resumed["train_key"], ref["train_key"]))}
+
+
+def host_fault_in_training(workdir: Path) -> tuple[str, list[int]]:
+    """`pc.train` through a host program raising on its 9th call (in update 2 of 3)."""
+    from jaxabs import perceptor as pc
+    calls = [0]
+    gain = -np.asarray(pc.programs.THESIS_K, np.float32)
+
+    def flaky(symbols):
+        calls[0] += 1
+        if calls[0] == 9:
+            raise RuntimeError("sensor dropout")
+        return (np.asarray(symbols) @ gain > 0).astype(np.int32)
+
+    prog = pc.host_program(flaky, (), np.int32, name="flaky-lqr")
+    cfg = tiny_train_config(checkpoint_dir=str(workdir), checkpoint_every=1)
+    try:
+        pc.train(pc.envs.CartPoleTwin(), prog, symbols=pc.GaussianSymbols(4),
+                 key=jax.random.key(0), config=cfg)
+    except Exception as e:  # noqa: BLE001 - the error is the result
+        return str(e), checkpoint_steps(workdir)
+    return "no error", checkpoint_steps(workdir)
 
 
 if __name__ == "__main__":
