@@ -135,6 +135,21 @@ MODEL_METHODS = (("thesis IS", "is"), ("IS, DP proposal", "is-dp"), ("exact DP",
                  ("mixture (ours)", "mixture"))
 
 
+first_call: dict[str, float] = {}  # wall time of each method's first call (compile + run)
+
+
+def _time_cached(fn, *args, first, repeats=3):
+    """Best-of-`repeats` run time of an already compiled call (the jit cache is hit, so no
+    second compile); `compile_s` is the first call's wall time minus that run time."""
+    jax.block_until_ready(fn(*args))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return {"compile_s": max(first - best, 0.0), "run_s": best}
+
+
 def _segment_all(glide, f, demo, rates, key, samples, *, peers=True, mixture_cfg=None,
                  dp_samples=10_000, methods=MODEL_METHODS):
     out, times = {}, {}
@@ -146,6 +161,7 @@ def _segment_all(glide, f, demo, rates, key, samples, *, peers=True, mixture_cfg
                                    **kw)
         jax.block_until_ready(seg.cuts)
         times[name] = time.perf_counter() - t0
+        first_call.setdefault(name, times[name])
         out[name] = seg
     if peers:
         from jaxabs.glide._baselines import dwell_segmentation
@@ -257,13 +273,13 @@ def _plot_instances(ctx, inst):
 SWEEP_METHODS = (("thesis IS", "is"), ("exact DP", "dp"), ("mixture (ours)", "mixture"))
 
 
-def _sweep_point(glide, key, base_cfg, n, rates, samples):
-    res = {m: [] for m in ("thesis IS", "exact DP", "mixture (ours)", "I-DT dwells")}
+def _sweep_point(glide, key, base_cfg, n, rates, samples, methods=SWEEP_METHODS):
+    res = {m: [] for m in (*(name for name, _ in methods), "I-DT dwells")}
     for i in range(n):
         demo = glide.simulate(jax.random.fold_in(key, i), config=base_cfg, render=True)
         f, kept, poses, _ = _pipeline(demo, glide)
         segs, _ = _segment_all(glide, f, demo, rates, jax.random.fold_in(key, 10_000 + i),
-                               samples, peers="cheap", methods=SWEEP_METHODS)
+                               samples, peers="cheap", methods=methods)
         for m, s in segs.items():
             res[m] += _cube_errors(glide, _corrected(glide, demo, kept, poses, s)[0], s, demo)
     return {m: float(np.mean(np.asarray(v) < 0.1)) for m, v in res.items()}
@@ -275,6 +291,7 @@ def run(ctx):
     from jaxabs import glide
 
     size = SIZE["quick" if ctx.quick else "full"]
+    first_call.clear()
     key = jax.random.key(2026)
     rng = np.random.default_rng(5)
     base = glide.DemoConfig()
@@ -345,21 +362,23 @@ def run(ctx):
     n_sw = size["sweep_demos"]
     glances = (0.0, 0.3) if ctx.quick else (0.0, 0.1, 0.2, 0.3)
     noises = (6.0,) if ctx.quick else (2.0, 4.0, 8.0)
+    # quick: the thesis model's exact DP is left out of the sweeps (it is in the main table)
+    sweep_methods = SWEEP_METHODS[::2] if ctx.quick else SWEEP_METHODS
     for g in glances:
         r = _sweep_point(glide, jax.random.fold_in(key, 50_000 + int(100 * g)),
                          dataclasses.replace(base, glance_rate=g), n_sw, sweep_rates,
-                         size["samples"])
+                         size["samples"], sweep_methods)
         sweeps.append({"sweep": f"glances {g:.0%}", **{f"{m} <10cm": v for m, v in r.items()}})
         ctx.log(f"sweep glances {g}: {r}")
     for nz in noises:
         r = _sweep_point(glide, jax.random.fold_in(key, 60_000 + int(nz)),
                          dataclasses.replace(base, noise_px=nz, outlier_rate=0.02), n_sw,
-                         sweep_rates, size["samples"])
+                         sweep_rates, size["samples"], sweep_methods)
         sweeps.append({"sweep": f"noise {nz:g}px, 2% jumps", **{f"{m} <10cm": v
                                                                for m, v in r.items()}})
         ctx.log(f"sweep noise {nz}: {r}")
     r = _sweep_point(glide, jax.random.fold_in(key, 70_000), dataclasses.replace(
-        base, rate_hz=30.0), n_sw, sweep_rates, size["samples"])
+        base, rate_hz=30.0), n_sw, sweep_rates, size["samples"], sweep_methods)
     sweeps.append({"sweep": "30 Hz", **{f"{m} <10cm": v for m, v in r.items()}})
     ctx.log(f"sweep 30 Hz: {r}")
 
@@ -379,7 +398,7 @@ def run(ctx):
                               jnp.float32(rates["lambda_m"]), jnp.float32(rates["lambda_s"]),
                               jnp.float32(D_MAX), num_samples=S, num_actions=n_act)
 
-    _, t_is = ctx.time_jitted(is_call, jax.random.key(0), prefix)
+    t_is = _time_cached(is_call, jax.random.key(0), prefix, first=first_call["thesis IS"])
     k_seg = 2 * len(demo.plan) - 1
 
     def dp_call(pre):
@@ -387,7 +406,7 @@ def run(ctx):
                               jnp.float32(rates["lambda_s"]), jnp.float32(D_MAX),
                               num_segments=k_seg)
 
-    _, t_dp = ctx.time_jitted(dp_call, prefix, repeats=2)
+    t_dp = _time_cached(dp_call, prefix, first=first_call["exact DP"])
     S_dp = size["dp_samples"]
 
     def is_dp_call(k, pre):
@@ -395,7 +414,8 @@ def run(ctx):
                                  jnp.float32(rates["lambda_m"]), jnp.float32(rates["lambda_s"]),
                                  jnp.float32(D_MAX), num_samples=S_dp, num_actions=n_act)
 
-    _, t_isdp = ctx.time_jitted(is_dp_call, jax.random.key(0), prefix, repeats=2)
+    t_isdp = _time_cached(is_dp_call, jax.random.key(0), prefix,
+                          first=first_call["IS, DP proposal"])
     timings = {"device": jax.devices()[0].device_kind, "T": len(f), "T_padded": n_pad,
                "is_samples": S, "is_compile_s": t_is["compile_s"], "is_run_s": t_is["run_s"],
                "is_samples_per_s": S / t_is["run_s"], "dp_compile_s": t_dp["compile_s"],

@@ -71,7 +71,7 @@ def test_forward_filter_backward_sample_frequencies(small, key):
     post = np.exp(joint - np.logaddexp.reduce(joint))
     sc = glide.thesis_scores(glide.pair_prefix(jnp.asarray(small, jnp.float32)), k, 60.0, 3.0,
                              1.2)
-    s = np.asarray(glide.chain_sample(key, sc, 20_000))
+    s = np.asarray(jax.jit(glide.chain_sample, static_argnums=2)(key, sc, 20_000))
     assert s.shape == (20_000, k + 1) and np.all(s[:, 0] == 0) and np.all(s[:, -1] == 11)
     emp = s[:, 1:-1].mean(0)
     want = (post @ cuts)[1:-1]
@@ -90,15 +90,19 @@ def test_padding_pins_last_cut(small):
     np.testing.assert_allclose(np.asarray(a.mean_cuts), np.asarray(b.mean_cuts), rtol=1e-4)
 
 
-def test_importance_sampling_posterior_equals_dp(key):
-    """Prior-proposal IS converges to the exact posterior on a small, weakly informative
-    problem: posterior means of the cuts agree within Monte Carlo error (the IS prior is the
-    rounded continuous Dirichlet, the DP's its integer restriction, equal to O(1/T^2))."""
+def _weak_problem():
     rng = np.random.default_rng(4)
     fix = np.concatenate([rng.normal(0, 0.02, (12, 2)), rng.uniform(-0.2, 0.2, (3, 2)),
                           rng.normal(0.1, 0.02, (9, 2))])
     plans = [(("pick", "a", "a-location"), ("place", "a", "building-area"))]
-    kw = dict(lambda_m=4.0, lambda_s=1.0, d_max=0.4, bucket=32)
+    return fix, plans, dict(lambda_m=4.0, lambda_s=1.0, d_max=0.4, bucket=32)
+
+
+def test_importance_sampling_posterior_equals_dp(key):
+    """Prior-proposal IS converges to the exact posterior on a small, weakly informative
+    problem: posterior means of the cuts agree within Monte Carlo error (the IS prior is the
+    rounded continuous Dirichlet, the DP's its integer restriction, equal to O(1/T^2))."""
+    fix, plans, kw = _weak_problem()
     seg_is = glide.infer_segments(fix, plans, key=key, num_samples=100_000, method="is", **kw)
     seg_dp = glide.infer_segments(fix, plans, key=key, method="dp", **kw)
     ess = float(seg_is.ess)
@@ -137,16 +141,13 @@ def test_thesis_is_is_the_general_importance_engine(key):
 
     from jaxabs import infer
 
-    rng = np.random.default_rng(2)
-    fix = np.concatenate([rng.normal(0, 0.02, (20, 2)), rng.normal(0.2, 0.02, (12, 2))])
-    plans = [(("pick", "a", "a-location"), ("place", "a", "building-area"))]
-    kw = dict(lambda_m=40.0, lambda_s=2.0, d_max=0.6)
-    seg = glide.infer_segments(fix, plans, key=key, num_samples=3000, method="is", bucket=32,
-                               **kw)
+    fix, plans, kw = _weak_problem()  # same shapes and S as above: no new glide compile
+    seg = glide.infer_segments(fix, plans, key=jax.random.fold_in(key, 1), num_samples=100_000,
+                               method="is", **kw)
     model = functools.partial(glide.fixation_model, plan_num_actions=np.array([2]))
     prefix = glide.pair_prefix(jnp.asarray(fix, jnp.float32))
-    res = infer.Importance(model, num_samples=3000).run(
-        key, prefix, jnp.zeros(1), lambda_m=40.0, lambda_s=2.0, d_max=0.6)
+    res = infer.Importance(model, num_samples=100_000).run(
+        jax.random.fold_in(key, 1), prefix, jnp.zeros(1), lambda_m=4.0, lambda_s=1.0, d_max=0.4)
     np.testing.assert_array_equal(np.asarray(seg.sample_cuts), np.asarray(res.samples["cuts"]))
     np.testing.assert_allclose(np.asarray(seg.log_weights),
                                np.asarray(res.log_normalized_weights), rtol=1e-5, atol=1e-4)
