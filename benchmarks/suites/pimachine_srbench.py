@@ -1,0 +1,458 @@
+"""pimachine-srbench: ground-truth symbolic regression (SRBench Feynman-15 + Strogatz-14).
+
+Data are generated here from the formulas (nothing is downloaded): the 15 AI Feynman equations
+SRBench methods solve most often (1000 points in the CSV's ranges, 75% fit / 25% held out) and
+the 7 two-dimensional Strogatz ODE systems (14 targets, x' and y', at the states of 4
+integrated trajectories). Every method gets the same data and wall-time budget per problem,
+one CPU thread:
+
+- pi-machine: `pm.induce_batched` (top-k batched A*, canonical dedup, closed-form least squares
+  for programs linear in their parameters, LM otherwise) with `pm.SR_FUNCTIONS`;
+- PySINDy: STLSQ over a polynomial (degree 3) + Fourier library (one sparse regression);
+- pyoperon, gplearn, kozax: run in chunks of generations (warm starts) with the model checked
+  after each chunk, so their time to the first correct structure is measured the same way.
+
+Metrics per method and noise level: exact recovery (sympy: the difference to the truth is a
+constant after rounding constants to 3 significant figures), held-out R^2, model size (sympy
+tree nodes), median time to the first correct structure, candidates evaluated.
+
+Slices (`PM_SRBENCH=quick|medium|full`, default quick for `--quick`, else full):
+- quick: 5 Feynman + 2 Strogatz targets, noise 0, 1 seed, 3 s per problem per method;
+- medium: all 15 + 14, noise 0, 1 seed, 20 s;
+- full (the SRBench protocol): all, noise 0 / 1e-3 / 1e-2, 10 seeds, 60 s.
+`PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override. JAX compiles
+(pi-machine, kozax) happen in an untimed warm-up per process / shape and are reported; kozax
+(population 300, 5 Adam steps on the 30 best) fits on the first 300 fit points so it
+compiles once per variable count.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+import sympy
+
+from benchmarks import register
+from jaxabs import pimachine as pm
+from jaxabs.pimachine._srbench import (
+    FEYNMAN_15,
+    STROGATZ,
+    exact_recovery,
+    feynman_data,
+    feynman_problems,
+    model_size,
+    parse_formula,
+    r2_score,
+    strogatz_data,
+    sympy_numeric,
+)
+
+CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "FeynmanEquations.csv"
+METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn", "kozax")
+QUICK_FEYNMAN = ("I.12.1", "I.25.13", "II.27.18", "I.18.12", "I.39.1")
+QUICK_STROGATZ = (("vdp", 1), ("barmag", 0))
+
+
+def _csv_path() -> Path:
+    env = os.environ.get("PM_SRBENCH_CSV")
+    if env:
+        return Path(env)
+    for p in (CSV, Path("/work/shared/data/FeynmanEquations.csv")):
+        if p.exists():
+            return p
+    raise FileNotFoundError("FeynmanEquations.csv not found: set PM_SRBENCH_CSV.")
+
+
+def _slice(ctx):
+    name = os.environ.get("PM_SRBENCH", "quick" if ctx.quick else "full")
+    if name == "quick":
+        s = dict(feynman=QUICK_FEYNMAN, strogatz=QUICK_STROGATZ, noises=(0.0,), seeds=(0,),
+                 budget=4.0)
+    elif name == "medium":
+        s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
+                                                    for i in (0, 1)),
+                 noises=(0.0,), seeds=(0,), budget=20.0)
+    elif name == "full":
+        s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
+                                                    for i in (0, 1)),
+                 noises=(0.0, 1e-3, 1e-2), seeds=tuple(range(10)), budget=60.0)
+    else:
+        raise ValueError(f"PM_SRBENCH must be quick, medium or full, got {name!r}.")
+    s["budget"] = float(os.environ.get("PM_SRBENCH_BUDGET", s["budget"]))
+    s["methods"] = tuple(os.environ.get("PM_SRBENCH_METHODS", ",".join(METHODS)).split(","))
+    s["name"] = name
+    return s
+
+
+# ----------------------------------------------------------------------------- problems
+def _problems(sl, seed, noise):
+    rng = np.random.default_rng(1000 * seed + int(noise * 1e6))
+    out = []
+    for p in feynman_problems(str(_csv_path()), sl["feynman"]):
+        X, y, yc = feynman_data(p, 1000, rng, noise)
+        out.append(dict(name=p.name, set="Feynman", X=X, y=y, y_clean=yc, truth=p.truth(),
+                        ranges=dict(zip(p.variables, p.ranges, strict=True))))
+    systems = {s.name: s for s in STROGATZ}
+    cache = {}
+    for name, i in sl["strogatz"]:
+        s = systems[name]
+        if name not in cache:
+            cache[name] = strogatz_data(s, rng, noise=noise)
+        X, targets = cache[name]
+        y, yc = targets[i]
+        ranges = {k: (float(v.min()), float(v.max())) for k, v in X.items()}
+        out.append(dict(name=f"{name}_{'xy'[i]}", set="Strogatz", X=X, y=y, y_clean=yc,
+                        truth=s.truth(i), ranges=ranges))
+    return out
+
+
+def _split(prob, rng):
+    n = len(prob["y"])
+    idx = rng.permutation(n)
+    tr, te = idx[: int(0.75 * n)], idx[int(0.75 * n):]
+    X = prob["X"]
+    return ({k: v[tr] for k, v in X.items()}, prob["y"][tr],
+            {k: v[te] for k, v in X.items()}, prob["y_clean"][te])
+
+
+def _symbols(names):
+    return {v: sympy.Symbol(v, real=True) for v in names}
+
+
+# ----------------------------------------------------------------------------- methods
+def _ours(Xtr, ytr, budget, seed, noise, check):
+    names = list(Xtr)
+    n = len(ytr)
+    trace = pm.Trace({k: v.astype(np.float32) for k, v in Xtr.items()}, ["y"] * n,
+                     ytr.astype(np.float32))
+    rms = float(np.sqrt(np.mean(ytr ** 2)))
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS,
+                   e_max=(1e-3 + 1.5 * noise) * rms)
+    res = pm.induce_batched(trace, spec, key=jax.random.key(seed), max_seconds=budget,
+                            max_iterations=10 ** 6)
+    expr = pm.to_sympy(res.program, symbols=_symbols(names))
+    exact = check(expr)
+    return dict(expr=expr, seconds=res.seconds,
+                found=res.history["found_seconds"] if exact else None,
+                evaluated=res.evaluations, text=str(res.program.rounded(4)), exact=exact,
+                compile=res.compile_seconds)
+
+
+def _sindy(Xtr, ytr, budget, seed, noise, check):
+    import pysindy as ps
+    names = list(Xtr)
+    t0 = time.perf_counter()
+    A = np.stack([Xtr[k] for k in names], 1)
+    lib = ps.PolynomialLibrary(degree=3) + ps.FourierLibrary(n_frequencies=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        theta = lib.fit_transform(A)
+        feats = lib.get_feature_names(input_features=names)
+        opt = ps.STLSQ(threshold=0.02, alpha=1e-6, max_iter=50)
+        opt.fit(np.asarray(theta), ytr[:, None])
+    coef = np.asarray(opt.coef_)[0]
+    syms = _symbols(names)
+    expr = sympy.Integer(0)
+    for c, f in zip(coef, feats, strict=True):
+        if c != 0:
+            text = re.sub(r"(?<=[\w)])\s+(?=[\w(])", "*", f.strip())
+            expr = expr + sympy.Float(float(c), 8) * parse_formula(text, syms)
+    seconds = time.perf_counter() - t0
+    exact = check(expr)
+    return dict(expr=expr, seconds=seconds, found=seconds if exact else None,
+                evaluated=len(feats), text=str(expr)[:80], exact=exact)
+
+
+def _chunked(step, budget, check):
+    """Runs `step() -> (expr, n_evaluated)` until the budget, checking exactness per chunk."""
+    t0 = time.perf_counter()
+    found, expr, evaluated, exact = None, None, 0, False
+    while True:
+        expr, n = step()
+        evaluated += n
+        elapsed = time.perf_counter() - t0
+        exact = check(expr)
+        if exact:
+            found = elapsed
+            break
+        if elapsed >= budget:
+            break
+    return dict(expr=expr, seconds=time.perf_counter() - t0, found=found, evaluated=evaluated,
+                text=str(expr)[:80] if expr is not None else "", exact=exact)
+
+
+def _operon(Xtr, ytr, budget, seed, noise, check):
+    from pyoperon.sklearn import SymbolicRegressor
+    names = list(Xtr)
+    A = np.stack([Xtr[k] for k in names], 1)
+    r = SymbolicRegressor(allowed_symbols="add,sub,mul,div,sin,cos,exp,log,sqrt,square,"
+                          "constant,variable", population_size=1000, generations=10,
+                          max_length=30, n_threads=1, random_state=seed, warm_start=True,
+                          max_evaluations=10 ** 9)
+    syms = _symbols(names)
+
+    def step():
+        r.fit(A, ytr)
+        text = r.get_model_string(r.model_, 8, names)
+        try:
+            e = parse_formula(text, syms)
+        except (ValueError, RecursionError):
+            e = None
+        return e, int(r.stats_.get("evaluation_count", 0))
+    return _chunked(step, budget, check)
+
+
+def _gplearn(Xtr, ytr, budget, seed, noise, check):
+    from gplearn.genetic import SymbolicRegressor
+    names = list(Xtr)
+    A = np.stack([Xtr[k] for k in names], 1)
+    g = SymbolicRegressor(population_size=1000, generations=0, warm_start=True,
+                          function_set=("add", "sub", "mul", "div", "sin", "cos", "log",
+                                        "sqrt"),
+                          parsimony_coefficient=0.001, random_state=seed, n_jobs=1,
+                          stopping_criteria=0.0)
+    syms = {f"X{i}": sympy.Symbol(v, real=True) for i, v in enumerate(names)}
+
+    def step():
+        g.set_params(generations=g.generations + 1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            g.fit(A, ytr)
+        try:
+            e = parse_formula(str(g._program), syms)
+        except (ValueError, RecursionError):
+            e = None
+        return e, g.population_size
+    return _chunked(step, budget, check)
+
+
+_KOZAX: dict = {}
+KOZAX_POINTS = 300  # kozax fits on the first 300 fit points: one compile per variable count
+
+
+def _kozax(Xtr, ytr, budget, seed, noise, check):
+    import jax.numpy as jnp
+    import jax.random as jr
+    names = list(Xtr)
+    generic = [f"x{i}" for i in range(len(names))]
+    data = (jnp.asarray(np.stack([Xtr[k][:KOZAX_POINTS] for k in names], 1), jnp.float32),
+            jnp.asarray(ytr[:KOZAX_POINTS], jnp.float32))
+    key = (len(names), int(data[1].shape[0]))
+    compile_s = 0.0
+    k = jr.PRNGKey(seed)
+    k, k0 = jr.split(k)
+    if key not in _KOZAX:
+        from kozax.fitness_functions.SR_fitness_function import (
+            SymbolicRegressionFitnessFunction,
+        )
+        from kozax.genetic_programming import GeneticProgramming
+        ops = [{"string": "+", "fn": lambda a, b: jnp.add(a, b), "arity": 2},
+               {"string": "-", "fn": lambda a, b: jnp.subtract(a, b), "arity": 2},
+               {"string": "*", "fn": lambda a, b: jnp.multiply(a, b), "arity": 2},
+               {"string": "/", "fn": lambda a, b: jnp.divide(a, b), "arity": 2},
+               {"string": "sin", "fn": lambda a: jnp.sin(a), "arity": 1},
+               {"string": "cos", "fn": lambda a: jnp.cos(a), "arity": 1},
+               {"string": "**2", "fn": lambda a: a ** 2, "arity": 1}]
+        t_c = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()):
+            gp = GeneticProgramming(num_generations=1, population_size=300,
+                                    fitness_function=SymbolicRegressionFitnessFunction(),
+                                    operator_list=ops, variable_list=[generic], max_nodes=15,
+                                    max_init_depth=4, constant_optimization=True,
+                                    constant_optimization_steps=5, optimize_constants_elite=30,
+                                    device_type="cpu")
+            gp.reset()
+            gp._warm_up_jit_functions(gp.initialize_population(k0), data)  # untimed compile
+        compile_s = time.perf_counter() - t_c
+        _KOZAX[key] = gp
+    gp = _KOZAX[key]
+    gp.reset()
+    syms = {g: sympy.Symbol(v, real=True) for g, v in zip(generic, names, strict=True)}
+    state = {"pop": gp.initialize_population(k0), "key": k}
+
+    def step():
+        kk, ke, ks = jr.split(state["key"], 3)
+        state["key"] = kk
+        fit, p = gp.evaluate_population(state["pop"], data, ke)
+        state["pop"] = gp.evolve_population(p, fit, ks)
+        pf_fit, pf_sol = gp.pareto_front
+        best = int(np.argmin(np.asarray(pf_fit).reshape(len(pf_sol), -1)[:, 0]))
+        text = gp.tree_to_string(pf_sol[best][0])
+        try:
+            e = parse_formula(text, syms)
+        except (ValueError, RecursionError):
+            e = None
+        return e, gp.population_size
+    out = _chunked(step, budget, check)
+    out["compile"] = compile_s
+    return out
+
+
+RUNNERS = {"pi-machine": _ours, "PySINDy": _sindy, "pyoperon": _operon, "gplearn": _gplearn,
+           "kozax": _kozax}
+
+
+def _warmup(ctx):
+    """Compiles the pi-machine's buckets on a tiny problem (untimed, reported)."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(123)
+    X = {"a": rng.uniform(1, 5, 300), "b": rng.uniform(1, 5, 300), "c": rng.uniform(1, 5, 300)}
+    y = X["a"] * X["b"] * np.sin(X["c"])
+    trace = pm.Trace({k: v.astype(np.float32) for k, v in X.items()}, ["y"] * 300,
+                     y.astype(np.float32))
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-3)
+    pm.induce_batched(trace, spec, key=jax.random.key(0), max_iterations=3)
+    return time.perf_counter() - t0
+
+
+# ----------------------------------------------------------------------------- suite
+@register("pimachine-srbench", description="pi-machine beyond the thesis: SRBench ground-truth "
+          "recovery (Feynman-15, Strogatz-14) vs PySINDy, pyoperon, gplearn, kozax",
+          thesis="ch. 5 extended (richer DSL); SRBench 2021 targets")
+def run(ctx):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pm.enable_extended_functions()
+    sl = _slice(ctx)
+    methods = [m for m in METHODS if m in sl["methods"]]
+    budget = sl["budget"]
+    warm = _warmup(ctx) if "pi-machine" in methods else 0.0
+    ctx.log(f"slice {sl['name']}: {len(sl['feynman'])} Feynman + {len(sl['strogatz'])} "
+            f"Strogatz, noise {sl['noises']}, seeds {sl['seeds']}, budget {budget:.0f} s; "
+            f"pi-machine warm-up (compile) {warm:.1f} s")
+    rows = []
+    for noise in sl["noises"]:
+        for seed in sl["seeds"]:
+            for prob in _problems(sl, seed, noise):
+                rng = np.random.default_rng(seed)
+                Xtr, ytr, Xte, yte = _split(prob, rng)
+
+                def check(expr, prob=prob):
+                    return exact_recovery(expr, prob["truth"], prob["ranges"])
+                for m in methods:
+                    try:
+                        out = RUNNERS[m](Xtr, ytr, budget, seed, noise, check)
+                    except Exception as e:  # a peer crashing on one problem is a failure
+                        out = dict(expr=None, seconds=float("nan"), found=None, evaluated=0,
+                                   text=f"error: {type(e).__name__}: {e}"[:80], exact=False)
+                    expr = out["expr"]
+                    try:
+                        pred = sympy_numeric(expr, Xte) if expr is not None else None
+                        r2 = r2_score(pred, yte) if pred is not None else float("-inf")
+                        size = model_size(expr) if expr is not None else 0
+                    except (ValueError, TypeError):
+                        r2, size = float("-inf"), 0
+                    rows.append(dict(set=prob["set"], problem=prob["name"], noise=noise,
+                                     seed=seed, method=m, exact=bool(out["exact"]),
+                                     r2=r2, size=size, seconds=out["seconds"],
+                                     found_s=out["found"], evaluated=out["evaluated"],
+                                     model=out["text"]))
+                    ctx.log(f"{prob['name']:>11} noise {noise:g} seed {seed} {m:>10}: "
+                            f"exact={out['exact']!s:5} R2={r2:.4f} size={size} "
+                            f"t={out['seconds']:.1f}s  {out['text'][:60]}")
+    summary = _summary(rows, methods, sl)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, s in zip(axes, ("Feynman", "Strogatz"), strict=True):
+        vals = [next((r["exact_%"] for r in summary if r["set"] == s and r["method"] == m
+                      and r["noise"] == sl["noises"][0]), 0.0) for m in methods]
+        ax.bar(methods, vals, color=["C3" if m == "pi-machine" else "C0" for m in methods])
+        ax.axhline(93 if s == "Feynman" else 30, color="k", ls="--", lw=1,
+                   label="target (SRBench 2021 best)")
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("exact recovery (%)")
+        ax.set_title(f"{s} (noise {sl['noises'][0]:g}, {budget:.0f} s/problem)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.tick_params(axis="x", rotation=20)
+    fig.tight_layout()
+    ctx.savefig(fig, "pimachine_srbench_recovery")
+    plt.close(fig)
+    metrics, notes = _targets(summary, rows, methods, sl)
+    notes.insert(0, f"slice {sl['name']}; budget {budget:.0f} s per problem per method, one "
+                 f"thread; pi-machine compile warm-up {warm:.1f} s (untimed), kozax compiles "
+                 "per problem shape (untimed)")
+    per_problem = [{k: r[k] for k in ("set", "problem", "noise", "seed", "method", "exact",
+                                      "r2", "size", "seconds", "found_s", "model")}
+                   for r in rows]
+    return {"metrics": metrics, "table": summary, "tables": {"per problem": per_problem},
+            "timings": {"warmup_s": warm}, "notes": notes}
+
+
+def _summary(rows, methods, sl):
+    out = []
+    for s in ("Feynman", "Strogatz"):
+        for noise in sl["noises"]:
+            for m in methods:
+                rs = [r for r in rows if r["set"] == s and r["noise"] == noise and
+                      r["method"] == m]
+                if not rs:
+                    continue
+                found = [r["found_s"] for r in rs if r["found_s"] is not None]
+                r2 = [r["r2"] for r in rs]
+                out.append({"set": s, "noise": noise, "method": m, "problems": len(rs),
+                            "exact_%": 100.0 * np.mean([r["exact"] for r in rs]),
+                            "median_R2": float(np.median(r2)),
+                            "median_size": float(np.median([r["size"] for r in rs])),
+                            "median_time_to_structure_s": float(np.median(found))
+                            if found else None,
+                            "median_evaluated": float(np.median([r["evaluated"] for r in rs])),
+                            "median_seconds": float(np.nanmedian([r["seconds"] for r in rs]))})
+    return out
+
+
+def _targets(summary, rows, methods, sl):
+    metrics, notes = {}, []
+
+    def get(s, m, k, noise=0.0):
+        for r in summary:
+            if r["set"] == s and r["method"] == m and r["noise"] == noise:
+                return r[k]
+        return None
+    if "pi-machine" not in methods or 0.0 not in sl["noises"]:
+        return metrics, notes
+    fe = get("Feynman", "pi-machine", "exact_%")
+    st = get("Strogatz", "pi-machine", "exact_%")
+    metrics["feynman_exact_pct"] = fe
+    metrics["strogatz_exact_pct"] = st
+    peers_fe = {m: get("Feynman", m, "exact_%") for m in methods if m != "pi-machine"}
+    metrics["feynman_exact_pct_peers"] = peers_fe
+    if fe is not None:
+        ok = fe >= 93.0 and all(v is None or fe >= v for v in peers_fe.values())
+        notes.append(f"target Feynman-15 >= 93% and >= every peer: {fe:.0f}% vs "
+                     f"{ {k: round(v) for k, v in peers_fe.items() if v is not None} } -> "
+                     f"{'met' if ok else 'missed'} (slice {sl['name']})")
+    if st is not None:
+        notes.append(f"target Strogatz >= 30%: {st:.0f}% -> {'met' if st >= 30 else 'missed'}")
+    if "pyoperon" in methods:
+        ours = [r for r in rows if r["method"] == "pi-machine" and r["noise"] == 0.0]
+        op = {(r["problem"], r["seed"]): r for r in rows if r["method"] == "pyoperon" and
+              r["noise"] == 0.0}
+        t_ours = [r["found_s"] for r in ours if r["found_s"] is not None]
+        t_op = [r["found_s"] for r in op.values() if r["found_s"] is not None]
+        both = [(r["found_s"], op[(r["problem"], r["seed"])]["found_s"]) for r in ours
+                if r["found_s"] is not None and op.get((r["problem"], r["seed"])) and
+                op[(r["problem"], r["seed"])]["found_s"] is not None]
+        m_ours = float(np.median(t_ours)) if t_ours else None
+        m_op = float(np.median(t_op)) if t_op else None
+        metrics["median_time_to_structure_s"] = m_ours
+        metrics["median_time_to_structure_s_pyoperon"] = m_op
+        if both:
+            a, b = np.median([x for x, _ in both]), np.median([y for _, y in both])
+            metrics["paired_median_time_to_structure_s"] = {"pi-machine": float(a),
+                                                            "pyoperon": float(b),
+                                                            "problems": len(both)}
+        if m_ours is not None:
+            ok = m_op is None or m_ours < m_op
+            notes.append(f"target median time to correct structure below pyoperon's: "
+                         f"{m_ours:.2f} s vs {m_op if m_op is None else round(m_op, 2)} s "
+                         f"(over each method's solved problems) -> {'met' if ok else 'missed'}")
+    return metrics, notes
