@@ -195,6 +195,15 @@ class _StepChangesDtype(_NoReset):
         return state.replace(done=jnp.zeros((), bool))
 
 
+def _untrained_state(env, symbols):
+    """A `PerceptorState` without parameters (the shape check comes before any use)."""
+    from jaxabs import perceptor as pc
+    net = pc.PerceptorNet(obs_shape=tuple(env.observation_size),
+                          num_outputs=symbols.num_outputs, conv_features=(4,), hidden=8)
+    return pc.PerceptorState(params=None, opt_state=None, step=jnp.zeros((), jnp.int32),
+                             key=jnp.zeros((2,), jnp.uint32), network=net, symbols=symbols)
+
+
 def perceptor_cases() -> list[Case]:
     from jaxabs import perceptor as pc
     from jaxabs.perceptor._checks import check_env, check_program
@@ -229,8 +238,7 @@ def perceptor_cases() -> list[Case]:
              lambda: pc.CategoricalSymbols(())),
         Case("pc.perceive", "observation of another shape", ValueError,
              r"`obs` must end in \(32, 128, 4\), got \(3, 3\)",
-             lambda: pc.perceive(pc.init(env, g4, key=key, config=_tiny_config()),
-                                 jnp.zeros((3, 3)))),
+             lambda: pc.perceive(_untrained_state(env, g4), jnp.zeros((3, 3)))),
         Case("env protocol", "env class instead of instance", TypeError,
              r"must be an env instance, got the class CartPoleTwin",
              lambda: check_env(pc.envs.CartPoleTwin)),

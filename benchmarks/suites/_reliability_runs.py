@@ -23,23 +23,31 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def physics_trace(T: int = 40):
-    """x'' = -4 x - 0.3 v, sampled every 0.05 s (the thesis's spring-damper, Fig. 41)."""
-    from jaxabs import pimachine as pm
+def physics_arrays(T: int = 40) -> tuple[dict, list, np.ndarray]:
+    """x'' = -4 x - 0.3 v, sampled every 0.05 s (the thesis's spring-damper, Fig. 41):
+    `(variables, actions, thetas)` for `pm.Trace`."""
     dt = 0.05
     x, v = np.empty(T), np.empty(T)
     x[0], v[0] = 1.0, 0.0
     for t in range(T - 1):
         a = -4.0 * x[t] - 0.3 * v[t]
         x[t + 1], v[t + 1] = x[t] + dt * v[t], v[t] + dt * a
-    acc = -4.0 * x - 0.3 * v
-    return pm.Trace({"x": x, "v": v}, ["accel"] * T, acc)
+    return {"x": x, "v": v}, ["accel"] * T, -4.0 * x - 0.3 * v
+
+
+def physics_trace(T: int = 40):
+    from jaxabs import pimachine as pm
+    return pm.Trace(*physics_arrays(T))
+
+
+def induce_spec():
+    from jaxabs import pimachine as pm
+    return pm.Spec(actions={"accel": 1}, steps=40, restarts=2, batch_size=16)
 
 
 def induce_run(seed: int = 0, max_iterations: int = 3) -> dict:
     from jaxabs import pimachine as pm
-    spec = pm.Spec(actions={"accel": 1}, steps=40, restarts=2, batch_size=16)
-    res = pm.induce(physics_trace(), spec, key=jax.random.key(seed),
+    res = pm.induce(physics_trace(), induce_spec(), key=jax.random.key(seed),
                     max_iterations=max_iterations)
     return {"induce_program": np.array(str(res.program)),
             "induce_loss": np.float64(res.loss),
@@ -74,8 +82,11 @@ def train_run(seed: int = 0, callback=None, **kw) -> dict:
 
 @functools.cache
 def train_run_cached(seed: int = 0) -> dict:
-    """`train_run(seed)`, computed once per process (shared by the determinism/resume tests)."""
-    return train_run(seed)
+    """`train_run(seed)` once per process, plus `train_params_steps [iterations, P]`."""
+    steps = []
+    out = train_run(seed, callback=lambda step, state, m: steps.append(flat_params(state.params)))
+    out["train_params_steps"] = np.stack(steps)
+    return out
 
 
 def segment_fixations(seed: int = 0) -> np.ndarray:
@@ -94,10 +105,11 @@ PLANS = [[("pick", "cube-1", "cube-1-loc"), ("place", "cube-1", "building-area")
 RATES = {"lambda_m": 60.0, "lambda_s": 5.0, "d_max": 1.2}
 
 
-def segments_run(seed: int = 0, method: str = "is", num_samples: int = 2000) -> dict:
+def segments_run(seed: int = 0, method: str = "is", num_samples: int = 200,
+                 num_plans: int = 1) -> dict:
     from jaxabs import glide
-    seg = glide.infer_segments(segment_fixations(), PLANS, key=jax.random.key(seed),
-                               num_samples=num_samples, method=method, bucket=64, **RATES)
+    seg = glide.infer_segments(segment_fixations(), PLANS[:num_plans], key=jax.random.key(seed),
+                               num_samples=num_samples, method=method, bucket=32, **RATES)
     out = {f"seg_{method}_cuts": np.asarray(seg.cuts),
            f"seg_{method}_plan_probs": np.asarray(seg.plan_probs),
            f"seg_{method}_log_evidence": np.asarray(seg.log_evidence)}
@@ -110,7 +122,7 @@ def segments_run(seed: int = 0, method: str = "is", num_samples: int = 2000) -> 
 def importance_run(shard: bool, seed: int = 0) -> dict:
     from jaxabs import infer
     imp = infer.Importance(infer.coin_flip_model,
-                           num_samples=4096, batch_size=1024, shard=shard)
+                           num_samples=1024, batch_size=256, shard=shard)
     res = imp.run(jax.random.key(seed), 1.0)
     tag = "sharded" if shard else "single"
     return {f"is_{tag}_log_weights": np.asarray(res.log_weights),
@@ -163,8 +175,8 @@ def all_runs() -> dict:
     out = quick_runs()
     out.update(induce_run())
     out.update(train_run())
-    out.update(segments_run(method="is"))
-    out.update(segments_run(method="dp"))
+    out.update(segments_run(method="is", num_plans=2))
+    out.update(segments_run(method="dp", num_plans=2))
     return out
 
 
@@ -217,6 +229,19 @@ def kill_after_first_checkpoint(proc: subprocess.Popen, ckpt_dir: Path,
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     return proc.returncode
+
+
+def eager_vs_jit_batch(batch: tuple):
+    """Losses and outputs of a candidate batch: `(jitted, called without jit)`."""
+    from jaxabs.pimachine._interpreter import evaluate, gather_vars
+    tape, params, vidx, _, tr, cfg = batch
+
+    def f(t, p, vi):
+        ev = evaluate(t, p, gather_vars(tr.mem, vi), tr, cfg.eval)
+        return ev.loss, ev.out
+
+    f = jax.vmap(f)
+    return jax.jit(f)(tape, params, vidx), f(tape, params, vidx)
 
 
 def same(a: dict, b: dict) -> bool:

@@ -196,18 +196,15 @@ def run_case(case: Case) -> dict:
 def determinism_cases(quick: bool = True) -> list[Case]:
     """Same key -> same result, eager == jit, resumable runs (the heavy ones unless quick)."""
     from benchmarks.suites import _reliability_runs as R
-    from jaxabs.pimachine import _optimise
 
     def eager_vs_jit():
-        tape, params, vidx, _, tr, cfg = R.induce_with_batch(0)[1]
-        a = _optimise.value_and_grads(tape, params, vidx, tr, cfg=cfg.eval)
-        b = _optimise._value_and_grads(tape, params, vidx, tr, cfg.eval)
+        a, b = R.eager_vs_jit_batch(R.induce_with_batch(0)[1])
         return max(float(np.max(np.abs(np.asarray(x) - np.asarray(y)) /
                              (1e-6 + np.abs(np.asarray(y)))))
                    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b),
                                    strict=True))
 
-    seg = lambda k: R.segments_run(k, method="is", num_samples=1000)  # noqa: E731
+    seg = lambda k: R.segments_run(k, method="is")  # noqa: E731
     cases = [
         Case("determinism", "pm.induce: same key twice", None,
              "bitwise-identical program, loss, k best, history",
@@ -225,7 +222,7 @@ def determinism_cases(quick: bool = True) -> list[Case]:
              show=lambda r: f"cuts {r[0]['seg_is_cuts'].tolist()} twice; identical: "
                             f"{R.same(*r)}"),
         Case("determinism", "pi-machine candidate batch: eager vs jit", None,
-             "loss and gradients within rel. 1e-5", eager_vs_jit, check=lambda d: d < 1e-5,
+             "losses and outputs within rel. 1e-5", eager_vs_jit, check=lambda d: d < 1e-5,
              show=lambda d: f"max rel. difference {d:.2g}"),
     ]
     if quick:

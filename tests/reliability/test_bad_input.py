@@ -10,6 +10,7 @@ import jax
 import numpy as np
 import pytest
 
+from benchmarks.suites import _reliability_runs as _runs
 from benchmarks.suites import reliability
 from benchmarks.suites._reliability_cases import subpackage_cases
 from jaxabs import perceptor as pc
@@ -47,13 +48,10 @@ def test_parse_error_line_column_and_caret():
 
 
 def test_inputs_are_not_mutated(key):
-    x = np.linspace(0.0, 1.0, 12).astype(np.float32)
-    variables = {"x": x, "v": np.cos(x)}
-    actions = ["accel"] * 12
-    thetas = -4.0 * x
+    variables, actions, thetas = _runs.physics_arrays()
     before = copy.deepcopy((variables, actions, thetas))
     tr = pm.Trace(variables, actions, thetas)
-    spec = pm.Spec(actions={"accel": 1}, steps=20, restarts=2)
+    spec = _runs.induce_spec()  # the determinism tests' settings: one compile for both
     pm.execute(pm.parse("(accel (* -4.0 x))"), tr, spec)
     pm.induce(tr, spec, key=key, max_iterations=2)
     after = (variables, actions, thetas)

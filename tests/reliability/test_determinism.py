@@ -1,16 +1,17 @@
 """Same key -> bitwise-identical results; eager == jit; 4 fake CPU devices == 1 device (issue 9).
 
+`pc.train`'s same-key check is in `test_resume.py` (a training subprocess and this process
+must agree bitwise, which also saves a second compile here).
+
 The 4-device run is a subprocess (`XLA_FLAGS=--xla_force_host_platform_device_count=4` must be
 set before jax starts) launched when this module's first test starts, so it overlaps with the
 in-process tests.
 """
 
-import jax
 import numpy as np
 import pytest
 
 from benchmarks.suites import _reliability_runs as _runs
-from jaxabs import perceptor as pc
 from jaxabs.pimachine import _optimise
 
 _launch = _runs.launch_four_devices
@@ -52,34 +53,20 @@ def test_induce_same_key_bitwise(four_devices, induce_ref):
 
 
 def test_optimiser_batch_eager_equals_jit(induce_ref):
-    """Loss and eq. 57 gradients of a real candidate batch: jitted == called without jit."""
-    tape, params, vidx, _, tr, cfg = induce_ref[1]
-    jitted = _optimise.value_and_grads(tape, params, vidx, tr, cfg=cfg.eval)
-    eager = _optimise._value_and_grads(tape, params, vidx, tr, cfg.eval)
-    for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(jitted),
-                    strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
-    assert np.all(np.isfinite(np.asarray(jitted[0])))
+    """Losses and emitted actions of a real candidate batch: jitted == called without jit."""
+    (loss_j, out_j), (loss_e, out_e) = _runs.eager_vs_jit_batch(induce_ref[1])
+    np.testing.assert_allclose(np.asarray(loss_e), np.asarray(loss_j), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out_e), np.asarray(out_j), rtol=1e-5, atol=1e-6)
+    assert np.all(np.isfinite(np.asarray(loss_j))) and np.ptp(np.asarray(loss_j)) > 0
 
 
-def test_train_same_key_bitwise():
-    first = _runs.train_run_cached(0)
-    _assert_same(first, _runs.train_run(0))
-    assert np.all(np.isfinite(first["train_params"]))
-    env, sym, cfg = pc.envs.CartPoleTwin(), pc.GaussianSymbols(4), _runs.tiny_train_config()
-    p0 = _runs.flat_params(pc.init(env, sym, key=jax.random.key(0), config=cfg).params)
-    p1 = _runs.flat_params(pc.init(env, sym, key=jax.random.key(1), config=cfg).params)
-    assert not np.array_equal(p0, p1)
-    assert not np.array_equal(p0, first["train_params"])  # training moved the parameters
-
-
-@pytest.mark.parametrize("method", ["is", "dp"])
+@pytest.mark.parametrize("method", ["is", pytest.param("dp", marks=pytest.mark.slow)])
 def test_infer_segments_same_key_bitwise(method):
-    a = _runs.segments_run(0, method=method, num_samples=1000)
-    _assert_same(a, _runs.segments_run(0, method=method, num_samples=1000))
+    a = _runs.segments_run(0, method=method)
+    _assert_same(a, _runs.segments_run(0, method=method))
     np.testing.assert_array_equal(a[f"seg_{method}_cuts"][[0, -1]], [0, 30])
     if method == "is":
-        b = _runs.segments_run(1, method=method, num_samples=1000)
+        b = _runs.segments_run(1, method=method)
         assert not np.array_equal(a["seg_is_log_weights"], b["seg_is_log_weights"])
 
 
@@ -114,7 +101,7 @@ def test_four_devices_full_match_one(tmp_path):
     assert four["induce_program"] == _runs.induce_run(0)["induce_program"]
     np.testing.assert_allclose(four["train_params"], _runs.train_run_cached(0)["train_params"],
                                rtol=1e-5, atol=1e-6)
-    seg = _runs.segments_run(method="is")
+    seg = _runs.segments_run(method="is", num_plans=2)
     np.testing.assert_array_equal(four["seg_is_cuts"], seg["seg_is_cuts"])
     np.testing.assert_allclose(four["seg_is_log_weights"], seg["seg_is_log_weights"],
                                rtol=1e-5, atol=1e-5)

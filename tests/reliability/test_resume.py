@@ -45,6 +45,22 @@ def test_sigkill_then_resume_equals_uninterrupted(killed_run):
     assert _steps(ckpt)[-1] == 3
 
 
+def test_train_same_key_bitwise_across_processes(killed_run):
+    """The killed subprocess's checkpoint after update 1 == this process's update 1, bitwise;
+    another key gives other parameters."""
+    ckpt, _ = killed_run
+    env, sym, cfg = pc.envs.CartPoleTwin(), pc.GaussianSymbols(4), _runs.tiny_train_config()
+    target = pc.init(env, sym, key=jax.random.key(0), config=cfg)
+    state, step, _ = jaxabs.restore_checkpoint(ckpt / "ckpt_1.msgpack", target)
+    assert step == 1
+    ref = _runs.train_run_cached(0)["train_params_steps"]
+    np.testing.assert_array_equal(_runs.flat_params(state.params), ref[0])
+    assert not np.array_equal(ref[0], ref[1])  # the updates move the parameters
+    other = pc.init(env, sym, key=jax.random.key(1), config=cfg)
+    assert not np.array_equal(_runs.flat_params(other.params),
+                              _runs.flat_params(target.params))
+
+
 @pytest.mark.parametrize("damage", ["truncate", "flip"])
 def test_damaged_latest_checkpoint_is_refused(killed_run, tmp_path, damage):
     src, _ = killed_run
