@@ -22,6 +22,7 @@ Quick mode uses 36x32 images and a small CNN (CPU minutes); the full mode the
 
 from __future__ import annotations
 
+import os
 import time
 
 import jax
@@ -50,6 +51,17 @@ NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", 
 
 
 def _settings(quick: bool) -> dict:
+    """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run)."""
+    s = _base_settings(quick)
+    scale = float(os.environ.get("PC_GRID_ITERS_SCALE", "1"))
+    if scale <= 0:
+        raise ValueError(f"PC_GRID_ITERS_SCALE must be > 0, got {scale}.")
+    for k in [k for k in s if k.startswith("it_")]:
+        s[k] = max(int(round(s[k] * scale)), 1) if s[k] else 0
+    return s
+
+
+def _base_settings(quick: bool) -> dict:
     if quick:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=25, it_wood_ff=0, it_wood_pg=25, eval_episodes=100,
