@@ -10,6 +10,7 @@ Compile time is reported separately (`.lower().compile()`).
 from __future__ import annotations
 
 import ast
+import os
 
 import jax
 import jax.numpy as jnp
@@ -68,6 +69,8 @@ def run(ctx):
         batches = [2, 64, 1024, 16384, 65536]
     else:
         batches = [2, 256] if ctx.quick else [2, 64, 1024, 4096, 16384]
+    if os.environ.get("PM_THROUGHPUT_BATCHES"):  # e.g. "16384,32768" for a short GPU probe
+        batches = [int(b) for b in os.environ["PM_THROUGHPUT_BATCHES"].split(",")]
     steps = 20 if (ctx.quick or gpu) else 50
     trace = simulate_oscillator(-4.0, -0.3)
     T = trace.length
