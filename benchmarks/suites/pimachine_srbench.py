@@ -368,10 +368,10 @@ def run(ctx):
         ax.bar(methods, vals, color=["C3" if m == "pi-machine" else "C0" for m in methods])
         ax.axhline(93 if s == "Feynman" else 30, color="k", ls="--", lw=1,
                    label="target (SRBench 2021 best)")
-        ax.set_ylim(0, 100)
+        ax.set_ylim(0, 118)
         ax.set_ylabel("exact recovery (%)")
         ax.set_title(f"{s} (noise {sl['noises'][0]:g}, {budget:.0f} s/problem)")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="upper center", fontsize=8, frameon=False)
         ax.tick_params(axis="x", rotation=20)
     fig.tight_layout()
     ctx.savefig(fig, "pimachine_srbench_recovery")
