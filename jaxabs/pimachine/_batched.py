@@ -18,7 +18,8 @@ children per leaf, most of them algebraically equal to one already seen. `induce
    out-of-domain points are masked out of the fit and charged a penalty;
 4. scores f = C(rho) + loss_weight * L (eq. 56; L the mean absolute error, loss weight 10 per
    percent of relative error by default) and returns the first popped program that matches
-   within e_max, after a float64 refit and re-check on all points.
+   within e_max, after a float64 refit and re-check on all points. Children are fitted in
+   chunks (best parents first); once one matches, the rest of the iteration is deferred.
 
 The search runs on a random subsample of `fit_points` steps (matches are re-checked on the
 whole trace), and every jitted call has bucketed shapes (batch, tape) independent of the
@@ -80,6 +81,9 @@ class BatchedSearch:
         `"all"`: with every depth-1 subtree as well (larger expansions).
       penalty: loss charged per masked (out-of-domain) point, in units of RMS(target).
       batch: candidates per jitted call (padded; one compile per tape bucket).
+      early_exit: children are fitted in chunks of `batch` (closed-form ones first, better
+        parents first); once a child matches, the remaining chunks of the iteration are
+        deferred (fitted next iteration only if the match fails its full-data check).
     """
 
     top_k: int = 8
@@ -93,6 +97,7 @@ class BatchedSearch:
     wrap_partners: str = "unary"
     penalty: float = 10.0
     batch: int = 512
+    early_exit: bool = True
 
     def __post_init__(self):
         if self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1:
@@ -571,11 +576,12 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
         if cfg.linear_fit:
             non = non[:cfg.max_nonlinear]
         scored = []
-        for group, fit in ((lin, _fit_linear), (non, _fit_nonlinear)):
-            if not group:
-                continue
-            if fit is _fit_nonlinear and any(nd.scored.matched for nd in scored):
-                # a linear child already matches: fit the nonlinear ones only if needed
+        chunks = [(lin[i:i + cfg.batch], _fit_linear) for i in range(0, len(lin), cfg.batch)]
+        chunks += [(non[i:i + cfg.batch // cfg.restarts], _fit_nonlinear)
+                   for i in range(0, len(non), max(1, cfg.batch // cfg.restarts))]
+        for group, fit in chunks:
+            if cfg.early_exit and any(nd.scored.matched for nd in scored):
+                # a child already matches: the rest (worse parents, or LM fits) only if needed
                 pending.extend(group)
                 continue
             tg = time.perf_counter()
