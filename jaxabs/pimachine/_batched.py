@@ -516,7 +516,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
       key: PRNG key (fit subsample, LM restarts).
       config: `BatchedSearch` settings.
       max_iterations: most iterations (each pops `top_k` programs).
-      max_seconds: optional wall-time limit (checked between iterations).
+      max_seconds: optional wall-time limit (checked between chunks of `config.batch` fits).
       verbose: one line per iteration.
 
     Returns:
@@ -580,7 +580,8 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
         chunks += [(non[i:i + cfg.batch // cfg.restarts], _fit_nonlinear)
                    for i in range(0, len(non), max(1, cfg.batch // cfg.restarts))]
         for group, fit in chunks:
-            if cfg.early_exit and any(nd.scored.matched for nd in scored):
+            late = max_seconds is not None and time.perf_counter() - t0 > max_seconds
+            if late or (cfg.early_exit and any(nd.scored.matched for nd in scored)):
                 # a child already matches: the rest (worse parents, or LM fits) only if needed
                 pending.extend(group)
                 continue
