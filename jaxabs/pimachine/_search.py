@@ -168,6 +168,7 @@ class _Context:
         self.loss_weight = spec.resolve_loss_weight(trace)
         self.snap_steps = int(round(spec.snap_fraction * spec.steps))
         self.evaluations = 0
+        self.nonfinite = 0  # candidates dropped because their optimised parameters diverged
         self.compile_seconds = 0.0
         self.batch_size = spec.resolve_batch_size()
 
@@ -338,6 +339,10 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
             print(f"[pm.induce] it {iterations}: popped {history['popped'][-1]} "
                   f"L={history['popped_loss'][-1]:.4g} best L={best_loss:.4g}", flush=True)
     if result_scored is None:
+        if not best and ctx.nonfinite:
+            raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to non-finite "
+                               "parameters (float32 overflow?); rescale the trace's variables "
+                               "and thetas to moderate units.")
         if not best:
             raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
         result_scored = best[0]
@@ -522,6 +527,9 @@ def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int)
     for ci, (c, enc) in enumerate(zip(uniq, encs, strict=False)):
         rows = np.nonzero(owner == ci)[0]
         r = rows[np.argmin(loss[rows])]
+        if not np.all(np.isfinite(res.params[r])):
+            ctx.nonfinite += 1  # every restart diverged (overflow): not a program, drop it
+            continue
         stmts = _decode(c.stmts, enc, res.params[r], res.vidx[r], ctx.var_order)
         prog = _make_program(stmts, ctx.mode)
         sc = ctx.score(prog, float(loss[r]), bool(res.matched[r]), iteration)
