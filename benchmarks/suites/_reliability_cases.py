@@ -390,6 +390,56 @@ def infer_cases() -> list[Case]:
     ]
 
 
+def numerical_cases() -> list[Case]:
+    """Numerical faults in the drivers: overflow, zero variance, underflowing weights."""
+    from benchmarks.suites import _reliability_runs as R
+    from jaxabs import glide
+    from jaxabs import pimachine as pm
+
+    def overflow():
+        v, a, th = R.physics_arrays()
+        tr = pm.Trace({k: x * 1e20 for k, x in v.items()}, a, th * 1e20)
+        return pm.induce(tr, R.induce_spec(), key=jax.random.key(0), max_iterations=3)
+
+    def overflow_ok(res):
+        params = [x for s in res.best for p in s.program.params() for x in p.value]
+        return (not res.matched and not np.isnan(res.loss)
+                and not any(np.isnan(s.loss) for s in res.best) and np.all(np.isfinite(params)))
+
+    def segs(fix, **kw):
+        return glide.infer_segments(fix, R.PLANS[:1], key=jax.random.key(0), num_samples=200,
+                                    bucket=32, method="is", **{**R.RATES, **kw})
+
+    def seg_ok(seg):
+        return (float(seg.ess) >= 1.0 and bool(np.all(np.isfinite(np.asarray(seg.log_evidence))))
+                and bool(np.all(np.isfinite(np.asarray(seg.mean_cuts))))
+                and int(seg.cuts[-1]) == 30)
+
+    show_seg = lambda s: (f"cuts {np.asarray(s.cuts).tolist()}, ESS {float(s.ess):.3g}, "  # noqa: E731
+                          f"log Z {np.asarray(s.log_evidence).ravel()[0]:.4g}")
+    return [
+        Case("numerical", "pm.induce: trace values 1e20 (float32 overflow)", None,
+             "no NaN, diverged candidates dropped, loss reported as inf, not matched",
+             overflow, check=overflow_ok,
+             show=lambda r: f"{r.program}: L={r.loss}, matched={r.matched}"),
+        Case("numerical", "glide.infer_segments (IS): rates 1e7 (weights underflow)", None,
+             "ESS >= 1, finite log-evidence and cuts",
+             lambda: segs(R.segment_fixations(), lambda_m=1e7, lambda_s=1e7), check=seg_ok,
+             show=show_seg),
+        Case("numerical", "glide.infer_segments (IS): all fixations identical", None,
+             "zero-variance segments: ESS >= 1, finite log-evidence and cuts",
+             lambda: segs(np.repeat(R.segment_fixations()[:1], 30, 0)), check=seg_ok,
+             show=show_seg),
+        Case("numerical", "glide.fit_diagonal_normal: identical points", None,
+             "covariance floored at min_var (positive definite)",
+             lambda: glide.fit_diagonal_normal(np.ones((5, 2))),
+             check=lambda r: bool(np.all(np.isfinite(r[1])) and np.all(np.linalg.eigvalsh(r[1])
+                                                                       > 0)),
+             show=lambda r: f"mean {r[0].tolist()}, var {np.diag(r[1]).tolist()}"),
+    ]
+
+
 def subpackage_cases() -> list[Case]:
     """All bad-input and numerical cases of pimachine, perceptor, glide and infer."""
-    return pimachine_cases() + perceptor_cases() + glide_cases() + infer_cases()
+    return (pimachine_cases() + perceptor_cases() + glide_cases() + infer_cases()
+            + numerical_cases())

@@ -13,6 +13,7 @@ import pytest
 from benchmarks.suites import _reliability_runs as _runs
 from benchmarks.suites import reliability
 from benchmarks.suites._reliability_cases import subpackage_cases
+from jaxabs import glide
 from jaxabs import perceptor as pc
 from jaxabs import pimachine as pm
 from jaxabs.perceptor._checks import check_env, check_program
@@ -59,6 +60,17 @@ def test_inputs_are_not_mutated(key):
     for a, b in zip([*after[0].values(), after[2]], [*before[0].values(), before[2]],
                     strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_glide_inputs_are_not_mutated(key):
+    fix = _runs.segment_fixations()
+    plans = [list(p) for p in _runs.PLANS[:1]]
+    before = (fix.copy(), copy.deepcopy(plans))
+    seg = glide.infer_segments(fix, plans, key=key, num_samples=200, bucket=32, method="is",
+                               **_runs.RATES)
+    glide.localise(fix, seg)
+    np.testing.assert_array_equal(fix, before[0])
+    assert plans == before[1]
 
 
 @pytest.mark.parametrize("make_env, program, symbols", [
