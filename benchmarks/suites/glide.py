@@ -105,7 +105,9 @@ def _seg_from_cuts(glide, plans, cuts, method):
 
 def _cube_errors(glide, f, seg, demo):
     loc = glide.localise(f, seg)
+    # a cube whose action segments are all empty (possible for the peers) is not localised
     return [float(np.linalg.norm(loc[glide.cube_location(c)][0] - p))
+            if glide.cube_location(c) in loc else float("inf")
             for c, p in demo.cube_positions.items()]
 
 

@@ -1,6 +1,6 @@
 """Segmenting a fixation program against plans (thesis Alg. 1 steps 1-3) and learning rates.
 
-Three methods share one result type, `Segmentation`:
+Four methods share one result type, `Segmentation`:
 
 * `"is"` — the thesis's importance sampling with the prior as proposal (Alg. 1): S draws of
   the NumPyro `fixation_model` in one jitted, vmapped call of the general engine
@@ -8,9 +8,10 @@ Three methods share one result type, `Segmentation`:
   normalised with logsumexp, the weighted-average boundaries and the effective sample size
   `1 / sum w^2`. It collapses on real-sized problems (ESS ~ 1).
 * `"is-dp"` — the same model and engine with `DPCellProposal` as the guide: cut points from
-  the exact semi-Markov posterior (`_dp.py`), proportions uniform in their rounding cells. It
-  targets the thesis's own (continuous-Dirichlet) posterior with an ESS of a large fraction
-  of S.
+  the exact semi-Markov posterior (`_dp.py`, cell-averaged length prior), offsets inside
+  their rounding cells from a grid chain. It targets the thesis's own (continuous-Dirichlet)
+  posterior with an ESS of ~0.9 S (glide quick suite: median 9136 of 10^4 samples, against
+  1.0 of 10^5 for `"is"`).
 * `"dp"` — the exact posterior of the same model by semi-Markov forward-backward (`_dp.py`):
   plan posterior from the exact evidence, MAP boundaries, per-cut marginals.
 * `"mixture"` — a better-specified model, inferred by DP inside a hard EM over item locations:
@@ -19,6 +20,14 @@ Three methods share one result type, `Segmentation`:
   other items and uniform tracker outliers; transition fixations are uniform over the table.
   Initialised plan-free: fixation-density modes are candidate item locations and a first DP
   lets each action take its best candidate.
+
+`"mixture"` is the default: it is the only model whose posterior puts the boundaries where
+they are (glide quick suite, 30 cubes, parallax-corrected localisation: mixture 100% of cubes
+within 10 cm, median error 1.6 cm, boundary error 0.16 fixations; the thesis model's actual
+posterior, by `"is-dp"` or `"dp"`, 57-60% and 26-29 fixations, because its consecutive-
+distance likelihood scores wrong segmentations above the true one; `"is"` reaches 97% only
+because its ESS-1 estimate is the single best prior draw, which the Dirichlet(2L) prior keeps
+near equal segment lengths).
 
 Letters: T fixations, P plans, L actions, K = 2L - 1 segments, S samples, G items.
 Padding: T is padded up to a multiple of `bucket` (default 256) so demonstrations of different
