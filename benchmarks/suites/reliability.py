@@ -8,6 +8,7 @@ that names the culprit. The table has one row a case: pass/fail.
 from __future__ import annotations
 
 import re
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -39,8 +40,17 @@ def hang(s):
     return np.zeros((s.shape[0], 1), np.float32)
 
 
-def _ckpt_cases() -> list[Case]:
-    tmp = Path(tempfile.mkdtemp(prefix="jaxabs-reliability-"))
+def _scratch(workdir: Path | None, name: str) -> Path:
+    """A fresh folder under `workdir` (the suite's output folder) or a temporary one."""
+    if workdir is None:
+        return Path(tempfile.mkdtemp(prefix=f"jaxabs-reliability-{name}-"))
+    path = Path(workdir) / name
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _ckpt_cases(workdir: Path | None = None) -> list[Case]:
+    tmp = _scratch(workdir, "checkpoints")
     tree = {"w": jnp.ones((2, 3)), "step": jnp.zeros([], jnp.int32)}
     good = jaxabs.save_checkpoint(tmp / "good.msgpack", tree, step=3)
     trunc = tmp / "trunc.msgpack"
@@ -91,7 +101,7 @@ def _ckpt_cases() -> list[Case]:
     ]
 
 
-def foundation_cases() -> list[Case]:
+def foundation_cases(workdir: Path | None = None) -> list[Case]:
     cases = [
         Case(
             "host_program",
@@ -159,7 +169,7 @@ def foundation_cases() -> list[Case]:
             lambda: jaxabs.run_chunked(lambda s, n: (s, {}), 0, 3, chunk_size=0),
         ),
     ]
-    cases += _ckpt_cases()
+    cases += _ckpt_cases(workdir)
     return cases
 
 
@@ -193,7 +203,7 @@ def run_case(case: Case) -> dict:
     }
 
 
-def determinism_cases(quick: bool = True) -> list[Case]:
+def determinism_cases(quick: bool = True, workdir: Path | None = None) -> list[Case]:
     """Same key -> same result, eager == jit, resumable runs (the heavy ones unless quick)."""
     from benchmarks.suites import _reliability_runs as R
 
@@ -227,7 +237,7 @@ def determinism_cases(quick: bool = True) -> list[Case]:
     ]
     if quick:
         return cases
-    tmp = Path(tempfile.mkdtemp(prefix="jaxabs-reliability-"))
+    tmp = _scratch(workdir, "runs")
 
     def four_devices():
         out = tmp / "four.npz"
@@ -275,8 +285,10 @@ def determinism_cases(quick: bool = True) -> list[Case]:
     return cases
 
 
-def all_cases(quick: bool = True) -> list[Case]:
-    return foundation_cases() + subpackage_cases() + determinism_cases(quick)
+def all_cases(quick: bool = True, workdir: Path | None = None) -> list[Case]:
+    """Every case; files they write go under `workdir` (default: temporary folders)."""
+    return (foundation_cases(workdir) + subpackage_cases()
+            + determinism_cases(quick, workdir))
 
 
 @register(
@@ -285,11 +297,26 @@ def all_cases(quick: bool = True) -> list[Case]:
     thesis="(engineering; issue 9)",
 )
 def run(ctx):
-    rows = [run_case(c) for c in all_cases(quick=ctx.quick)]
+    scratch = Path(ctx.out_dir) / "reliability_scratch"  # nothing is written elsewhere
+    rows = [run_case(c) for c in all_cases(quick=ctx.quick, workdir=scratch)]
+    shutil.rmtree(scratch, ignore_errors=True)
     failed = [r for r in rows if r["pass"] != "PASS"]
     for r in failed:
         ctx.log(f"FAIL {r['area']}: {r['case']}: {r['observed']}")
+    by_area: dict[str, list[dict]] = {}
+    for r in rows:
+        by_area.setdefault(r["area"].split(".")[0].split(" ")[0], []).append(r)
+    summary = [{"area": a, "cases": len(rs), "passed": sum(r["pass"] == "PASS" for r in rs),
+                "ms": sum(r["ms"] for r in rs)} for a, rs in by_area.items()]
+    notes = ["pm.induce has no checkpointing (its state is a Python priority queue of ASTs); "
+             "only pc.train is killed and resumed."]
+    if ctx.quick:
+        notes.append("quick mode: pc.train determinism, SIGKILL/resume, host fault in "
+                     "training and the 4-device run are in the full mode (and in "
+                     "tests/reliability).")
     return {
         "table": rows,
+        "tables": {"summary by area": summary},
         "metrics": {"cases": len(rows), "passed": len(rows) - len(failed)},
+        "notes": notes,
     }
