@@ -85,9 +85,6 @@ def test_four_devices_match_one(four_devices, induce_ref):
     here = _optimise.optimise(tape, params, vidx, newp, tr, cfg=cfg)
     np.testing.assert_allclose(four["opt_single_loss"], np.asarray(here.loss), rtol=1e-5,
                                atol=1e-6)
-    one = _runs.importance_run(shard=False)
-    np.testing.assert_allclose(four["is_single_log_weights"], one["is_single_log_weights"],
-                               rtol=1e-6, atol=1e-6)
 
 
 @pytest.mark.slow

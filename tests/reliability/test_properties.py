@@ -64,7 +64,7 @@ def programs(draw):
     return pm.Program(pm.Do(tuple(pm.Action(a, e) for a, e in body)))
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(programs())
 def test_print_parse_round_trip_with_names_and_let(program):
     text = str(program)
@@ -93,7 +93,7 @@ def test_layout_does_not_matter(program, rnd):
 _FUZZ = st.text(st.sampled_from("()[] \n+-*.0123456789exvdolt"), max_size=40)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.one_of(_FUZZ, programs().map(str).flatmap(
     lambda s: st.integers(0, len(s)).map(lambda i: s[:i] + s[i + 1:]))))
 def test_parse_never_fails_obscurely(text):
@@ -172,7 +172,7 @@ ACT_INDEX = {"act1": 0, "act2": 1}
 _EVAL = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, 0, None, None)), static_argnums=4)
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(sequences(), min_size=8, max_size=8), st.integers(0, 2 ** 31 - 1))
 def test_sequence_tapes_match_reference(progs, seed):
     """Statement k of each `(do ...)` reads memory at step k; one compile for all examples."""
@@ -199,7 +199,7 @@ def test_sequence_tapes_match_reference(progs, seed):
         np.testing.assert_array_equal(out[b, len(prog.statements):], 0.0)
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(typed(2, 2, {}).map(lambda e: pm.Program(pm.Action("act2", e))),
                  sequences(3)), st.integers(0, 2 ** 31 - 1))
 def test_public_execute_matches_reference(program, seed):

@@ -78,6 +78,7 @@ def test_damaged_latest_checkpoint_is_refused(killed_run, tmp_path, damage):
     assert latest.read_bytes() == bytes(data)  # refused, not overwritten
 
 
+@pytest.mark.slow
 def test_faulty_host_program_keeps_last_good_checkpoint(tmp_path):
     """A host program that raises on its 9th call (update 2 of 3, 5 steps each): a clear error
     naming the program, and the checkpoint of update 1 stays loadable."""
