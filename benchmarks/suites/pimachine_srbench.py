@@ -174,18 +174,21 @@ def _sindy(Xtr, ytr, budget, seed, noise, check):
 def _chunked(step, budget, check):
     """Runs `step() -> (expr, n_evaluated)` until the budget, checking exactness per chunk."""
     t0 = time.perf_counter()
-    found, expr, evaluated, exact = None, None, 0, False
+    found, expr, evaluated, exact, t_check = None, None, 0, False, 0.0
     while True:
         expr, n = step()
         evaluated += n
-        elapsed = time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0 - t_check  # the benchmark's checks are not timed
+        tc = time.perf_counter()
         exact = check(expr)
+        t_check += time.perf_counter() - tc
         if exact:
             found = elapsed
             break
         if elapsed >= budget:
             break
-    return dict(expr=expr, seconds=time.perf_counter() - t0, found=found, evaluated=evaluated,
+    return dict(expr=expr, seconds=time.perf_counter() - t0 - t_check, found=found,
+                evaluated=evaluated,
                 text=str(expr)[:80] if expr is not None else "", exact=exact)
 
 
@@ -220,6 +223,8 @@ def _gplearn(Xtr, ytr, budget, seed, noise, check):
                           parsimony_coefficient=0.001, random_state=seed, n_jobs=1,
                           stopping_criteria=0.0)
     syms = {f"X{i}": sympy.Symbol(v, real=True) for i, v in enumerate(names)}
+    protected = {"log": lambda a: sympy.log(sympy.Abs(a)),   # gplearn's protected functions
+                 "sqrt": lambda a: sympy.sqrt(sympy.Abs(a))}
 
     def step():
         g.set_params(generations=g.generations + 1)
@@ -227,7 +232,7 @@ def _gplearn(Xtr, ytr, budget, seed, noise, check):
             warnings.simplefilter("ignore")
             g.fit(A, ytr)
         try:
-            e = parse_formula(str(g._program), syms)
+            e = parse_formula(str(g._program), syms, functions=protected)
         except (ValueError, RecursionError):
             e = None
         return e, g.population_size
@@ -350,7 +355,7 @@ def run(ctx):
                         pred = sympy_numeric(expr, Xte) if expr is not None else None
                         r2 = r2_score(pred, yte) if pred is not None else float("-inf")
                         size = model_size(expr) if expr is not None else 0
-                    except (ValueError, TypeError):
+                    except (ValueError, TypeError, ArithmeticError, RecursionError):
                         r2, size = float("-inf"), 0
                     rows.append(dict(set=prob["set"], problem=prob["name"], noise=noise,
                                      seed=seed, method=m, exact=bool(out["exact"]),

@@ -70,8 +70,9 @@ class _FormulaParser:
     unary := ('-'|'+') unary | power; power := atom (('**'|'^') unary)?;
     atom := number | name | name '(' expr (',' expr)* ')' | '(' expr ')'."""
 
-    def __init__(self, text, symbols):
+    def __init__(self, text, symbols, functions):
         self.text, self.toks, self.i, self.symbols = text, _tokens(text), 0, symbols
+        self.functions = functions
 
     def peek(self):
         return self.toks[self.i] if self.i < len(self.toks) else (None, None)
@@ -128,7 +129,7 @@ class _FormulaParser:
             return sympy.Float(val, 15)
         if kind == "name":
             if self.peek()[1] == "(":
-                if val not in FORMULA_FUNCTIONS:
+                if val not in self.functions:
                     raise ValueError(f"parse_formula: unknown function {val!r} in "
                                      f"{self.text!r}.")
                 self.take("(")
@@ -137,7 +138,7 @@ class _FormulaParser:
                     self.take(",")
                     args.append(self.expr())
                 self.take(")")
-                return FORMULA_FUNCTIONS[val](*args)
+                return self.functions[val](*args)
             if val in self.symbols:
                 return self.symbols[val]
             if val in _CONST:
@@ -151,14 +152,17 @@ class _FormulaParser:
         raise ValueError(f"parse_formula: unexpected {val!r} in {self.text!r}.")
 
 
-def parse_formula(text: str, variables: Sequence[str] | Mapping[str, sympy.Symbol]):
+def parse_formula(text: str, variables: Sequence[str] | Mapping[str, sympy.Symbol], *,
+                  functions: Mapping | None = None):
     """Parses an infix formula into sympy without evaluating any code.
 
     Args:
       text: e.g. `"mom*(1+chi)*B"`, `"(h/(2*pi))*omega"`, or a peer's model string
         (`"mul(X0, sin(X1))"`, `"(1.5 * x) ^ 2"`).
-      variables: allowed names (positive real sympy symbols are made for them) or a mapping
+      variables: allowed names (real sympy symbols are made for them) or a mapping
         name -> symbol.
+      functions: optional overrides of the function whitelist (name -> sympy callable), e.g.
+        gplearn's protected `log` as `log(Abs(x))`.
 
     Returns:
       The sympy expression.
@@ -176,7 +180,8 @@ def parse_formula(text: str, variables: Sequence[str] | Mapping[str, sympy.Symbo
         symbols = dict(variables)
     else:
         symbols = {v: sympy.Symbol(v, real=True) for v in variables}
-    return _FormulaParser(text, symbols).parse()
+    fns = dict(FORMULA_FUNCTIONS, **(functions or {}))
+    return _FormulaParser(text, symbols, fns).parse()
 
 
 _NP_FUNCS = {sympy.sin: np.sin, sympy.cos: np.cos, sympy.tan: np.tan, sympy.exp: np.exp,
@@ -262,7 +267,13 @@ def exact_recovery(model, truth, ranges: Mapping[str, tuple[float, float]], *,
     """
     if model is None:
         return False
+    try:
+        return _exact(model, truth, ranges, sig, seed)
+    except (TypeError, ValueError, ArithmeticError, RecursionError, AttributeError):
+        return False  # e.g. a peer's model with a huge integer power
 
+
+def _exact(model, truth, ranges, sig, seed):
     def canon(e):  # one real symbol per name, whatever assumptions the caller used
         return e.subs({s: sympy.Symbol(s.name, real=True) for s in e.free_symbols})
     try:
