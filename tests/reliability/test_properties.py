@@ -21,6 +21,7 @@ from jaxabs import pimachine as pm
 from jaxabs.pimachine._dsl import _NUMBER, KEYWORDS, expr_dim
 from jaxabs.pimachine._interpreter import EvalConfig, evaluate, gather_vars, make_trace_arrays
 from jaxabs.pimachine._tape import Capacity, Tape, encode, stack_encoded
+from tests.pimachine.test_interpreter import _reference  # recursive evaluation, numpy float64
 
 FNS = ("+", "-", "*")
 nums = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, width=32)
@@ -120,15 +121,6 @@ def test_parse_never_fails_obscurely(text):
 DIMS = {"x": 1, "v": 1, "a": 2, "b": 2}
 ORDER = list(DIMS)
 T = 4
-
-
-def _reference(node, mem_t):
-    """Recursive evaluation at one time step (numpy, float64)."""
-    if isinstance(node, pm.Var):
-        return np.asarray(mem_t[node.name], np.float64)
-    if isinstance(node, pm.Param):
-        return np.asarray(node.value, np.float64)
-    return pm.FUNCTIONS[node.fn].numpy_impl(*[_reference(a, mem_t) for a in node.args])
 
 
 def typed(dim, depth, shared):

@@ -82,21 +82,10 @@ def test_damaged_latest_checkpoint_is_refused(killed_run, tmp_path, damage):
 def test_faulty_host_program_keeps_last_good_checkpoint(tmp_path):
     """A host program that raises on its 9th call (update 2 of 3, 5 steps each): a clear error
     naming the program, and the checkpoint of update 1 stays loadable."""
-    calls = [0]
-    gain = -np.asarray(pc.programs.THESIS_K, np.float32)
-
-    def flaky(symbols):
-        calls[0] += 1
-        if calls[0] == 9:
-            raise RuntimeError("sensor dropout")
-        return (np.asarray(symbols) @ gain > 0).astype(np.int32)
-
-    prog = pc.host_program(flaky, (), np.int32, name="flaky-lqr")
-    cfg = _runs.tiny_train_config(checkpoint_dir=str(tmp_path), checkpoint_every=1)
-    with pytest.raises(Exception, match=r"'flaky-lqr' raised RuntimeError: sensor dropout"):
-        pc.train(pc.envs.CartPoleTwin(), prog, symbols=pc.GaussianSymbols(4),
-                 key=jax.random.key(0), config=cfg)
-    assert _steps(tmp_path) == [1]
+    message, steps = _runs.host_fault_in_training(tmp_path)
+    assert "'flaky-lqr' raised RuntimeError: sensor dropout" in message
+    assert steps == [1]
+    cfg = _runs.tiny_train_config()
     state = pc.init(pc.envs.CartPoleTwin(), pc.GaussianSymbols(4), key=jax.random.key(0),
                     config=cfg)
     _, step, _ = jaxabs.restore_checkpoint(tmp_path / "ckpt_1.msgpack", state)
