@@ -22,6 +22,7 @@ import heapq
 import itertools
 import math
 import time
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -299,6 +300,10 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
     unknown = sorted(set(trace.actions) - set(spec.actions))
     if unknown:
         raise ValueError(f"induce: trace actions {unknown} are not in `spec.actions`.")
+    unused = sorted(set(spec.actions) - set(trace.actions))
+    if unused:
+        warnings.warn(f"induce: `spec.actions` {unused} never occur in the trace; a program "
+                      "using them cannot match it (they only widen the search).", stacklevel=2)
     t_start = time.perf_counter()
     ctx = _Context(trace, spec, key)
     counter = itertools.count()
