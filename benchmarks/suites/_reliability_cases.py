@@ -8,7 +8,9 @@ The `reliability` suite runs them and `tests/reliability/test_bad_input.py` asse
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -417,7 +419,18 @@ def numerical_cases() -> list[Case]:
 
     show_seg = lambda s: (f"cuts {np.asarray(s.cuts).tolist()}, ESS {float(s.ess):.3g}, "  # noqa: E731
                           f"log Z {np.asarray(s.log_evidence).ravel()[0]:.4g}")
+    def unused_action():
+        spec = dataclasses.replace(R.induce_spec(), actions={"accel": 1, "brake": 1})
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            pm.induce(R.physics_trace(), spec, key=jax.random.key(0), max_iterations=1)
+        return [str(w.message) for w in caught]
+
     return [
+        Case("pm.induce", "Spec names an action the trace lacks", None,
+             "UserWarning naming 'brake' (it can never match)", unused_action,
+             check=lambda ws: any("['brake'] never occur in the trace" in w for w in ws),
+             show=lambda ws: "; ".join(w for w in ws if "never occur" in w)[:110]),
         Case("numerical", "pm.induce: trace values 1e20 (float32 overflow)", None,
              "no NaN, diverged candidates dropped, loss reported as inf, not matched",
              overflow, check=overflow_ok,
