@@ -259,7 +259,9 @@ def determinism_cases(quick: bool = True, workdir: Path | None = None) -> list[C
 
     cases += [
         Case("determinism", "pc.train: same key twice", None, "bitwise-identical parameters",
-             lambda: (R.train_run_cached(0), R.train_run(0)), check=lambda r: R.same(*r),
+             lambda: ({k: v for k, v in R.train_run_cached(0).items()
+                       if k != "train_params_steps"}, R.train_run(0)),
+             check=lambda r: R.same(*r),
              show=lambda r: f"{r[0]['train_params'].size} params; identical: {R.same(*r)}"),
         Case("resume", "pc.train: SIGKILL after 1st checkpoint, resume", None,
              "killed mid-way (-9), final params and key == uninterrupted",
