@@ -5,7 +5,8 @@ restricted to integer lengths `l_j >= 1`, is proportional to `prod_j l_j^(α - 1
 likelihood used in GLIDE is a sum over segments of a score that depends only on the segment's
 kind, its item and its end points. So the posterior over the K + 1 cut points is a chain and
 forward-backward is exact in O(K T^2) time and O(T^2) memory (one `[T+1, T+1]` score table
-at a time, rebuilt inside `lax.scan` from O(T) vectors).
+at a time, rebuilt inside `lax.scan` from O(T) vectors). The passes are jitted (eager calls
+with the same shapes reuse one compiled program).
 
 Letters: T fixations, K segments, S samples. A segment score is
 
@@ -17,6 +18,7 @@ prefix sums (`pair_prefix`) and `E_j` per-fixation log-emission prefix sums.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -133,6 +135,7 @@ def _last(n1, num_valid):
     return jnp.int32(n1 - 1) if num_valid is None else jnp.asarray(num_valid, jnp.int32)
 
 
+@jax.jit
 def chain_log_z(scores: SegmentScores, num_valid=None):
     """Forward pass only: the log normaliser (e.g. of the prior, for the evidence)."""
     base, n1, dtype, init = _start(scores)
@@ -145,6 +148,7 @@ def chain_log_z(scores: SegmentScores, num_valid=None):
     return alpha[_last(n1, num_valid)]
 
 
+@jax.jit
 def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult:
     """Exact log normaliser and cut-point marginals of the segmentation chain.
 
@@ -179,6 +183,7 @@ def chain_forward_backward(scores: SegmentScores, num_valid=None) -> ChainResult
     return ChainResult(log_z, log_marg, mean)
 
 
+@jax.jit
 def chain_viterbi(scores: SegmentScores, num_valid=None):
     """MAP cut points `[K+1]` int32 and their joint score."""
     base, n1, dtype, init = _start(scores)
@@ -202,6 +207,7 @@ def chain_viterbi(scores: SegmentScores, num_valid=None):
 _CDF_BUDGET = 2 ** 25  # entries of the `[K, T+1, T+1]` CDF tables `chain_sample` may precompute
 
 
+@functools.partial(jax.jit, static_argnames=("num_samples",))
 def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
     """`[S, K+1]` exact posterior samples of the cut points (forward filtering, backward
     sampling).
@@ -261,6 +267,7 @@ def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
     return jnp.concatenate([prev.T, last[:, None]], axis=1)
 
 
+@jax.jit
 def chain_score(scores: SegmentScores, cuts):
     """Joint score `sum_j score_j(c_j, c_{j+1})` of `[..., K+1]` cut points (O(K); `-1e30`
     where a segment is empty). `chain_score - chain_log_z` is the chain's log-probability."""

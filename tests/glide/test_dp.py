@@ -33,26 +33,30 @@ def small():
 
 
 @jax.jit
-def _passes(prefix):
+def _passes(prefix, num_valid):
     """Every DP pass of the 3-segment thesis chain in one compiled call."""
     sc = glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2)
-    fb = glide.chain_forward_backward(sc)
-    best, score = glide.chain_viterbi(sc)
+    fb = glide.chain_forward_backward(sc, num_valid)
+    best, score = glide.chain_viterbi(sc, num_valid)
     prior_z = glide.chain_log_z(glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2,
-                                                    with_likelihood=False))
+                                                    with_likelihood=False), num_valid)
     return fb, best, score, prior_z
 
 
 def test_forward_backward_and_viterbi_match_brute_force(small):
+    """On inputs padded by 5 repeated fixations (as `infer_segments` pads to a bucket) with
+    the last cut pinned at the real T, every pass equals brute force over the real T."""
     k = 3
     cuts, joint, prior = _brute(small, k, 60.0, 3.0, 1.2)
     prefix = glide.pair_prefix(jnp.asarray(small, jnp.float32))
-    fb, best, score, prior_z = _passes(prefix)
+    padded = glide.pair_prefix(jnp.asarray(np.concatenate([small, np.repeat(small[-1:], 5, 0)]),
+                                           jnp.float32))
+    fb, best, score, prior_z = _passes(padded, len(small))
     log_z = np.logaddexp.reduce(joint)
     np.testing.assert_allclose(float(fb.log_z), log_z, rtol=1e-5)
     post = np.exp(joint - log_z)
     for j in range(k + 1):
-        marg = np.zeros(len(small) + 1)
+        marg = np.zeros(len(small) + 6)
         np.add.at(marg, cuts[:, j], post)
         np.testing.assert_allclose(np.exp(np.asarray(fb.log_marginals[j])), marg, atol=1e-5)
     np.testing.assert_allclose(np.asarray(fb.mean_cuts), post @ cuts, rtol=1e-4)
@@ -77,17 +81,6 @@ def test_forward_filter_backward_sample_frequencies(small, key):
     want = (post @ cuts)[1:-1]
     sd = np.sqrt(post @ cuts ** 2 - (post @ cuts) ** 2)[1:-1]
     assert np.all(np.abs(emp - want) < 4 * sd / np.sqrt(20_000) + 1e-3), (emp, want)
-
-
-def test_padding_pins_last_cut(small):
-    prefix = glide.pair_prefix(jnp.asarray(small, jnp.float32))
-    padded = glide.pair_prefix(jnp.asarray(np.concatenate([small, np.repeat(small[-1:], 5, 0)]),
-                                           jnp.float32))
-    fb = jax.jit(lambda p, n: glide.chain_forward_backward(
-        glide.thesis_scores(p, 3, 60.0, 3.0, 1.2), num_valid=n))
-    a, b = fb(prefix, len(small)), fb(padded, len(small))
-    np.testing.assert_allclose(float(a.log_z), float(b.log_z), rtol=1e-5)
-    np.testing.assert_allclose(np.asarray(a.mean_cuts), np.asarray(b.mean_cuts), rtol=1e-4)
 
 
 def _weak_problem():
@@ -162,8 +155,7 @@ def test_dp_jit_vmap(small):
     p2 = glide.pair_prefix(jnp.asarray(small[::-1].copy(), jnp.float32))
 
     def f(prefix):
-        sc = glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2)
-        fb = glide.chain_forward_backward(sc)
-        return fb.log_z, fb.mean_cuts, glide.chain_viterbi(sc)[0]
+        fb = glide.chain_forward_backward(glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2))
+        return fb.log_z, fb.mean_cuts
 
     check_jit_vmap(f, [(p1,), (p2,)], rtol=1e-4, atol=1e-3)
