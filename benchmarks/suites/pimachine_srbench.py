@@ -305,16 +305,16 @@ RUNNERS = {"pi-machine": _ours, "PySINDy": _sindy, "pyoperon": _operon, "gplearn
            "kozax": _kozax}
 
 
-def _warmup(ctx):
-    """Compiles the pi-machine's buckets on a tiny problem (untimed, reported)."""
+def _warmup(iterations):
+    """Compiles the pi-machine's tape buckets on an unrelated problem (untimed, reported)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(123)
-    X = {"a": rng.uniform(1, 5, 300), "b": rng.uniform(1, 5, 300), "c": rng.uniform(1, 5, 300)}
-    y = X["a"] * X["b"] * np.sin(X["c"])
+    X = {k: rng.uniform(1, 5, 300) for k in "abcd"}
+    y = X["a"] * X["b"] * np.exp(-X["c"]) / X["d"]
     trace = pm.Trace({k: v.astype(np.float32) for k, v in X.items()}, ["y"] * 300,
                      y.astype(np.float32))
-    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-3)
-    pm.induce_batched(trace, spec, key=jax.random.key(0), max_iterations=3)
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-6)
+    pm.induce_batched(trace, spec, key=jax.random.key(0), max_iterations=iterations)
     return time.perf_counter() - t0
 
 
@@ -331,7 +331,7 @@ def run(ctx):
     sl = _slice(ctx)
     methods = [m for m in METHODS if m in sl["methods"]]
     budget = sl["budget"]
-    warm = _warmup(ctx) if "pi-machine" in methods else 0.0
+    warm = _warmup(2 if sl["name"] == "quick" else 4) if "pi-machine" in methods else 0.0
     ctx.log(f"slice {sl['name']}: {len(sl['feynman'])} Feynman + {len(sl['strogatz'])} "
             f"Strogatz, noise {sl['noises']}, seeds {sl['seeds']}, budget {budget:.0f} s; "
             f"pi-machine warm-up (compile) {warm:.1f} s")

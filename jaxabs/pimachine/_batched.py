@@ -7,7 +7,8 @@ children per leaf, most of them algebraically equal to one already seen. `induce
 1. pops the `top_k` lowest-cost programs of the open list per iteration and expands them
    together: every leaf (variable or parameter) is replaced by every depth-1 subtree over the
    concrete variables (each argument a new parameter or a variable), and the whole program is
-   wrapped, `(f root s)` / `(f s root)` / `(g root)`, with s a leaf or a unary subtree;
+   wrapped, `(f root s)` / `(f s root)` / `(g root)`, with s a leaf or a unary subtree, and
+   every call is pruned to one of its arguments (undoes a wrong choice: `(log q)` -> `q`);
 2. deduplicates the children by canonical form (`fast_key`: equal up to parameter values,
    e.g. `(* p (* x y))` = `(* (* y x) q)`, `(* x x)` = `(square x)`), against each other
    and against everything evaluated before;
@@ -140,6 +141,16 @@ def _leaf_paths(node, path=()):
     return [path]
 
 
+def _call_paths(node, path=()):
+    """(path, node) of every call with arguments, root included."""
+    if not isinstance(node, Call) or not node.args:
+        return []
+    out = [(path, node)]
+    for i, a in enumerate(node.args):
+        out += _call_paths(a, path + (i,))
+    return out
+
+
 def _replace(node, path, new):
     if not path:
         return new
@@ -205,6 +216,9 @@ class _Proposals:
         for path in _leaf_paths(expr):
             for s in self.subtrees:
                 out.append(_replace(expr, path, self.build(s)))
+        for path, node in _call_paths(expr):
+            for arg in node.args:  # prune: a call replaced by one of its arguments
+                out.append(_replace(expr, path, arg))
         for fname in self.functions:
             fn = FUNCTIONS[fname]
             if fn.arity == 1:
@@ -330,7 +344,7 @@ def _fit_linear(ctx: _Ctx, exprs):
     """Closed-form least squares for expressions linear in their parameters."""
     progs = [ctx.program(e) for e in exprs]
     cap, encs = _encode_batch(ctx, progs)
-    B = min(ctx.cfg.batch, bucket(len(encs), 64))
+    B = ctx.cfg.batch  # one batch size: compiles once per tape bucket
     rows = _pad_rows(list(range(len(encs))), B)
     tape = Tape(*[np.stack([getattr(encs[i].tape, f) for i in rows]) for f in Tape._fields])
     vidx = np.stack([encs[i].vidx for i in rows])
@@ -390,7 +404,7 @@ def _fit_nonlinear(ctx: _Ctx, exprs):
                     p[j, 0] = v
             init.append(p)
             owner.append(i)
-    B = min(ctx.cfg.batch, bucket(len(init), 64))
+    B = ctx.cfg.batch
     rows = _pad_rows(list(range(len(init))), B)
     tape = Tape(*[np.stack([getattr(encs[owner[i]].tape, f) for i in rows])
                   for f in Tape._fields])
@@ -420,7 +434,7 @@ def _fit_nonlinear(ctx: _Ctx, exprs):
 
 
 def _score_params(ctx, cap, encs, owner, params):
-    B = min(ctx.cfg.batch, bucket(len(owner), 64))
+    B = ctx.cfg.batch
     rows = _pad_rows(list(range(len(owner))), B)
     tape = Tape(*[np.stack([getattr(encs[owner[i]].tape, f) for i in rows])
                   for f in Tape._fields])
