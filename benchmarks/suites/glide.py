@@ -140,10 +140,9 @@ MODEL_METHODS = (("thesis IS", "is"), ("IS, DP proposal", "is-dp"), ("exact DP",
 first_call: dict[str, float] = {}  # wall time of each method's first call (compile + run)
 
 
-def _time_cached(fn, *args, first, repeats=3):
+def _time_cached(fn, *args, first, repeats=2):
     """Best-of-`repeats` run time of an already compiled call (the jit cache is hit, so no
     second compile); `compile_s` is the first call's wall time minus that run time."""
-    jax.block_until_ready(fn(*args))
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
