@@ -103,8 +103,11 @@ def _seg_from_cuts(glide, plans, cuts, method):
     return glide.Segmentation.from_cuts(plans[:1], np.asarray(cuts), method=method)
 
 
-def _cube_errors(glide, f, seg, demo):
-    loc = glide.localise(f, seg)
+ROBUST = {"mixture (ours)"}  # our pipeline localises with median / MAD (glance-resistant)
+
+
+def _cube_errors(glide, f, seg, demo, *, robust=False):
+    loc = glide.localise(f, seg, robust=robust)
     # a cube whose action segments are all empty (possible for the peers) is not localised
     return [float(np.linalg.norm(loc[glide.cube_location(c)][0] - p))
             if glide.cube_location(c) in loc else float("inf")
@@ -197,7 +200,7 @@ def _plot_program(ctx, glide, demo, f, seg):
         col = colours.get(step[1], "k") if step[0] == "pick" else "purple"
         ax.scatter(f[a:b, 0], f[a:b, 1], s=4, color=col, zorder=2)
         del k
-    loc = glide.localise(f, seg)
+    loc = glide.localise(f, seg, robust=True)
     for sym, (mu, cov) in loc.items():
         if sym.startswith("atop-") or sym not in {glide.cube_location(c) for c in colours} | {
                 glide.BUILDING_AREA}:
@@ -219,8 +222,8 @@ def _plot_program(ctx, glide, demo, f, seg):
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title("Fixation program and inferred item locations (mixture model, parallax-"
-                 "corrected)\nellipses: 1 sd (black), 2 sd (colour); dashed: true cubes; "
-                 "x: transitions", fontsize=9)
+                 "corrected, median/MAD)\nellipses: 1 sd (black), 2 sd (colour); dashed: true "
+                 "cubes; x: transitions", fontsize=9)
     ctx.savefig(fig, "fixation_program")
 
 
@@ -282,7 +285,8 @@ def _sweep_point(glide, key, base_cfg, n, rates, samples, methods=SWEEP_METHODS)
         segs, _ = _segment_all(glide, f, demo, rates, jax.random.fold_in(key, 10_000 + i),
                                samples, peers="cheap", methods=methods)
         for m, s in segs.items():
-            res[m] += _cube_errors(glide, _corrected(glide, demo, kept, poses, s)[0], s, demo)
+            res[m] += _cube_errors(glide, _corrected(glide, demo, kept, poses, s)[0], s, demo,
+                                   robust=m in ROBUST)
     return {m: float(np.mean(np.asarray(v) < 0.1)) for m, v in res.items()}
 
 
@@ -326,8 +330,8 @@ def run(ctx):
             corrected = {}
             for m, s in segs.items():
                 corrected[m] = _corrected(glide, demo, kept, poses, s)
-                errors[m] += _cube_errors(glide, corrected[m][0], s, demo)
-                errors_flat[m] += _cube_errors(glide, f, s, demo)
+                errors[m] += _cube_errors(glide, corrected[m][0], s, demo, robust=m in ROBUST)
+                errors_flat[m] += _cube_errors(glide, f, s, demo, robust=m in ROBUST)
                 bound[m].append(float(np.mean(np.abs(np.asarray(s.cuts) - truth))))
                 times[m].append(tm[m] + t_pipe)
             for m in ess:
@@ -468,6 +472,9 @@ def run(ctx):
         f"jaxabs.infer.Importance engine): {np.median(ess['IS, DP proposal']):.0f} of {S_dp}.",
         "median_err_cm uses parallax-corrected fixations (each action's rays re-cast onto its "
         "item's surface); median_err_no_parallax_corr_cm localises on the mid-cube plane.",
+        "localisation: the thesis's diagonal Gaussian (mean) for every row but 'mixture (ours)', "
+        "which uses its median / MAD (glances inside a correctly segmented action otherwise pull "
+        "the mean by up to ~13 cm).",
         "ruptures Dynp uses jump=5 (boundaries on a 5-sample grid) to keep it tractable.",
         "sweeps (cubes < 10 cm): " + "; ".join(
             f"{s['sweep']}: " + ", ".join(f"{k.removesuffix(' <10cm')} {v:.0%}"
