@@ -17,7 +17,7 @@ constant after rounding constants to 3 significant figures), held-out R^2, model
 tree nodes), median time to the first correct structure, candidates evaluated.
 
 Slices (`PM_SRBENCH=quick|medium|full`, default quick for `--quick`, else full):
-- quick: 5 Feynman + 2 Strogatz targets, noise 0, 1 seed, 3 s per problem per method;
+- quick: 5 Feynman + 2 Strogatz targets, noise 0, 1 seed, 2 s per problem per method;
 - medium: all 15 + 14, noise 0, 1 seed, 20 s;
 - full (the SRBench protocol): all, noise 0 / 1e-3 / 1e-2, 10 seeds, 60 s.
 `PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override. JAX compiles
@@ -75,7 +75,7 @@ def _slice(ctx):
     name = os.environ.get("PM_SRBENCH", "quick" if ctx.quick else "full")
     if name == "quick":
         s = dict(feynman=QUICK_FEYNMAN, strogatz=QUICK_STROGATZ, noises=(0.0,), seeds=(0,),
-                 budget=4.0)
+                 budget=2.0)
     elif name == "medium":
         s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
                                                     for i in (0, 1)),

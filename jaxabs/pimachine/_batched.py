@@ -495,10 +495,39 @@ def _refit_full(ctx: _Ctx, expr):
 
 
 # ----------------------------------------------------------------------------- search
-@dataclasses.dataclass
 class _Node:
-    expr: object
-    scored: Scored
+    """An evaluated candidate; its fitted expression is built only when needed."""
+
+    __slots__ = ("template", "params", "loss", "complexity", "cost", "matched", "iteration",
+                 "key", "_expr")
+
+    def __init__(self, template, params, loss, complexity, cost, matched, iteration, key):
+        self.template, self.params, self.loss = template, params, loss
+        self.complexity, self.cost, self.matched = complexity, cost, matched
+        self.iteration, self.key, self._expr = iteration, key, None
+
+    @property
+    def expr(self):
+        if self._expr is None:
+            self._expr = _finalise_params(self.template, self.params)
+        return self._expr
+
+    def scored(self, ctx) -> Scored:
+        return Scored(ctx.program(self.expr), self.loss, self.complexity, self.matched,
+                      self.iteration, self.cost)
+
+
+def _stats(e):
+    """(depth, #parameters, #variables, size) of an expression, as `Program` counts them."""
+    if isinstance(e, Param):
+        return 0, 1, 0, 1
+    if isinstance(e, Var):
+        return 0, 0, 1, 1
+    if not e.args:
+        return 0, 0, 0, 1
+    sub = [_stats(a) for a in e.args]
+    return (1 + max(x[0] for x in sub), sum(x[1] for x in sub), sum(x[2] for x in sub),
+            1 + sum(x[3] for x in sub))
 
 
 def _check(trace, spec):
@@ -554,7 +583,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     counter = itertools.count()
     queue: list = []
     seen: set = set()
-    best: list[Scored] = []
+    best: list[_Node] = []
     found_at: dict = {}
     history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss", "best_cost",
                                "seconds", "candidates", "duplicates", "linear", "nonlinear")}
@@ -563,44 +592,46 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     frontier = [None]  # the empty program
     iterations = 0
     rejected: set = set()
-    pending: list = []  # nonlinear children deferred because a linear sibling matched
+    pending: list = []  # children deferred (a sibling matched, or out of time)
     timing: dict = {}
+    w = ctx.weights
     while iterations < max_iterations:
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
             break
         iterations += 1
-        children, n_dup = pending, 0  # deferred nonlinear children come first
+        children, n_dup = pending, 0  # deferred children come first
         pending = []
         for parent in frontier:
             for ch in ctx.props.children(parent):
                 if len(children) >= cfg.max_children:
                     break
-                prog = ctx.program(ch)
-                if prog.size > spec.max_size:
+                st = _stats(ch)
+                if st[3] > spec.max_size:
                     continue
                 k = fast_key(ch) if cfg.dedup else str(ch)
                 if k in seen:
                     n_dup += 1
                     continue
                 seen.add(k)
-                children.append(ch)
+                children.append((ch, k, st))
         ctx.duplicates += n_dup
-        lin = [c for c in children if cfg.linear_fit and param_degree(c) <= 1]
-        non = [c for c in children if not (cfg.linear_fit and param_degree(c) <= 1)]
+        linear = [cfg.linear_fit and param_degree(c[0]) <= 1 for c in children]
+        lin = [c for c, li in zip(children, linear, strict=True) if li]
+        non = [c for c, li in zip(children, linear, strict=True) if not li]
         if cfg.linear_fit:
             non = non[:cfg.max_nonlinear]
-        scored = []
+        scored: list[_Node] = []
         chunks = [(lin[i:i + cfg.batch], _fit_linear) for i in range(0, len(lin), cfg.batch)]
-        chunks += [(non[i:i + cfg.batch // cfg.restarts], _fit_nonlinear)
-                   for i in range(0, len(non), max(1, cfg.batch // cfg.restarts))]
+        step = max(1, cfg.batch // cfg.restarts)
+        chunks += [(non[i:i + step], _fit_nonlinear) for i in range(0, len(non), step)]
         for group, fit in chunks:
             late = max_seconds is not None and time.perf_counter() - t0 > max_seconds
-            if late or (cfg.early_exit and any(nd.scored.matched for nd in scored)):
+            if late or (cfg.early_exit and any(nd.matched for nd in scored)):
                 # a child already matches: the rest (worse parents, or LM fits) only if needed
                 pending.extend(group)
                 continue
             tg = time.perf_counter()
-            loss, params, _ = fit(ctx, group)
+            loss, params, _ = fit(ctx, [c[0] for c in group])
             n_rows = len(group) * (cfg.restarts if fit is _fit_nonlinear else 1)
             ctx.evaluations += n_rows
             if fit is _fit_linear:
@@ -609,43 +640,38 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                 ctx.nonlinear_evals += n_rows
             now = time.perf_counter() - t0
             timing[fit.__name__] = timing.get(fit.__name__, 0.0) + time.perf_counter() - tg
-            for e, lo, p in zip(group, loss, params, strict=True):
-                expr = _finalise_params(e, p)
-                prog = ctx.program(expr)
-                c = ctx.complexity(prog)
+            for (tmpl, k, st), lo, p in zip(group, loss, params, strict=True):
                 lo = float(lo)
-                sc = Scored(prog, lo, c, lo <= ctx.e_max, iterations, c + ctx.loss_weight * lo)
-                found_at.setdefault(fast_key(expr), now)
-                scored.append(_Node(expr, sc))
+                c = w[0] * st[0] + w[1] * st[1] + w[2] * st[2]  # C(rho), as Program.complexity
+                scored.append(_Node(tmpl, p, lo, c, c + ctx.loss_weight * lo, lo <= ctx.e_max,
+                                    iterations, k))
+                found_at.setdefault(k, now)
         for nd in scored:
-            best_loss = min(best_loss, nd.scored.loss)
-            heapq.heappush(queue, (nd.scored.cost, next(counter), nd))
-            _keep_best(best, nd.scored, spec.k_best)
-        # pop the next frontier; a matched program popped first is verified and returned
+            best_loss = min(best_loss, nd.loss)
+            heapq.heappush(queue, (nd.cost, next(counter), nd))
+            if len(best) < spec.k_best or nd.cost < best[-1].cost:
+                best.append(nd)
+                best.sort(key=lambda b: b.cost)
+                del best[spec.k_best:]
+        # pop the next frontier; a matched program among the popped is verified and returned
         frontier, popped = [], []
         while queue and len(frontier) < cfg.top_k:
             _, _, nd = heapq.heappop(queue)
-            if nd.scored.matched:
-                key_s = fast_key(nd.expr)
-                if key_s in rejected:
-                    frontier.append(nd.expr)
-                    popped.append(nd)
-                    continue
+            if nd.matched and nd.key not in rejected:
                 expr, loss_full, _ = _refit_full(ctx, nd.expr)
                 if loss_full <= ctx.e_max:
                     prog = ctx.program(expr)
                     c = ctx.complexity(prog)
-                    result = Scored(prog, loss_full, c, True, nd.scored.iteration,
+                    result = Scored(prog, loss_full, c, True, nd.iteration,
                                     c + ctx.loss_weight * loss_full)
-                    found_at.setdefault(fast_key(expr), found_at.get(key_s, 0.0))
-                    found_at["__result__"] = found_at.get(key_s, 0.0)
+                    found_at["__result__"] = found_at.get(nd.key, 0.0)
                     break
-                rejected.add(key_s)
+                rejected.add(nd.key)
             frontier.append(nd.expr)
             popped.append(nd)
         history["iteration"].append(iterations)
         history["popped"].append(str(ctx.program(popped[0].expr)) if popped else "<none>")
-        history["popped_loss"].append(float(popped[0].scored.loss) if popped else math.inf)
+        history["popped_loss"].append(float(popped[0].loss) if popped else math.inf)
         history["best_loss"].append(float(best_loss))
         history["best_cost"].append(float(best[0].cost) if best else math.inf)
         history["seconds"].append(time.perf_counter() - t0)
@@ -662,12 +688,12 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     if result is None:
         if not best:
             raise RuntimeError("induce_batched: nothing was evaluated (max_seconds too small?).")
-        expr, loss_full, _ = _refit_full(ctx, best[0].program.root.arg)
+        expr, loss_full, _ = _refit_full(ctx, best[0].expr)
         prog = ctx.program(expr)
         c = ctx.complexity(prog)
         result = Scored(prog, loss_full, c, loss_full <= ctx.e_max, best[0].iteration,
                         c + ctx.loss_weight * loss_full)
-        found_at["__result__"] = found_at.get(fast_key(best[0].program.root.arg), math.nan)
+        found_at["__result__"] = found_at.get(best[0].key, math.nan)
     history["found_seconds"] = found_at["__result__"]
     history["fit_seconds"] = timing
     history["compile_seconds"] = ctx.compile_seconds
@@ -676,15 +702,9 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     history["nonlinear_fits"] = ctx.nonlinear_evals
     return InductionResult(program=result.program, loss=float(result.loss),
                            iterations=iterations, seconds=time.perf_counter() - t0,
-                           history=history, best=list(best), matched=bool(result.matched),
-                           evaluations=ctx.evaluations, compile_seconds=ctx.compile_seconds,
-                           e_max=ctx.e_max)
-
-
-def _keep_best(best, s: Scored, k: int):
-    best.append(s)
-    best.sort(key=lambda b: b.cost)
-    del best[k:]
+                           history=history, best=[b.scored(ctx) for b in best],
+                           matched=bool(result.matched), evaluations=ctx.evaluations,
+                           compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
 
 
 def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
