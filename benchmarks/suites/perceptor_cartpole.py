@@ -293,4 +293,10 @@ def run(ctx):
                      "; MJX run uses the host-callback LQR" if sz["mjx_iters"] else ""))
     notes.append(f"threshold = 195/200 of the horizon = {threshold:g}; env steps count "
                  "transitions actually taken (sum of episode lengths)")
+    notes.append("eq. 50's program passes only sign(-K sigma) to the env, so the return constrains "
+                 "the perceptor's mean along K alone (scaled by the noise): the individual "
+                 "latents x, x_dot, theta, theta_dot are not identifiable from the reward, and "
+                 "the alignment R^2 measures how far the learnt latents drift from the state; "
+                 "the sign is also scale invariant, so the mean can grow without bound and a "
+                 "too-large learning rate collapses the policy to one action")
     return {"metrics": metrics, "table": table, "timings": timings, "notes": notes}

@@ -31,10 +31,12 @@ import numpy as np
 import optax
 
 from jaxabs._progress import run_chunked
+from jaxabs.perceptor._checks import check_env, check_program
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
+    _check_key,
     _key_data,
     _python_chunk,
     _wrap,
@@ -131,6 +133,9 @@ def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
         if not isinstance(symbols, (GaussianSymbols, CategoricalSymbols)):
             raise TypeError("train_ppo: with a `program`, `symbols` must be a GaussianSymbols or "
                             f"CategoricalSymbols, got {type(symbols).__name__}.")
+    _check_key(key, "train_ppo")
+    check_env(env, where="train_ppo")
+    check_program(env, program, symbols, num_episodes=config.num_episodes, where="train_ppo")
     tcfg = TrainConfig(iterations=config.iterations, num_episodes=config.num_episodes,
                        episode_length=config.episode_length, conv_features=config.conv_features,
                        hidden=config.hidden)

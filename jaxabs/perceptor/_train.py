@@ -41,6 +41,7 @@ from flax import struct
 
 from jaxabs._checkpoint import latest_checkpoint, restore_checkpoint, save_checkpoint
 from jaxabs._progress import run_chunked
+from jaxabs.perceptor._checks import check_env, check_program
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 
@@ -95,10 +96,24 @@ class TrainConfig:
     verbose: bool | None = None
 
     def __post_init__(self):
-        for name in ("iterations", "num_episodes", "episode_length", "chunk_size"):
+        for name in ("iterations", "num_episodes", "episode_length", "chunk_size", "hidden",
+                     "checkpoint_every"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v <= 0 and name != "iterations" or v < 0:
-                raise ValueError(f"TrainConfig: `{name}` must be a positive int, got {v!r}.")
+            low = 0 if name in ("iterations", "checkpoint_every") else 1
+            if not isinstance(v, int) or isinstance(v, bool) or v < low:
+                raise ValueError(f"TrainConfig: `{name}` must be an int >= {low}, got {v!r}.")
+        for name in ("learning_rate", "gamma", "baseline_coef", "entropy_coef", "max_grad_norm",
+                     "recon_coef", "temperature"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
+                raise TypeError(f"TrainConfig: `{name}` must be a finite number, got {v!r}.")
+        if isinstance(self.conv_features, (str, bytes)) or not all(
+                isinstance(f, int) and f > 0 for f in self.conv_features):
+            raise ValueError("TrainConfig: `conv_features` must be a sequence of positive ints, "
+                             f"got {self.conv_features!r}.")
+        if self.temperature <= 0 or self.max_grad_norm < 0:
+            raise ValueError("TrainConfig: `temperature` must be > 0 and `max_grad_norm` >= 0, "
+                             f"got {self.temperature} and {self.max_grad_norm}.")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"TrainConfig: `gamma` must be in [0, 1], got {self.gamma}.")
         if self.learning_rate <= 0:
@@ -143,6 +158,15 @@ def _wrap(data: jax.Array) -> jax.Array:
 def _obs_shape(env) -> tuple[int, ...]:
     shape = env.observation_size
     return (int(shape),) if isinstance(shape, int) else tuple(int(d) for d in shape)
+
+
+def _check_key(key, where: str) -> None:
+    typed = hasattr(key, "dtype") and jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+    raw = hasattr(key, "dtype") and key.dtype == jnp.uint32 and tuple(key.shape) == (2,)
+    if not (typed and key.shape == ()) and not raw:
+        raise TypeError(f"{where}: `key` must be a PRNG key (jax.random.key(seed)), got "
+                        f"{type(key).__name__} {getattr(key, 'dtype', '')}"
+                        f"{list(getattr(key, 'shape', []))}.")
 
 
 def _check_symbols(symbols) -> None:
@@ -403,6 +427,9 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
         program = identity()
     if not callable(program):
         raise TypeError(f"train: `program` must be callable, got {type(program).__name__}.")
+    _check_key(key, "train")
+    check_env(env, where="train")
+    check_program(env, program, symbols, num_episodes=config.num_episodes, where="train")
     state = init(env, symbols, key=key, config=config, network=network)
     start = 0
     ckpt_dir = Path(config.checkpoint_dir) if config.checkpoint_dir else None

@@ -187,3 +187,18 @@ def test_bad_arguments(key):
         pc.TrainConfig(gamma=1.5)
     with pytest.raises(ValueError, match="num_episodes"):
         pc.TrainConfig(num_episodes=0)
+    with pytest.raises(TypeError, match="learning_rate"):
+        pc.TrainConfig(learning_rate="0.1")
+    with pytest.raises(ValueError, match="conv_features"):
+        pc.TrainConfig(conv_features="16")
+    with pytest.raises(TypeError, match="key"):
+        pc.train(env, _point_program, symbols=pc.GaussianSymbols(1), key=0)
+
+
+def test_train_checks_env_and_program_before_tracing(key):
+    env, sym = Point(), pc.GaussianSymbols(1)
+    cfg = pc.TrainConfig(iterations=1, **SMALL)
+    with pytest.raises(TypeError, match="env"):
+        pc.train(Point, _point_program, symbols=sym, key=key, config=cfg)
+    with pytest.raises(ValueError, match=r"must return actions \[N, \*A\] with N=32"):
+        pc.train(env, lambda s: s[0, 0] > 0, symbols=sym, key=key, config=cfg)
