@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs.pimachine import _search_ckpt as _ckpt
 from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Do, Param, Program, Var
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
@@ -266,7 +267,8 @@ def _leaf_paths(stmts):
 
 # ----------------------------------------------------------------------------- induce
 def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 200,
-           max_seconds: float | None = None, verbose: bool = False) -> InductionResult:
+           max_seconds: float | None = None, verbose: bool = False,
+           checkpoint_dir: str | None = None, checkpoint_every: int = 10) -> InductionResult:
     """Induces a program explaining `trace` (A* + gradient descent, thesis sec. 5.4).
 
     Args:
@@ -276,6 +278,11 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
       max_iterations: most A* iterations (pops).
       max_seconds: optional wall-time limit.
       verbose: print one line per iteration.
+      checkpoint_dir: directory of `ckpt_<iteration>.msgpack` search checkpoints (None:
+        none). If it holds a checkpoint of the same search (same trace, spec, key and
+        `max_iterations`), the search resumes from it and ends exactly as an
+        uninterrupted run would; a checkpoint of another search is refused.
+      checkpoint_every: A* iterations between checkpoints.
 
     Returns:
       `InductionResult` (`.program`, `.loss`, `.iterations`, `.seconds`, `.history`, `.best`).
@@ -304,20 +311,43 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
     if unused:
         warnings.warn(f"induce: `spec.actions` {unused} never occur in the trace; a program "
                       "using them cannot match it (they only widen the search).", stacklevel=2)
+    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) \
+            or checkpoint_every < 1:
+        raise ValueError(f"induce: `checkpoint_every` must be an int >= 1, got "
+                         f"{checkpoint_every!r}.")
     t_start = time.perf_counter()
     ctx = _Context(trace, spec, key)
-    counter = itertools.count()
     queue: list = []
     seen: dict = {}
     best: list[Scored] = []
     history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss",
                                "best_cost", "seconds", "candidates")}
-    roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
-    root = _Node(stmts=roots, scored=None, leaves=[])
-    heapq.heappush(queue, (math.inf, next(counter), root))
     best_loss = math.inf
+    iterations, first_count = 0, 0
+    fp = None
+    if checkpoint_dir is not None:
+        fp = _ckpt.fingerprint(trace, spec, key, max_iterations)
+        restored = _ckpt.load_search(checkpoint_dir, fp=fp, node_cls=_Node, scored_cls=Scored,
+                                     ctx=ctx)
+        if restored is not None:
+            queue, seen, history = restored["queue"], restored["seen"], restored["history"]
+            best, best_loss = restored["best"], restored["best_loss"]
+            iterations, first_count = restored["iterations"], restored["counter"]
+            t_start -= restored["elapsed"]
+    counter = itertools.count(first_count)
+    if not iterations:
+        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
+        root = _Node(stmts=roots, scored=None, leaves=[])
+        heapq.heappush(queue, (math.inf, next(counter), root))
     result_scored: Scored | None = None
-    iterations = 0
+
+    def checkpoint():
+        # Saving spends one tie-break number; only the numbers' order matters to the heap.
+        _ckpt.save_search(checkpoint_dir, fp=fp, iterations=iterations,
+                          elapsed=time.perf_counter() - t_start, queue=queue,
+                          counter_next=next(counter), seen=seen, best=best, history=history,
+                          best_loss=best_loss, ctx=ctx)
+
     while queue and iterations < max_iterations:
         if max_seconds is not None and time.perf_counter() - t_start > max_seconds:
             break
@@ -343,6 +373,8 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
         if verbose:
             print(f"[pm.induce] it {iterations}: popped {history['popped'][-1]} "
                   f"L={history['popped_loss'][-1]:.4g} best L={best_loss:.4g}", flush=True)
+        if checkpoint_dir is not None and iterations % checkpoint_every == 0:
+            checkpoint()
     if result_scored is None:
         if not best and ctx.nonfinite:
             raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to non-finite "

@@ -1,0 +1,177 @@
+"""Checkpoints of a running `pm.induce` search: the A* frontier, not a pickle.
+
+The search state lives on the host (a priority queue of partial programs, the set of
+structures seen, the k best programs, the history and the numpy generator that draws
+restarts), so it is written as JSON inside a checksummed `jaxabs.save_checkpoint` file:
+every AST is encoded node by node (float32 parameter values are exact in JSON), and a
+fingerprint of the trace, the spec and the key guards against resuming a different search.
+
+Resuming from the checkpoint of iteration i and running on reproduces the uninterrupted
+search exactly (same pops, same programs, same parameters): the generator state is
+restored, and every candidate optimisation is a deterministic function of its inputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxabs._checkpoint import latest_checkpoint, read_checkpoint_meta, save_checkpoint
+from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var
+from jaxabs.pimachine._trace import Spec, Trace
+
+__all__ = ["fingerprint", "load_search", "save_search"]
+
+_FORMAT = "jaxabs.pimachine.search/1"
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"save_search: cannot write {type(x).__name__} to JSON.")
+
+
+def _enc(node) -> list:
+    if isinstance(node, Var):
+        return ["var", node.name]
+    if isinstance(node, Param):
+        return ["param", list(node.value), node.name]
+    if isinstance(node, Call):
+        return ["call", node.fn, [_enc(a) for a in node.args]]
+    if isinstance(node, Action):
+        return ["action", node.name, _enc(node.arg)]
+    if isinstance(node, Do):
+        return ["do", [_enc(a) for a in node.body]]
+    raise TypeError(f"save_search: cannot encode {type(node).__name__}.")
+
+
+def _dec(obj):
+    tag = obj[0]
+    if tag == "var":
+        return Var(obj[1])
+    if tag == "param":
+        return Param(tuple(obj[1]), obj[2])
+    if tag == "call":
+        return Call(obj[1], tuple(_dec(a) for a in obj[2]))
+    if tag == "action":
+        return Action(obj[1], _dec(obj[2]))
+    if tag == "do":
+        return Do(tuple(_dec(a) for a in obj[1]))
+    raise ValueError(f"load_search: unknown node tag {tag!r} in the checkpoint.")
+
+
+def _enc_scored(s) -> dict | None:
+    if s is None:
+        return None
+    d = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
+    d["program"] = _enc(s.program.root)
+    return d
+
+
+def _dec_scored(d, scored_cls):
+    if d is None:
+        return None
+    d = dict(d)
+    d["program"] = Program(_dec(d["program"]))
+    return scored_cls(**d)
+
+
+def _enc_node(n) -> dict:
+    return {"stmts": [_enc(s) for s in n.stmts], "scored": _enc_scored(n.scored),
+            "leaves": [[float(g), _enc_path(path), int(dim)] for g, path, dim in n.leaves],
+            "next_leaf": n.next_leaf, "expanded_append": n.expanded_append,
+            "first_fail": n.first_fail}
+
+
+def _enc_path(path):
+    return [_enc_path(p) if isinstance(p, tuple) else p for p in path]
+
+
+def _dec_path(path):
+    return tuple(_dec_path(p) if isinstance(p, list) else p for p in path)
+
+
+def _dec_node(d, node_cls, scored_cls):
+    return node_cls(stmts=[_dec(s) for s in d["stmts"]],
+                    scored=_dec_scored(d["scored"], scored_cls),
+                    leaves=[(g, _dec_path(p), dim) for g, p, dim in d["leaves"]],
+                    next_leaf=d["next_leaf"], expanded_append=d["expanded_append"],
+                    first_fail=d["first_fail"])
+
+
+def _describe_spec_value(v) -> Any:
+    if callable(v):
+        return f"{getattr(v, '__module__', '?')}.{getattr(v, '__qualname__', repr(v))}"
+    if isinstance(v, dict):
+        return {str(k): _describe_spec_value(x) for k, x in sorted(v.items())}
+    if isinstance(v, (tuple, list)):
+        return [_describe_spec_value(x) for x in v]
+    return v
+
+
+def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int) -> str:
+    """A sha256 of everything that determines the search (trace data, spec, key)."""
+    h = hashlib.sha256()
+    for name in sorted(trace.variables):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(np.asarray(trace.variables[name], np.float32)).tobytes())
+    h.update(json.dumps(list(trace.actions)).encode())
+    h.update(np.ascontiguousarray(np.asarray(trace.thetas, np.float32)).tobytes())
+    spec_desc = {f.name: _describe_spec_value(getattr(spec, f.name))
+                 for f in dataclasses.fields(spec)}
+    h.update(json.dumps(spec_desc, sort_keys=True, default=str).encode())
+    h.update(np.asarray(jax.random.key_data(key)).tobytes())
+    h.update(str(int(max_iterations)).encode())
+    return h.hexdigest()
+
+
+def save_search(directory: str | Path, *, fp: str, iterations: int, elapsed: float,
+                queue: list, counter_next: int, seen: dict, best: list, history: dict,
+                best_loss: float, ctx) -> Path:
+    """Writes `directory/ckpt_<iterations>.msgpack` atomically; returns its path."""
+    state = {
+        "format": _FORMAT, "iterations": iterations, "elapsed": elapsed,
+        "queue": [[c, i, _enc_node(n)] for c, i, n in queue], "counter": counter_next,
+        "seen": seen, "best": [_enc_scored(s) for s in best], "history": history,
+        "best_loss": best_loss, "rng": ctx.rng.bit_generator.state,
+        "evaluations": ctx.evaluations, "nonfinite": ctx.nonfinite,
+        "compile_seconds": ctx.compile_seconds,
+    }
+    path = Path(directory) / f"ckpt_{iterations}.msgpack"
+    text = json.dumps(state, allow_nan=True, default=_json_default)
+    save_checkpoint(path, {}, step=iterations, meta={"fingerprint": fp, "search": text})
+    return path
+
+
+def load_search(directory: str | Path, *, fp: str, node_cls, scored_cls, ctx) -> dict | None:
+    """Restores the newest checkpoint in `directory` into `ctx`; `None` if there is none.
+
+    Raises:
+      ValueError: the checkpoint belongs to another search (trace, spec, key or
+        `max_iterations` differ), or is corrupt (checksum; from `jaxabs.read_checkpoint_meta`).
+    """
+    latest = latest_checkpoint(directory)
+    if latest is None:
+        return None
+    _, meta = read_checkpoint_meta(latest)
+    if meta.get("fingerprint") != fp:
+        raise ValueError(f"induce: `checkpoint_dir` {str(directory)!r} holds {latest.name} of a "
+                         "different search (trace, spec, key or max_iterations differ); use "
+                         "another directory or delete it.")
+    state = json.loads(meta["search"])
+    if state.get("format") != _FORMAT:
+        raise ValueError(f"induce: {latest} has format {state.get('format')!r}, expected "
+                         f"{_FORMAT!r}.")
+    ctx.rng.bit_generator.state = state["rng"]
+    ctx.evaluations = state["evaluations"]
+    ctx.nonfinite = state["nonfinite"]
+    ctx.compile_seconds = state["compile_seconds"]
+    state["queue"] = [(c, i, _dec_node(n, node_cls, scored_cls)) for c, i, n in state["queue"]]
+    state["best"] = [_dec_scored(s, scored_cls) for s in state["best"]]
+    return state

@@ -1,0 +1,60 @@
+"""pm.induce checkpoints: resuming a search from mid-run reproduces the uninterrupted run."""
+
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from jaxabs import pimachine as pm
+from tests.pimachine.test_search import SPEC, _oscillator, _tower
+
+
+def _same(a, b):
+    assert str(a.program) == str(b.program)  # parameters printed exactly (float32)
+    assert a.loss == b.loss and a.matched == b.matched and a.iterations == b.iterations
+    assert a.history["popped"] == b.history["popped"]
+    assert a.history["popped_loss"] == b.history["popped_loss"]
+    assert a.evaluations == b.evaluations
+    assert [str(s.program) for s in a.best] == [str(s.program) for s in b.best]
+
+
+@pytest.mark.parametrize("case", ["per_step", "sequence"])
+def test_resume_from_a_mid_run_checkpoint_matches_uninterrupted(case, tmp_path):
+    if case == "per_step":
+        trace, spec, its = _oscillator(-4.0, -0.5), SPEC, 10
+    else:
+        trace = _tower(np.random.default_rng(0), [2, 3, 1], np.array([-0.05, 1.17]))
+        spec, its = pm.Spec(actions={"pick": 2, "place": 2}, mode="sequence"), 30
+    key = jax.random.key(3)
+    full_dir, resume_dir = tmp_path / "full", tmp_path / "resume"
+    straight = pm.induce(trace, spec, key=key, max_iterations=its, checkpoint_dir=str(full_dir),
+                         checkpoint_every=1)
+    assert straight.iterations >= 3
+    ckpts = sorted(full_dir.glob("ckpt_*.msgpack"), key=lambda p: int(p.stem.split("_")[1]))
+    assert len(ckpts) >= 2
+    resume_dir.mkdir()
+    shutil.copy(ckpts[1], resume_dir / ckpts[1].name)  # as if killed after iteration 2
+    resumed = pm.induce(trace, spec, key=key, max_iterations=its,
+                        checkpoint_dir=str(resume_dir), checkpoint_every=1)
+    _same(straight, resumed)
+    plain = pm.induce(trace, spec, key=key, max_iterations=its)  # checkpoints change nothing
+    _same(straight, plain)
+
+
+def test_checkpoint_of_another_search_or_corrupt_is_refused(tmp_path):
+    trace = _oscillator(-4.0, -0.5)
+    pm.induce(trace, SPEC, key=jax.random.key(0), max_iterations=2, checkpoint_dir=str(tmp_path),
+              checkpoint_every=1)
+    with pytest.raises(ValueError, match="different search"):
+        pm.induce(trace, SPEC, key=jax.random.key(1), max_iterations=2,
+                  checkpoint_dir=str(tmp_path))
+    latest = max(tmp_path.glob("ckpt_*.msgpack"), key=lambda p: int(p.stem.split("_")[1]))
+    data = bytearray(latest.read_bytes())
+    data[-5] ^= 0xFF
+    latest.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=latest.name):
+        pm.induce(trace, SPEC, key=jax.random.key(0), max_iterations=2,
+                  checkpoint_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        pm.induce(trace, SPEC, key=jax.random.key(0), checkpoint_every=0)
