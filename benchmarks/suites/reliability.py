@@ -214,8 +214,34 @@ def determinism_cases(quick: bool = True, workdir: Path | None = None) -> list[C
                    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b),
                                    strict=True))
 
+    def induce_resume():
+        from jaxabs import pimachine as pm  # noqa: PLC0415
+
+        t = np.linspace(0.0, 1.0, 100)
+        x, v = np.cos(2.0 * t), -2.0 * np.sin(2.0 * t)
+        trace = pm.Trace({"x": x, "v": v}, ["accel"] * 100, -4.0 * x - 0.5 * v)
+        spec = pm.Spec(actions={"accel": 1}, e_max=5e-3)
+        root = _scratch(workdir, "induce_resume")
+        full, part = root / "full", root / "part"
+        a = pm.induce(trace, spec, key=jax.random.key(3), max_iterations=10,
+                      checkpoint_dir=str(full), checkpoint_every=1)
+        first = min(full.glob("ckpt_*.msgpack"), key=lambda p: int(p.stem.split("_")[1]))
+        part.mkdir()
+        shutil.copy(first, part / first.name)
+        b = pm.induce(trace, spec, key=jax.random.key(3), max_iterations=10,
+                      checkpoint_dir=str(part), checkpoint_every=1)
+        return a, b, first.name
+
     seg = lambda k: R.segments_run(k, method="is")  # noqa: E731
     cases = [
+        Case("resume", "pm.induce: resume from the 1st search checkpoint", None,
+             "same program, loss, pops and evaluations as the uninterrupted search",
+             induce_resume,
+             check=lambda r: (str(r[0].program) == str(r[1].program) and r[0].loss == r[1].loss
+                              and r[0].history["popped"] == r[1].history["popped"]
+                              and r[0].evaluations == r[1].evaluations),
+             show=lambda r: f"resumed from {r[2]}: {r[1].program} after {r[1].iterations} "
+                            f"it; identical: {str(r[0].program) == str(r[1].program)}"),
         Case("determinism", "pm.induce: same key twice", None,
              "bitwise-identical program, loss, k best, history",
              lambda: (R.induce_run(0), R.induce_run(0)), check=lambda r: R.same(*r),
@@ -310,8 +336,8 @@ def run(ctx):
         by_area.setdefault(r["area"].split(".")[0].split(" ")[0], []).append(r)
     summary = [{"area": a, "cases": len(rs), "passed": sum(r["pass"] == "PASS" for r in rs),
                 "ms": sum(r["ms"] for r in rs)} for a, rs in by_area.items()]
-    notes = ["pm.induce has no checkpointing (its state is a Python priority queue of ASTs); "
-             "only pc.train is killed and resumed."]
+    notes = ["pm.induce resumes from a copied mid-run checkpoint (atomic writes make that "
+             "the state a SIGKILL leaves); pc.train is SIGKILLed in a subprocess (full mode)."]
     if ctx.quick:
         notes.append("quick mode: pc.train determinism, SIGKILL/resume, host fault in "
                      "training and the 4-device run are in the full mode (and in "
