@@ -17,7 +17,8 @@ constant after rounding constants to 3 significant figures), held-out R^2, model
 tree nodes), median time to the first correct structure, candidates evaluated.
 
 Slices (`PM_SRBENCH=quick|medium|full`, default quick for `--quick`, else full):
-- quick: 5 Feynman + 2 Strogatz targets, noise 0, 1 seed, 2 s per problem per method;
+- quick: 5 Feynman + 2 Strogatz targets, noise 0, 1 seed, 3 s per problem per method,
+  gplearn / kozax populations 500 / 100 (else 1000 / 300);
 - medium: all 15 + 14, noise 0, 1 seed, 20 s;
 - full (the SRBench protocol): all, noise 0 / 1e-3 / 1e-2, 10 seeds, 60 s.
 `PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override. JAX compiles
@@ -75,15 +76,16 @@ def _slice(ctx):
     name = os.environ.get("PM_SRBENCH", "quick" if ctx.quick else "full")
     if name == "quick":
         s = dict(feynman=QUICK_FEYNMAN, strogatz=QUICK_STROGATZ, noises=(0.0,), seeds=(0,),
-                 budget=2.0)
+                 budget=3.0, peer_population=(500, 100))
     elif name == "medium":
         s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
                                                     for i in (0, 1)),
-                 noises=(0.0,), seeds=(0,), budget=20.0)
+                 noises=(0.0,), seeds=(0,), budget=20.0, peer_population=(1000, 300))
     elif name == "full":
         s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
                                                     for i in (0, 1)),
-                 noises=(0.0, 1e-3, 1e-2), seeds=tuple(range(10)), budget=60.0)
+                 noises=(0.0, 1e-3, 1e-2), seeds=tuple(range(10)), budget=60.0,
+                 peer_population=(1000, 300))
     else:
         raise ValueError(f"PM_SRBENCH must be quick, medium or full, got {name!r}.")
     s["budget"] = float(os.environ.get("PM_SRBENCH_BUDGET", s["budget"]))
@@ -217,7 +219,7 @@ def _gplearn(Xtr, ytr, budget, seed, noise, check):
     from gplearn.genetic import SymbolicRegressor
     names = list(Xtr)
     A = np.stack([Xtr[k] for k in names], 1)
-    g = SymbolicRegressor(population_size=1000, generations=0, warm_start=True,
+    g = SymbolicRegressor(population_size=_POP[0], generations=0, warm_start=True,
                           function_set=("add", "sub", "mul", "div", "sin", "cos", "log",
                                         "sqrt"),
                           parsimony_coefficient=0.001, random_state=seed, n_jobs=1,
@@ -240,6 +242,7 @@ def _gplearn(Xtr, ytr, budget, seed, noise, check):
 
 
 _KOZAX: dict = {}
+_POP = [1000, 300]  # gplearn, kozax population sizes (set per slice)
 KOZAX_POINTS = 300  # kozax fits on the first 300 fit points: one compile per variable count
 
 
@@ -250,7 +253,7 @@ def _kozax(Xtr, ytr, budget, seed, noise, check):
     generic = [f"x{i}" for i in range(len(names))]
     data = (jnp.asarray(np.stack([Xtr[k][:KOZAX_POINTS] for k in names], 1), jnp.float32),
             jnp.asarray(ytr[:KOZAX_POINTS], jnp.float32))
-    key = (len(names), int(data[1].shape[0]))
+    key = (len(names), int(data[1].shape[0]), _POP[1])
     compile_s = 0.0
     k = jr.PRNGKey(seed)
     k, k0 = jr.split(k)
@@ -268,7 +271,7 @@ def _kozax(Xtr, ytr, budget, seed, noise, check):
                {"string": "**2", "fn": lambda a: a ** 2, "arity": 1}]
         t_c = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):
-            gp = GeneticProgramming(num_generations=1, population_size=300,
+            gp = GeneticProgramming(num_generations=1, population_size=_POP[1],
                                     fitness_function=SymbolicRegressionFitnessFunction(),
                                     operator_list=ops, variable_list=[generic], max_nodes=15,
                                     max_init_depth=4, constant_optimization=True,
@@ -329,6 +332,7 @@ def run(ctx):
 
     pm.enable_extended_functions()
     sl = _slice(ctx)
+    _POP[:] = sl["peer_population"]
     methods = [m for m in METHODS if m in sl["methods"]]
     budget = sl["budget"]
     warm = _warmup(2 if sl["name"] == "quick" else 4) if "pi-machine" in methods else 0.0
