@@ -70,6 +70,7 @@ def test_infer_segments_same_key_bitwise(method):
         assert not np.array_equal(a["seg_is_log_weights"], b["seg_is_log_weights"])
 
 
+@pytest.mark.slow  # ~25 s; tests/infer and tests/test_utilities cover sharding by default
 def test_four_devices_match_one(four_devices, induce_ref):
     four = four_devices()
     assert int(four["device_count"]) == 4 and int(four["opt_sharded_devices"]) == 4
