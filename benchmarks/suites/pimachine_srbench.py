@@ -17,8 +17,9 @@ constant after rounding constants to 3 significant figures), held-out R^2, model
 tree nodes), median time to the first correct structure, candidates evaluated.
 
 Slices (`PM_SRBENCH=quick|medium|full`, default quick for `--quick`, else full):
-- quick: 5 Feynman + 2 Strogatz targets, noise 0, 1 seed, 3 s per problem per method,
-  gplearn / kozax populations 500 / 100 (else 1000 / 300);
+- quick: 4 Feynman + 1 Strogatz targets, noise 0, 1 seed, 2 s per problem per method,
+  gplearn population 500 (else 1000; kozax 300), kozax left out (its compiles per variable
+  count alone exceed the quick budget; it runs in medium and full);
 - medium: all 15 + 14, noise 0, 1 seed, 20 s;
 - full (the SRBench protocol): all, noise 0 / 1e-3 / 1e-2, 10 seeds, 60 s.
 `PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override. JAX compiles
@@ -58,8 +59,9 @@ from jaxabs.pimachine._srbench import (
 
 CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "FeynmanEquations.csv"
 METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn", "kozax")
-QUICK_FEYNMAN = ("I.12.1", "I.25.13", "II.27.18", "I.18.12", "I.39.1")
-QUICK_STROGATZ = (("vdp", 1), ("barmag", 0))
+QUICK_FEYNMAN = ("I.12.1", "I.25.13", "II.27.18", "I.39.1")
+QUICK_STROGATZ = (("vdp", 1),)
+QUICK_METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn")
 
 
 def _csv_path() -> Path:
@@ -76,7 +78,7 @@ def _slice(ctx):
     name = os.environ.get("PM_SRBENCH", "quick" if ctx.quick else "full")
     if name == "quick":
         s = dict(feynman=QUICK_FEYNMAN, strogatz=QUICK_STROGATZ, noises=(0.0,), seeds=(0,),
-                 budget=3.0, peer_population=(500, 100))
+                 budget=2.0, peer_population=(500, 100))
     elif name == "medium":
         s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
                                                     for i in (0, 1)),
@@ -89,7 +91,8 @@ def _slice(ctx):
     else:
         raise ValueError(f"PM_SRBENCH must be quick, medium or full, got {name!r}.")
     s["budget"] = float(os.environ.get("PM_SRBENCH_BUDGET", s["budget"]))
-    s["methods"] = tuple(os.environ.get("PM_SRBENCH_METHODS", ",".join(METHODS)).split(","))
+    default = QUICK_METHODS if name == "quick" else METHODS
+    s["methods"] = tuple(os.environ.get("PM_SRBENCH_METHODS", ",".join(default)).split(","))
     s["name"] = name
     return s
 
