@@ -123,8 +123,8 @@ def pimachine_cases() -> list[Case]:
              spec(actions={})),
         Case("pm.Spec", "action dimension 0", ValueError, r"'accel': 0 must map a name to a "
              r"positive dimension", spec(actions={"accel": 0})),
-        Case("pm.Spec", "unknown function", ValueError, r"unknown function 'sin'",
-             spec(functions=("sin",))),
+        Case("pm.Spec", "unknown function", ValueError, r"unknown function 'sinh'",
+             spec(functions=("sinh",))),
         Case("pm.Spec", "unknown mode", ValueError, r"`mode` must be 'per_step' or 'sequence'",
              spec(mode="seq")),
         Case("pm.Spec", "e_max NaN", ValueError, r"`e_max` must be positive, got nan",

@@ -96,7 +96,7 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="mode"):
         pm.Spec(actions={"a": 1}, mode="batch")
     with pytest.raises(ValueError, match="unknown function"):
-        pm.Spec(actions={"a": 1}, functions=("sin",))
+        pm.Spec(actions={"a": 1}, functions=("sinh",))
     with pytest.raises(ValueError, match="lengths"):
         pm.Trace({"x": np.zeros(3), "v": np.zeros(4)}, ["a"] * 3, np.zeros(3))
     with pytest.raises(ValueError, match="rows"):
