@@ -104,8 +104,8 @@ def test_parse_never_fails_obscurely(text):
     except pm.ParseError as e:
         assert 0 <= e.pos <= len(text)
         lines = text.split("\n")
-        assert 1 <= e.line <= len(lines)
-        assert 1 <= e.column <= len(lines[e.line - 1]) + 1
+        assert e.line in range(1, len(lines) + 1)
+        assert e.column in range(1, len(lines[e.line - 1]) + 2)
         assert sum(len(ln) + 1 for ln in lines[:e.line - 1]) + e.column - 1 == e.pos
         caret = str(e).splitlines()[-1]
         assert caret.index("^") - 2 == e.column - 1

@@ -34,7 +34,7 @@ def test_sigkill_then_resume_equals_uninterrupted(killed_run):
     ckpt, rc = killed_run
     assert rc == -signal.SIGKILL
     done = _steps(ckpt)
-    assert 1 <= done[-1] < 3  # killed mid-way
+    assert done[-1] in (1, 2)  # killed mid-way
     assert not list(ckpt.glob("*.tmp"))  # atomic writes leave no partial files
     resumed = _runs.train_run(0, checkpoint_dir=str(ckpt), checkpoint_every=1)
     ref = _runs.train_run_cached(0)
