@@ -283,6 +283,13 @@ def _python_chunk(step_fn: Callable) -> Callable:
     return chunk
 
 
+def _count_nonfinite(tree) -> jax.Array:
+    """Number of NaN/inf entries over the floating leaves of `tree` (int leaves count 0)."""
+    counts = [jnp.sum(~jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
+              if jnp.issubdtype(x.dtype, jnp.floating)]
+    return sum(counts, jnp.zeros((), jnp.int32)).astype(jnp.int32)
+
+
 def _global_norm(tree) -> jax.Array:
     return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree_util.tree_leaves(tree)))
 
@@ -335,7 +342,8 @@ def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig
     Returns:
         `iteration(state) -> (state, metrics)`, metrics being scalars: `mean_return`
         (undiscounted, per episode), `mean_length`, `loss`, `policy_loss`,
-        `baseline_loss`, `entropy`, `recon_loss`, `grad_norm`.
+        `baseline_loss`, `entropy`, `recon_loss`, `grad_norm`, `nonfinite_actions` (NaN/inf
+        entries of the program's actions; `train` stops with an error when it is > 0).
     """
     tx = _optimizer(config)
     loss_fn = make_loss(network, symbols, config)
@@ -348,7 +356,8 @@ def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         metrics = {"mean_return": traj.reward.sum(0).mean(), "mean_length": traj.mask.sum(0).mean(),
-                   "loss": loss, "grad_norm": _global_norm(grads), **aux}
+                   "loss": loss, "grad_norm": _global_norm(grads), **aux,
+                   "nonfinite_actions": _count_nonfinite(traj.actions)}
         new = state.replace(params=params, opt_state=opt_state, step=state.step + 1,
                             key=_key_data(key))
         return new, metrics
@@ -403,9 +412,9 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
 
     Returns:
         `(state, history)`: `history[name]` is `[iterations run]` per iteration
-        (`mean_return`, `mean_length`, losses, `grad_norm`), plus `iteration` (absolute
-        index), `env_steps` (cumulative transitions actually taken, i.e. sum of
-        episode lengths), `wall_s` (seconds since the start, compile excluded) and the
+        (`mean_return`, `mean_length`, losses, `grad_norm`, `nonfinite_actions`), plus
+        `iteration` (absolute index), `env_steps` (cumulative transitions actually taken,
+        i.e. sum of episode lengths), `wall_s` (seconds since the start, compile excluded) and the
         scalar `compile_s`. When resuming from a checkpoint, history covers the
         iterations run by this call only.
 
@@ -450,6 +459,15 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
 
     def on_chunk(step, st, metrics):
         marks.append((step, time.perf_counter() - t_start))
+        bad = np.asarray(metrics["nonfinite_actions"])
+        if np.any(bad > 0):
+            first = step - len(bad) + 1 + int(np.argmax(bad > 0))
+            kept = latest_checkpoint(ckpt_dir) if ckpt_dir is not None else None
+            raise ValueError(
+                f"train: `program` {getattr(program, 'name', None) or type(program).__name__!r} "
+                f"returned {int(bad.max())} non-finite action entries in iteration {first}; "
+                "training stopped" + (f", last good checkpoint kept: {kept}" if kept else "")
+                + ".")
         if ckpt_dir is not None and ((every and step % every < config.chunk_size)
                                      or step == config.iterations):
             save_checkpoint(ckpt_dir / f"ckpt_{step}.msgpack", st, step=step)

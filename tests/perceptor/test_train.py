@@ -202,3 +202,14 @@ def test_train_checks_env_and_program_before_tracing(key):
         pc.train(Point, _point_program, symbols=sym, key=key, config=cfg)
     with pytest.raises(ValueError, match=r"must return actions \[N, \*A\] with N=32"):
         pc.train(env, lambda s: s[0, 0] > 0, symbols=sym, key=key, config=cfg)
+
+
+def test_nan_actions_stop_training_with_a_clear_error(key):
+    env, sym = Point(), pc.GaussianSymbols(1)
+    cfg = pc.TrainConfig(iterations=2, **dict(SMALL, chunk_size=1))
+
+    def nan_program(s):
+        return jnp.full((s.shape[0],), jnp.nan, jnp.float32)
+
+    with pytest.raises(ValueError, match=r"non-finite action entries in iteration 1"):
+        pc.train(env, nan_program, symbols=sym, key=key, config=cfg)
