@@ -405,11 +405,7 @@ def _fit_nonlinear(ctx: _Ctx, exprs):
             init.append(p)
             owner.append(i)
     B = ctx.cfg.batch
-    rows = _pad_rows(list(range(len(init))), B)
-    tape = Tape(*[np.stack([getattr(encs[owner[i]].tape, f) for i in rows])
-                  for f in Tape._fields])
-    vidx = np.stack([encs[owner[i]].vidx for i in rows])
-    p0 = np.stack([init[i] for i in rows])
+    rows, tape, vidx, p0 = _stack_rows(encs, owner, init, B)
     lcfg = LMConfig(ctx.functions, cap.S, steps=ctx.cfg.lm_steps)
     fitted, sse = [], []
     for c in range(len(rows) // B):
@@ -433,13 +429,18 @@ def _fit_nonlinear(ctx: _Ctx, exprs):
     return np.array(best_loss), best_p, encs
 
 
-def _score_params(ctx, cap, encs, owner, params):
-    B = ctx.cfg.batch
+def _stack_rows(encs, owner, params, B):
+    """Rows padded to a multiple of B: `(rows, tape, vidx [R, ...], params [R, ...])`."""
     rows = _pad_rows(list(range(len(owner))), B)
     tape = Tape(*[np.stack([getattr(encs[owner[i]].tape, f) for i in rows])
                   for f in Tape._fields])
     vidx = np.stack([encs[owner[i]].vidx for i in rows])
-    pp = np.stack([params[i] for i in rows])
+    return rows, tape, vidx, np.stack([params[i] for i in rows])
+
+
+def _score_params(ctx, cap, encs, owner, params):
+    B = ctx.cfg.batch
+    rows, tape, vidx, pp = _stack_rows(encs, owner, params, B)
     out = []
     for c in range(len(rows) // B):
         sl = slice(c * B, (c + 1) * B)

@@ -141,11 +141,9 @@ def canonical_key(node) -> str:
       ...     canonical_key(pm.parse("(y (* (* z -1.0) x))"))
       True
     """
-    prefix = ""
+    prefix, _ = _action_prefix(node)
     if isinstance(node, Program):
         node = node.root
-    if isinstance(node, Action):
-        prefix = node.name + ":"
     counter = [0, {}]
     e = to_sympy(node, params="symbols", _counter=counter)
     param_syms = set(counter[1].values()) | {_C}
@@ -331,10 +329,14 @@ def fast_key(node) -> str:
       >>> fast_key(pm.parse("(y (* x x))")) == fast_key(pm.parse("(y (square x))"))
       True
     """
-    prefix = ""
+    prefix, node = _action_prefix(node)
+    return prefix + repr(_canon(node))
+
+
+def _action_prefix(node) -> tuple[str, object]:
+    """`("<action>:", its argument)` for a Program or Action, else `("", node)`."""
     if isinstance(node, Program):
         node = node.root
     if isinstance(node, Action):
-        prefix = node.name + ":"
-        node = node.arg
-    return prefix + repr(_canon(node))
+        return node.name + ":", node.arg
+    return "", node
