@@ -22,8 +22,11 @@ Slices (`PM_SRBENCH=quick|medium|full`, default quick for `--quick`, else full):
   count alone exceed the quick budget; it runs in medium and full);
 - medium: all 15 + 14, noise 0, 1 seed, 20 s;
 - full (the SRBench protocol): all, noise 0 / 1e-3 / 1e-2, 10 seeds, 60 s.
-`PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override. JAX compiles
-(pi-machine, kozax) happen in an untimed warm-up per process / shape and are reported; kozax
+`PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override;
+`PM_SRBENCH_PROBLEMS` (comma list, e.g. `I.18.14,vdp_x`) keeps only those problems. JAX
+compiles (pi-machine, kozax) happen in an untimed warm-up per process / shape and are
+reported (the pi-machine's compiles of tape shapes first met mid-search are excluded from its
+budget and times too: `count_compile=False`); kozax
 (population 300, 5 Adam steps on the 30 best) fits on the first 300 fit points so it
 compiles once per variable count.
 """
@@ -92,8 +95,24 @@ def _slice(ctx):
         raise ValueError(f"PM_SRBENCH must be quick, medium or full, got {name!r}.")
     s["budget"] = float(os.environ.get("PM_SRBENCH_BUDGET", s["budget"]))
     default = QUICK_METHODS if name == "quick" else METHODS
-    s["methods"] = tuple(os.environ.get("PM_SRBENCH_METHODS", ",".join(default)).split(","))
+    alias = {m.lower().replace("-", ""): m for m in METHODS}  # "pimachine" = "pi-machine"
+    asked = os.environ.get("PM_SRBENCH_METHODS", ",".join(default)).split(",")
+    unknown = [m for m in asked if m.lower().replace("-", "") not in alias]
+    if unknown:
+        raise ValueError(f"PM_SRBENCH_METHODS: unknown methods {unknown} (known: "
+                         f"{', '.join(METHODS)}).")
+    s["methods"] = tuple(alias[m.lower().replace("-", "")] for m in asked)
     s["name"] = name
+    only = os.environ.get("PM_SRBENCH_PROBLEMS")
+    if only:
+        keep = set(only.split(","))
+        known = set(FEYNMAN_15) | {f"{sy.name}_{'xy'[i]}" for sy in STROGATZ for i in (0, 1)}
+        if keep - known:
+            raise ValueError(f"PM_SRBENCH_PROBLEMS: unknown problems {sorted(keep - known)} "
+                             f"(Feynman names like I.18.14, Strogatz like vdp_x).")
+        s["feynman"] = tuple(p for p in FEYNMAN_15 if p in keep)
+        s["strogatz"] = tuple((sy.name, i) for sy in STROGATZ for i in (0, 1)
+                              if f"{sy.name}_{'xy'[i]}" in keep)
     return s
 
 
@@ -142,10 +161,10 @@ def _ours(Xtr, ytr, budget, seed, noise, check):
     spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS,
                    e_max=(1e-3 + 1.5 * noise) * rms)
     res = pm.induce_batched(trace, spec, key=jax.random.key(seed), max_seconds=budget,
-                            max_iterations=10 ** 6)
+                            max_iterations=10 ** 6, count_compile=False)
     expr = pm.to_sympy(res.program, symbols=_symbols(names))
     exact = check(expr)
-    return dict(expr=expr, seconds=res.seconds,
+    return dict(expr=expr, seconds=res.seconds - res.compile_seconds,  # compiles: reported
                 found=res.history["found_seconds"] if exact else None,
                 evaluated=res.evaluations, text=str(res.program.rounded(4)), exact=exact,
                 compile=res.compile_seconds)

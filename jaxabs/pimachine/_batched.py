@@ -12,15 +12,20 @@ children per leaf, most of them algebraically equal to one already seen. `induce
 2. deduplicates the children by canonical form (`fast_key`: equal up to parameter values,
    e.g. `(* p (* x y))` = `(* (* y x) q)`, `(* x x)` = `(square x)`), against each other
    and against everything evaluated before;
-3. fits their constants without wasted steps: programs *linear in their parameters* get the
-   closed-form least-squares fit (one batched basis evaluation on device, a float64 normal
-   equation solve on the host; `linear_fit=True`, the default), the others a few
-   Levenberg-Marquardt steps with warm starts from the parent's values (vmapped, jitted);
-   out-of-domain points are masked out of the fit and charged a penalty;
+3. fits their constants without wasted steps: parameters that only scale are first moved out
+   of denominators (`_linearise`: `(/ x p)` -> `(* x p')`, same family), then programs
+   *linear in their parameters* get the closed-form least-squares fit (float64 basis
+   functions on the host with every parameter-free subtree cached for the search,
+   `LinearBasis`, and a batched normal-equation solve; `linear_fit=True`, the default), the
+   others a few Levenberg-Marquardt steps on `lm_points` of the fit points with warm starts
+   from the parent's values (vmapped, jitted); out-of-domain points are masked out of the
+   fit and charged a penalty. A nonlinear child cut by `max_nonlinear` is not marked seen,
+   and a linear child replaces a nonlinear representative of its family;
 4. scores f = C(rho) + loss_weight * L (eq. 56; L the mean absolute error, loss weight 10 per
    percent of relative error by default) and returns the first popped program that matches
-   within e_max, after a float64 refit and re-check on all points. Children are fitted in
-   chunks (best parents first); once one matches, the rest of the iteration is deferred.
+   within e_max, after a float64 refit and re-check on all points, pruned of parts the fit
+   made inert (`(+ 1e-9 v)` -> `v`) while it still matches. Children are fitted in chunks
+   (best parents first); once one matches, the rest of the iteration is deferred.
 
 The search runs on a random subsample of `fit_points` steps (matches are re-checked on the
 whole trace), and every jitted call has bucketed shapes (batch, tape) independent of the
@@ -47,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Param, Program, Var
+from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._masked import (
     LMConfig,
     basis_values,
@@ -73,6 +79,8 @@ class BatchedSearch:
         every candidate gets the Levenberg-Marquardt fit).
       fit_points: subsample of time steps the search fits on (all of them when fewer).
       lm_steps: Levenberg-Marquardt steps for programs nonlinear in their parameters.
+      lm_points: fit points the LM steps use (evenly spread over the `fit_points`; the fitted
+        candidates are then scored on all `fit_points`).
       restarts: LM restarts for nonlinear programs (new parameters from 1, then N(0, 1);
         inherited ones warm-start from the parent's fitted values).
       max_children: most children evaluated per iteration (children of better parents first).
@@ -85,6 +93,9 @@ class BatchedSearch:
       early_exit: children are fitted in chunks of `batch` (closed-form ones first, better
         parents first); once a child matches, the remaining chunks of the iteration are
         deferred (fitted next iteration only if the match fails its full-data check).
+      host_basis: closed-form fits evaluate their basis functions in float64 numpy with every
+        parameter-free subtree cached for the whole search (`LinearBasis`: no compile, each
+        distinct subtree computed once); False: the jitted tape pass (`basis_values`).
     """
 
     top_k: int = 8
@@ -92,6 +103,7 @@ class BatchedSearch:
     linear_fit: bool = True
     fit_points: int = 256
     lm_steps: int = 12
+    lm_points: int = 64
     restarts: int = 2
     max_children: int = 6000
     max_nonlinear: int = 384
@@ -99,11 +111,13 @@ class BatchedSearch:
     penalty: float = 10.0
     batch: int = 512
     early_exit: bool = True
+    host_basis: bool = True
 
     def __post_init__(self):
-        if self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1:
+        if (self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1
+                or self.lm_points < 2):
             raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1 and "
-                             "`fit_points` >= 2.")
+                             "`fit_points`, `lm_points` >= 2.")
         if self.wrap_partners not in ("unary", "all"):
             raise ValueError(f"BatchedSearch: `wrap_partners` must be 'unary' or 'all', got "
                              f"{self.wrap_partners!r}.")
@@ -297,6 +311,12 @@ class _Ctx:
         self.nonlinear_evals = 0
         self.duplicates = 0
         self.compile_seconds = 0.0
+        self.basis = LinearBasis(mem, self.var_index)
+        if self.n_fit > cfg.lm_points:  # the LM's (evenly spread) subset of the fit points
+            sub = np.round(np.linspace(0, self.n_fit - 1, cfg.lm_points)).astype(int)
+        else:
+            sub = np.arange(self.Tt)
+        self.lm_mem, self.lm_y, self.lm_w = mem[:, sub], self.y[sub], self.w[sub]
 
     def capacity(self, needs):
         return Capacity(1, bucket(needs[:, 1].max(), 8), bucket(needs[:, 2].max(), 4),
@@ -313,11 +333,16 @@ _SEEN_SHAPES: set = set()
 
 
 def _timed(ctx, key, fn, *args, **kw):
+    """Calls a jitted `fn`; the first call of a shape adds its compile time (first call minus
+    a second, compiled, call) to `ctx.compile_seconds`."""
     t0 = time.perf_counter()
     out = jax.tree_util.tree_map(np.asarray, fn(*args, **kw))
     if key not in _SEEN_SHAPES:
         _SEEN_SHAPES.add(key)
-        ctx.compile_seconds += time.perf_counter() - t0
+        first = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        jax.tree_util.tree_map(np.asarray, fn(*args, **kw))
+        ctx.compile_seconds += max(0.0, first - (time.perf_counter() - t1))
     return out
 
 
@@ -342,6 +367,11 @@ def _vvals(ctx, vidx):
 
 def _fit_linear(ctx: _Ctx, exprs):
     """Closed-form least squares for expressions linear in their parameters."""
+    if ctx.cfg.host_basis:
+        nps = [_stats(e)[1] for e in exprs]
+        phi, ok, active = ctx.basis(exprs, max(1, max(nps)))
+        loss, q = _solve_linear(ctx, phi, ok, active)
+        return loss, [q[i, :nps[i]] for i in range(len(exprs))], None
     progs = [ctx.program(e) for e in exprs]
     cap, encs = _encode_batch(ctx, progs)
     B = ctx.cfg.batch  # one batch size: compiles once per tape bucket
@@ -354,27 +384,39 @@ def _fit_linear(ctx: _Ctx, exprs):
         tb = Tape(*[jnp.asarray(x[sl]) for x in tape])
         phi, ok = _timed(ctx, ("basis", cap, B, ctx.Tt, ctx.functions), basis_values, tb,
                          jnp.asarray(_vvals(ctx, vidx[sl])), functions=ctx.functions, S=cap.S)
-        phi = phi[..., 0].astype(np.float64)                     # [B, P+1, Tt]
-        active = tape.pdim[sl] > 0                                # [B, P]
-        w = ctx.w[None, :] * ok                                   # [B, Tt]
-        A = phi[:, 1:] * active[:, :, None]                       # [B, P, Tt]
-        r0 = ctx.y[None, :] - phi[:, 0]
-        scale = np.sqrt(np.einsum("bpt,bt,bpt->bp", A, w, A)) + 1e-300
-        An = A / scale[:, :, None]
-        H = np.einsum("bpt,bt,bqt->bpq", An, w, An)
-        g = np.einsum("bpt,bt,bt->bp", An, w, r0)
-        P = H.shape[-1]
-        H = H + (1e-10 + 1e-12 * np.trace(H, axis1=1, axis2=2))[:, None, None] * np.eye(P)
-        H = H + np.eye(P)[None] * (~active)[:, :, None]
-        with np.errstate(all="ignore"):
-            q = np.linalg.solve(H, g[..., None])[..., 0] / scale * active
-            resid = r0 - np.einsum("bp,bpt->bt", q, A)
-        q = np.where(np.isfinite(q), q, 0.0)
-        out_loss.append(_loss(ctx, resid, ok))
+        loss, q = _solve_linear(ctx, phi[..., 0].astype(np.float64), ok, tape.pdim[sl] > 0)
+        out_loss.append(loss)
         out_params.append(q)
     loss = np.concatenate(out_loss)[:len(encs)]
     params = np.concatenate(out_params)[:len(encs)]
     return loss, [params[i, :progs[i].num_params] for i in range(len(encs))], encs
+
+
+def _solve_linear(ctx: _Ctx, phi, ok, active):
+    """Weighted least squares per candidate: `(loss [B], params [B, P])`.
+
+    phi `[B, P+1, Tt]` float64 basis (phi_0 the parameter-free part), ok `[B, Tt]` validity,
+    active `[B, P]` used parameter slots.
+    """
+    w = ctx.w[None, :] * ok                                   # [B, Tt]
+    phi = np.where(ok[:, None, :], phi, 0.0)                  # flagged points: weight 0
+    A = phi[:, 1:] * active[:, :, None]                       # [B, P, Tt]
+    r0 = ctx.y[None, :] - phi[:, 0]
+    with np.errstate(all="ignore"):
+        scale = np.sqrt(np.einsum("bpt,bt,bpt->bp", A, w, A)) + 1e-300
+        An = A / scale[:, :, None]
+        H = np.einsum("bpt,bt,bqt->bpq", An, w, An)
+        g = np.einsum("bpt,bt,bt->bp", An, w, r0)
+    P = H.shape[-1]
+    H = H + (1e-10 + 1e-12 * np.trace(H, axis1=1, axis2=2))[:, None, None] * np.eye(P)
+    H = H + np.eye(P)[None] * (~active)[:, :, None]
+    H = np.where(np.isfinite(H), H, 0.0)
+    g = np.where(np.isfinite(g), g, 0.0)
+    with np.errstate(all="ignore"):
+        q = np.linalg.solve(H, g[..., None])[..., 0] / scale * active
+        resid = r0 - np.einsum("bp,bpt->bt", q, A)
+    q = np.where(np.isfinite(q), q, 0.0)
+    return _loss(ctx, resid, ok), q
 
 
 def _loss(ctx, resid, ok):
@@ -411,9 +453,10 @@ def _fit_nonlinear(ctx: _Ctx, exprs):
     for c in range(len(rows) // B):
         sl = slice(c * B, (c + 1) * B)
         tb = Tape(*[jnp.asarray(x[sl]) for x in tape])
-        p, s = _timed(ctx, ("lm", cap, B, ctx.Tt, lcfg), levenberg_marquardt, tb,
-                      jnp.asarray(p0[sl]), jnp.asarray(_vvals(ctx, vidx[sl])),
-                      jnp.asarray(ctx.y, jnp.float32), jnp.asarray(ctx.w, jnp.float32), lcfg)
+        p, s = _timed(ctx, ("lm", cap, B, len(ctx.lm_y), lcfg), levenberg_marquardt, tb,
+                      jnp.asarray(p0[sl]), jnp.asarray(ctx.lm_mem[vidx[sl]][..., None]),
+                      jnp.asarray(ctx.lm_y, jnp.float32), jnp.asarray(ctx.lm_w, jnp.float32),
+                      lcfg)
         fitted.append(p)
         sse.append(s)
     fitted = np.concatenate(fitted)[:len(init)]
@@ -495,6 +538,37 @@ def _refit_full(ctx: _Ctx, expr):
     return _finalise_params(expr, p), float(np.mean(err)), float(np.mean(ok))
 
 
+def _subtrees(node):
+    """Every subtree of `node`, itself first (preorder)."""
+    out = [node]
+    if isinstance(node, Call):
+        for a in node.args:
+            out += _subtrees(a)
+    return out
+
+
+def _prune_matched(ctx: _Ctx, expr, loss):
+    """Occam step on a verified match: while replacing a call by one of its subtrees still
+    matches on all points (after a refit), take the smallest such program.
+
+    Removes parts the fit made inert, e.g. `(* (* m r) (+ p v))` with p ~ 1e-9 -> `(* (* m r)
+    v)`, or `(log (exp v))` -> `v`; returns `(expr, loss)`.
+    """
+    while True:
+        best = None
+        for path, node in _call_paths(expr):
+            for arg in _subtrees(node)[1:]:
+                cand = _replace(expr, path, arg)
+                if not _stats(cand)[1] and not _stats(cand)[2]:
+                    continue
+                cand, lo, _ = _refit_full(ctx, cand)
+                if lo <= ctx.e_max and (best is None or _stats(cand)[3] < _stats(best[0])[3]):
+                    best = (cand, lo)
+        if best is None:
+            return expr, loss
+        expr, loss = best
+
+
 # ----------------------------------------------------------------------------- search
 class _Node:
     """An evaluated candidate; its fitted expression is built only when needed."""
@@ -547,9 +621,98 @@ def _check(trace, spec):
         raise ValueError(f"induce_batched: every trace action must be {a!r}.")
 
 
+def _free(n) -> bool:
+    return isinstance(n, Param) and n.dim == 1 and (n.name is None or _is_new(n))
+
+
+def _scaled(x):
+    """`x * p'` with a new parameter p', rewritten by `_linearise`'s rules."""
+    return _rewrite(Call("*", (x, _newp())))
+
+
+def _linearise(node):
+    """The same family, with parameters that only scale moved out of denominators.
+
+    `(/ a p)` -> `(* a p')`, `(/ a (/ p c))` -> `(* (* a c) p')`, `(/ a (* p c))` ->
+    `(* (/ a c) p')`, `(* p q)` -> `p'`, `(* q (* p x))` -> `(* p x)`, `(* q (+ p x))` ->
+    `(+ p' (* x q'))` and a variable-free subtree with a free parameter (`(sin p)`,
+    `(+ p q)`) -> `p'` (p, q scalar parameters; p' new): the family is kept or widened
+    (p' = 1/p; sin(p) ranges over fewer values than p'), and it is linear in its
+    parameters, so the closed-form fit applies instead of Levenberg-Marquardt (which may stop
+    in a poor optimum in `lm_steps` steps, and costs ~10x more).
+    """
+    if not isinstance(node, Call) or not node.args:
+        return node
+    if _stats(node)[2] == 0 and _stats(node)[1] > 0 and param_degree(node) > 0:
+        return _newp()  # variable-free: a constant
+    return _rewrite(Call(node.fn, tuple(_linearise(a) for a in node.args)))
+
+
+def _rewrite(node):
+    """`_linearise`'s rules at the root of `node` (its arguments already rewritten)."""
+    args = node.args
+    if node.fn == "/" and len(args) == 2:
+        a, b = args
+        if _free(b):
+            return _scaled(a)
+        if isinstance(b, Call) and b.fn == "/" and _free(b.args[0]):
+            return _scaled(Call("*", (a, b.args[1])))
+        if isinstance(b, Call) and b.fn == "*" and (_free(b.args[0]) or _free(b.args[1])):
+            c = b.args[1] if _free(b.args[0]) else b.args[0]
+            return _scaled(Call("/", (a, c)))
+    if node.fn == "*" and len(args) == 2 and (_free(args[0]) or _free(args[1])):
+        s = args[1] if _free(args[0]) else args[0]
+        if _free(s):
+            return _newp()
+        if isinstance(s, Call) and s.fn == "*" and any(_free(a) for a in s.args):
+            return s  # q * (p * x) -> p * x
+        if isinstance(s, Call) and s.fn in ("+", "-") and any(_free(a) for a in s.args):
+            # q * (p + x) -> p' + x * q'  (and likewise for -, either order)
+            return Call(s.fn, tuple(_newp() if _free(a) else _scaled(a) for a in s.args))
+    return node
+
+
+def _collect(ctx, frontier, seen: dict, children: list):
+    """New children of the frontier, deduplicated: `(linear, nonlinear, n_duplicates)`.
+
+    `children` holds deferred children (they come first). Each child is `(expr, key, stats)`;
+    a key is taken once, except that a child linear in its parameters replaces a nonlinear
+    representative (the closed-form fit finds the optimum LM may miss). Nonlinear children
+    beyond `max_nonlinear` are dropped *unseen*: their family can come back later.
+    """
+    cfg, spec = ctx.cfg, ctx.spec
+    n_dup = 0
+    for parent in frontier:
+        for ch in ctx.props.children(parent):
+            if len(children) >= cfg.max_children:
+                break
+            if cfg.linear_fit:
+                ch = _linearise(ch)
+            st = _stats(ch)
+            if st[3] > spec.max_size:
+                continue
+            k = fast_key(ch) if cfg.dedup else str(ch)
+            is_lin = cfg.linear_fit and param_degree(ch) <= 1
+            if k in seen and (seen[k] or not is_lin):
+                n_dup += 1
+                continue
+            seen[k] = is_lin
+            children.append((ch, k, st))
+    lin, non = [], []
+    for c in children:
+        (lin if cfg.linear_fit and param_degree(c[0]) <= 1 else non).append(c)
+    if cfg.linear_fit:
+        for c in non[cfg.max_nonlinear:]:
+            if seen.get(c[1]) is False:
+                del seen[c[1]]
+        non = non[:cfg.max_nonlinear]
+    return lin, non, n_dup
+
+
 def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                    config: BatchedSearch | None = None, max_iterations: int = 100,
-                   max_seconds: float | None = None, verbose: bool = False) -> InductionResult:
+                   max_seconds: float | None = None, verbose: bool = False,
+                   count_compile: bool = True) -> InductionResult:
     """Induces a per-step law `y = f(x_1..x_n)` with the batched A* (see the module doc).
 
     Args:
@@ -562,6 +725,9 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
       max_iterations: most iterations (each pops `top_k` programs).
       max_seconds: optional wall-time limit (checked between chunks of `config.batch` fits).
       verbose: one line per iteration.
+      count_compile: whether JAX compiles of new tape shapes count towards `max_seconds` and
+        `found_seconds` (False: both measure search time only, as after a warm-up that
+        compiled every shape; the compile time is in `compile_seconds` either way).
 
     Returns:
       `pm.InductionResult`; `history` also holds per-iteration `duplicates`, `linear` and
@@ -583,7 +749,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     ctx = _Ctx(trace, spec, cfg, key)
     counter = itertools.count()
     queue: list = []
-    seen: set = set()
+    seen: dict = {}  # dedup key -> whether its representative is linear in its parameters
     best: list[_Node] = []
     found_at: dict = {}
     history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss", "best_cost",
@@ -596,37 +762,23 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     pending: list = []  # children deferred (a sibling matched, or out of time)
     timing: dict = {}
     w = ctx.weights
+
+    def elapsed():
+        return time.perf_counter() - t0 - (0.0 if count_compile else ctx.compile_seconds)
     while iterations < max_iterations:
-        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+        if max_seconds is not None and elapsed() > max_seconds:
             break
         iterations += 1
         children, n_dup = pending, 0  # deferred children come first
         pending = []
-        for parent in frontier:
-            for ch in ctx.props.children(parent):
-                if len(children) >= cfg.max_children:
-                    break
-                st = _stats(ch)
-                if st[3] > spec.max_size:
-                    continue
-                k = fast_key(ch) if cfg.dedup else str(ch)
-                if k in seen:
-                    n_dup += 1
-                    continue
-                seen.add(k)
-                children.append((ch, k, st))
+        lin, non, n_dup = _collect(ctx, frontier, seen, children)
         ctx.duplicates += n_dup
-        linear = [cfg.linear_fit and param_degree(c[0]) <= 1 for c in children]
-        lin = [c for c, li in zip(children, linear, strict=True) if li]
-        non = [c for c, li in zip(children, linear, strict=True) if not li]
-        if cfg.linear_fit:
-            non = non[:cfg.max_nonlinear]
         scored: list[_Node] = []
         chunks = [(lin[i:i + cfg.batch], _fit_linear) for i in range(0, len(lin), cfg.batch)]
         step = max(1, cfg.batch // cfg.restarts)
         chunks += [(non[i:i + step], _fit_nonlinear) for i in range(0, len(non), step)]
         for group, fit in chunks:
-            late = max_seconds is not None and time.perf_counter() - t0 > max_seconds
+            late = max_seconds is not None and elapsed() > max_seconds
             if late or (cfg.early_exit and any(nd.matched for nd in scored)):
                 # a child already matches: the rest (worse parents, or LM fits) only if needed
                 pending.extend(group)
@@ -639,7 +791,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                 ctx.linear_evals += len(group)
             else:
                 ctx.nonlinear_evals += n_rows
-            now = time.perf_counter() - t0
+            now = elapsed()
             timing[fit.__name__] = timing.get(fit.__name__, 0.0) + time.perf_counter() - tg
             for (tmpl, k, st), lo, p in zip(group, loss, params, strict=True):
                 lo = float(lo)
@@ -661,6 +813,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
             if nd.matched and nd.key not in rejected:
                 expr, loss_full, _ = _refit_full(ctx, nd.expr)
                 if loss_full <= ctx.e_max:
+                    expr, loss_full = _prune_matched(ctx, expr, loss_full)
                     prog = ctx.program(expr)
                     c = ctx.complexity(prog)
                     result = Scored(prog, loss_full, c, True, nd.iteration,

@@ -6,6 +6,7 @@ import pytest
 
 from jaxabs import pimachine as pm
 from jaxabs.pimachine._batched import _Proposals
+from jaxabs.pimachine._dsl import iter_nodes
 from jaxabs.pimachine._simplify import canonical_key
 
 P = pm.parse
@@ -175,3 +176,94 @@ def test_to_sympy():
         pm.to_sympy(P("(do (a x) (a z))"))
 
 
+
+
+# ----------------------------------------------------------------------------- speed-ups
+def _ctx(X, y, **cfg):
+    from jaxabs.pimachine._batched import BatchedSearch, _Ctx
+    n = len(y)
+    trace = pm.Trace({k: np.asarray(v, np.float32) for k, v in X.items()}, ["y"] * n,
+                     np.asarray(y, np.float32))
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS,
+                   e_max=1e-4 * float(np.sqrt(np.mean(np.square(y)))))
+    return _Ctx(trace, spec, BatchedSearch(**cfg), jax.random.key(0))
+
+
+def test_host_linear_basis_matches_the_float64_reference():
+    """LinearBasis (cached numpy forms) = numpy_eval at p = 0 and unit parameters."""
+    from jaxabs.pimachine._linear_host import LinearBasis
+    X = _data(50)
+    X["x"] = X["x"] - 3.0  # log / sqrt / division leave their domains on some points
+    mem = np.stack([X["x"], X["z"]])
+    basis = LinearBasis(mem, {"x": 0, "z": 1})
+    exprs = [P(t).root.arg for t in (
+        "(y (+ (* 2.0 (sin x)) (/ 3.0 z)))", "(y (* (log x) (- 1.0 z)))",
+        "(y (/ (+ 1.0 (sqrt x)) (- z x)))", "(y (+ (* (pi) x) (exp z)))", "(y (cube x))")]
+    for _ in range(2):  # the second pass is served from the subtree cache
+        phi, ok, active = basis(exprs, 2)
+        for g, e in enumerate(exprs):
+            n_p = len(e_params := [q for q in iter_nodes(e) if isinstance(q, pm.Param)])
+            assert active[g].sum() == n_p
+            v0, ok0 = pm.numpy_eval(_with_params(e, [0.0] * n_p), X)
+            np.testing.assert_allclose(phi[g, 0][ok0], v0[ok0, 0], rtol=1e-6, atol=1e-9)
+            assert ok[g].tolist() == ok0.tolist()
+            for j in range(len(e_params)):
+                vj, _ = pm.numpy_eval(_with_params(e, np.eye(n_p)[j]), X)
+                np.testing.assert_allclose(phi[g, 1 + j][ok0], (vj - v0)[ok0, 0], rtol=1e-6,
+                                           atol=1e-9)
+    assert basis.cache  # parameter-free subtrees were cached
+
+
+def _with_params(e, values):
+    from jaxabs.pimachine._batched import _finalise_params
+    return _finalise_params(e, values)
+
+
+@pytest.mark.parametrize("text", ["(y (/ (sin x) 2.0))", "(y (/ x (/ 2.0 z)))",
+                                  "(y (/ x (* z 2.0)))", "(y (* 2.0 (+ 1.5 x)))",
+                                  "(y (* (- x 1.5) 2.0))", "(y (+ (sin 2.0) x))",
+                                  "(y (* (/ x 0.5) (* 2.0 0.5)))"])
+def test_linearise_keeps_the_family_and_makes_it_linear(text):
+    """Parameters that only scale leave denominators: the closed form fits them exactly."""
+    from jaxabs.pimachine._batched import _fit_linear, _linearise
+    e = P(text).root.arg
+    assert pm.param_degree(e) > 1
+    lin = _linearise(e)
+    assert pm.param_degree(lin) <= 1, lin
+    X = _data(64)
+    y = pm.numpy_eval(e, X)[0][:, 0]  # a member of the original family
+    ctx = _ctx(X, y)
+    loss, _, _ = _fit_linear(ctx, [lin])
+    assert loss[0] < 1e-6 * np.abs(y).mean(), (lin, loss)  # float32 trace values
+
+
+def test_nonlinear_children_dropped_by_the_cap_are_proposed_again():
+    """A family cut by `max_nonlinear` is not marked seen: it can come back (and a linear
+    representative replaces a nonlinear one)."""
+    from jaxabs.pimachine._batched import _collect
+    X = _data(64)
+    ctx = _ctx(X, X["x"], max_nonlinear=0)
+    parent = P("(y (sin (* 2.0 x)))").root.arg  # its children are mostly nonlinear
+    seen: dict = {}
+    lin, non, _ = _collect(ctx, [parent], seen, [])
+    assert not non
+    ctx2 = _ctx(X, X["x"], max_nonlinear=10 ** 6)
+    lin2, non2, _ = _collect(ctx2, [parent], seen, [])
+    assert len(non2) > 0  # without the fix they were all "duplicates" of unevaluated ones
+    assert not lin2       # the linear ones were kept the first time
+    # a linear child whose key has only a nonlinear representative is taken
+    key = pm.fast_key(P("(y (* 2.0 x))").root.arg)
+    seen2 = {key: False}
+    lin3, _, _ = _collect(ctx2, [None], seen2, [])
+    assert any(c[1] == key for c in lin3) and seen2[key] is True
+
+
+def test_matched_program_is_pruned_of_inert_parts():
+    from jaxabs.pimachine._batched import _prune_matched, _stats
+    X = _data(64)
+    y = 2.0 * X["x"] * X["z"]
+    ctx = _ctx(X, y)
+    for text in ("(y (* (* 2.0 x) (+ 1e-9 z)))", "(y (* (* 2.0 x) (log (exp z))))"):
+        e = P(text).root.arg
+        out, loss = _prune_matched(ctx, e, 0.0)
+        assert _stats(out)[3] == 5 and loss <= ctx.e_max, out
