@@ -641,11 +641,25 @@ def _linearise(node):
     parameters, so the closed-form fit applies instead of Levenberg-Marquardt (which may stop
     in a poor optimum in `lm_steps` steps, and costs ~10x more).
     """
+    return _linearise_rec(node)[0]
+
+
+def _linearise_rec(node):
+    """`(rewritten node, has a variable, has a free parameter)`."""
+    if isinstance(node, Var):
+        return node, True, False
     if not isinstance(node, Call) or not node.args:
-        return node
-    if _stats(node)[2] == 0 and _stats(node)[1] > 0 and param_degree(node) > 0:
-        return _newp()  # variable-free: a constant
-    return _rewrite(Call(node.fn, tuple(_linearise(a) for a in node.args)))
+        return node, False, _free(node)
+    parts = [_linearise_rec(a) for a in node.args]
+    has_var = any(p[1] for p in parts)
+    has_free = any(p[2] for p in parts)
+    if not has_var and has_free:
+        return _newp(), False, True  # variable-free: a constant
+    if not has_free:
+        return node, has_var, False  # nothing to rewrite below
+    args = tuple(p[0] for p in parts)
+    same = all(a is b for a, b in zip(args, node.args, strict=True))
+    return _rewrite(node if same else Call(node.fn, args)), has_var, True  # keeps identity
 
 
 def _rewrite(node):
@@ -672,19 +686,18 @@ def _rewrite(node):
     return node
 
 
-def _collect(ctx, frontier, seen: dict, children: list):
-    """New children of the frontier, deduplicated: `(linear, nonlinear, n_duplicates)`.
+def _expand(ctx, parents, seen: dict, limit: int):
+    """New children of `parents` (at most `limit`), deduplicated: `(children, n_duplicates)`.
 
-    `children` holds deferred children (they come first). Each child is `(expr, key, stats)`;
-    a key is taken once, except that a child linear in its parameters replaces a nonlinear
-    representative (the closed-form fit finds the optimum LM may miss). Nonlinear children
-    beyond `max_nonlinear` are dropped *unseen*: their family can come back later.
+    Each child is `(expr, key, stats)`; a key is taken once, except that a child linear in its
+    parameters replaces a nonlinear representative (the closed-form fit finds the optimum LM
+    may miss).
     """
     cfg, spec = ctx.cfg, ctx.spec
-    n_dup = 0
-    for parent in frontier:
+    n_dup, out = 0, []
+    for parent in parents:
         for ch in ctx.props.children(parent):
-            if len(children) >= cfg.max_children:
+            if len(out) >= limit:
                 break
             if cfg.linear_fit:
                 ch = _linearise(ch)
@@ -697,16 +710,35 @@ def _collect(ctx, frontier, seen: dict, children: list):
                 n_dup += 1
                 continue
             seen[k] = is_lin
-            children.append((ch, k, st))
+            out.append((ch, k, st))
+    return out, n_dup
+
+
+def _partition(ctx, children):
+    """`(linear, nonlinear)` children (all nonlinear when `linear_fit` is off)."""
     lin, non = [], []
     for c in children:
-        (lin if cfg.linear_fit and param_degree(c[0]) <= 1 else non).append(c)
-    if cfg.linear_fit:
-        for c in non[cfg.max_nonlinear:]:
-            if seen.get(c[1]) is False:
-                del seen[c[1]]
-        non = non[:cfg.max_nonlinear]
-    return lin, non, n_dup
+        (lin if ctx.cfg.linear_fit and param_degree(c[0]) <= 1 else non).append(c)
+    return lin, non
+
+
+def _cap_nonlinear(ctx, non, seen: dict):
+    """The first `max_nonlinear` nonlinear children; the others are dropped *unseen* (their
+    family can come back later)."""
+    if not ctx.cfg.linear_fit:
+        return non
+    for c in non[ctx.cfg.max_nonlinear:]:
+        if seen.get(c[1]) is False:
+            del seen[c[1]]
+    return non[:ctx.cfg.max_nonlinear]
+
+
+def _collect(ctx, frontier, seen: dict, children: list):
+    """Deferred `children` plus the new children of `frontier`: `(linear, nonlinear, n_dup)`
+    with nonlinear children beyond `max_nonlinear` dropped unseen."""
+    new, n_dup = _expand(ctx, frontier, seen, ctx.cfg.max_children - len(children))
+    lin, non = _partition(ctx, children + new)
+    return lin, _cap_nonlinear(ctx, non, seen), n_dup
 
 
 def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
@@ -760,6 +792,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     iterations = 0
     rejected: set = set()
     pending: list = []  # children deferred (a sibling matched, or out of time)
+    pending_parents: list = []  # parents not expanded yet (a child of a better one matched)
     timing: dict = {}
     w = ctx.weights
 
@@ -769,36 +802,59 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
         if max_seconds is not None and elapsed() > max_seconds:
             break
         iterations += 1
-        children, n_dup = pending, 0  # deferred children come first
-        pending = []
-        lin, non, n_dup = _collect(ctx, frontier, seen, children)
-        ctx.duplicates += n_dup
         scored: list[_Node] = []
-        chunks = [(lin[i:i + cfg.batch], _fit_linear) for i in range(0, len(lin), cfg.batch)]
-        step = max(1, cfg.batch // cfg.restarts)
-        chunks += [(non[i:i + step], _fit_nonlinear) for i in range(0, len(non), step)]
-        for group, fit in chunks:
+        todo, pending = pending, []  # deferred children come first
+        parents, pending_parents = pending_parents + frontier, []
+
+        def halt(scored=scored):
             late = max_seconds is not None and elapsed() > max_seconds
-            if late or (cfg.early_exit and any(nd.matched for nd in scored)):
-                # a child already matches: the rest (worse parents, or LM fits) only if needed
-                pending.extend(group)
-                continue
-            tg = time.perf_counter()
-            loss, params, _ = fit(ctx, [c[0] for c in group])
-            n_rows = len(group) * (cfg.restarts if fit is _fit_nonlinear else 1)
-            ctx.evaluations += n_rows
-            if fit is _fit_linear:
-                ctx.linear_evals += len(group)
-            else:
-                ctx.nonlinear_evals += n_rows
-            now = elapsed()
-            timing[fit.__name__] = timing.get(fit.__name__, 0.0) + time.perf_counter() - tg
-            for (tmpl, k, st), lo, p in zip(group, loss, params, strict=True):
-                lo = float(lo)
-                c = w[0] * st[0] + w[1] * st[1] + w[2] * st[2]  # C(rho), as Program.complexity
-                scored.append(_Node(tmpl, p, lo, c, c + ctx.loss_weight * lo, lo <= ctx.e_max,
-                                    iterations, k))
-                found_at.setdefault(k, now)
+            # a child already matches: the rest (worse parents, or LM fits) only if needed
+            return late or (cfg.early_exit and any(nd.matched for nd in scored))
+
+        def fit_chunks(items, fit, size, scored=scored, pending=pending, it=iterations):
+            for i in range(0, len(items), size):
+                group = items[i:i + size]
+                if halt():
+                    pending.extend(group)
+                    continue
+                tg = time.perf_counter()
+                loss, params, _ = fit(ctx, [c[0] for c in group])
+                n_rows = len(group) * (cfg.restarts if fit is _fit_nonlinear else 1)
+                ctx.evaluations += n_rows
+                if fit is _fit_linear:
+                    ctx.linear_evals += len(group)
+                else:
+                    ctx.nonlinear_evals += n_rows
+                now = elapsed()
+                timing[fit.__name__] = timing.get(fit.__name__, 0.0) + time.perf_counter() - tg
+                for (tmpl, k, st), lo, p in zip(group, loss, params, strict=True):
+                    lo = float(lo)
+                    c = w[0] * st[0] + w[1] * st[1] + w[2] * st[2]  # C(rho), as Program's
+                    scored.append(_Node(tmpl, p, lo, c, c + ctx.loss_weight * lo,
+                                        lo <= ctx.e_max, it, k))
+                    found_at.setdefault(k, now)
+
+        lin, non = _partition(ctx, todo)
+        fit_chunks(lin, _fit_linear, cfg.batch)
+        n_dup, n_lin, budget = 0, len(lin), cfg.max_children - len(todo)
+        # parents one at a time (best first), their closed-form children fitted at once: a
+        # match stops the expansion (the other parents are expanded later, if still needed)
+        for i, parent in enumerate(parents):
+            if halt():
+                pending_parents = parents[i:]
+                break
+            if budget <= 0:
+                break
+            new, d = _expand(ctx, [parent], seen, budget)
+            budget -= len(new)
+            n_dup += d
+            lin_p, non_p = _partition(ctx, new)
+            non += non_p
+            n_lin += len(lin_p)
+            fit_chunks(lin_p, _fit_linear, cfg.batch)
+        ctx.duplicates += n_dup
+        non = _cap_nonlinear(ctx, non, seen)
+        fit_chunks(non, _fit_nonlinear, max(1, cfg.batch // cfg.restarts))
         for nd in scored:
             best_loss = min(best_loss, nd.loss)
             heapq.heappush(queue, (nd.cost, next(counter), nd))
@@ -829,15 +885,15 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
         history["best_loss"].append(float(best_loss))
         history["best_cost"].append(float(best[0].cost) if best else math.inf)
         history["seconds"].append(time.perf_counter() - t0)
-        history["candidates"].append(len(children))
+        history["candidates"].append(n_lin + len(non))
         history["duplicates"].append(n_dup)
-        history["linear"].append(len(lin))
+        history["linear"].append(n_lin)
         history["nonlinear"].append(len(non))
         if verbose:
-            print(f"[pm.induce_batched] it {iterations}: {len(children)} children "
+            print(f"[pm.induce_batched] it {iterations}: {n_lin + len(non)} children "
                   f"({n_dup} duplicates), best L={best_loss:.4g}, popped "
                   f"{history['popped'][-1]}", flush=True)
-        if result is not None or not (frontier or pending):
+        if result is not None or not (frontier or pending or pending_parents):
             break
     if result is None:
         if not best:
