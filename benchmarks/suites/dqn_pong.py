@@ -8,13 +8,19 @@
    frame (their error against the true state is reported); the actions are `move(theta)`
    with NOOP / RIGHT / LEFT = `move(0)` / `move(1)` / `move(-1)`.
 3. `pm.induce` explains the single game in the thesis's context "the ball is approaching"
-   (`A = {move(theta)}`, `sigma_act = L2`, `sigma_len = 0`, f = C + L as eq. 56); the 3 best
-   programs are reported and annotated on the log-error plot, next to the proportional
-   controller `(move (* k (- ball-y agent)))` with k fitted on the same trace (reference).
-4. Games played with the greedy policy of the 3 programs (the nearest of move(1), move(0),
-   move(-1)), the best one's move(sign theta) and real move(theta), the reference, the DQN, a
-   random policy and a hand-written ball tracker; the scores (agent minus opponent points,
-   games to 21) are compared with the thesis (program 11.1, DQN 18.9: 59%).
+   (`A = {move(theta)}`, `sigma_act = L2`, `sigma_len = 0`, f = C + L as eq. 56), over the
+   motion detectors (the four positions plus the ball's velocity, `pong.detect_symbols`: the
+   thesis's "improved detector choices") with `+, -, *` and the actuator's saturation `sat`
+   (`pong.enable_saturation`), and, in full mode, as in the thesis: the four positions alone
+   and `+, -, *`;
+   the 3 best programs are reported and annotated on the log-error plot, next to the
+   proportional controller `(move (* k (- ball-y agent)))` with k fitted on the same trace.
+4. Games played with the greedy policy of the programs (the nearest of move(1), move(0),
+   move(-1)), the best one's move(sign theta) and real move(theta), the references (the
+   fitted proportional controller, greedy and at full speed = a ball tracker, and a
+   hand-written lead controller on the motion detectors), the DQN and a random policy; the
+   scores (agent minus opponent points, games to 21) are compared with the thesis (program
+   11.1, DQN 18.9: 59%).
 """
 
 from __future__ import annotations
@@ -30,10 +36,6 @@ from benchmarks import register
 from jaxabs.pimachine import pong
 
 PRETRAINED = Path(pong.__file__).resolve().parent / "pretrained"
-
-
-def _tracker_theta(pos):
-    return pos[:, 3] - pos[:, 0]  # ball-y minus agent: move towards the ball
 
 
 def _score_row(name, res, dqn_mean=None):
@@ -64,7 +66,7 @@ def run(ctx):
     quick = ctx.quick
     num_games = 30 if quick else 100
     max_iterations = 10 if quick else 60
-    max_seconds = 50.0 if quick else 400.0
+    max_seconds = 50.0 if quick else 600.0
     env = pong.Pong()
     timings, notes = {}, []
 
@@ -99,7 +101,7 @@ def run(ctx):
     timings["record_game_s"] = time.perf_counter() - t0
     sym = record.symbols
     inside = (sym[:, 2] >= 0) & (sym[:, 2] < env.config.size)
-    det = np.concatenate([full.variables[n] for n in pong.SYMBOL_NAMES], axis=1)
+    det = np.concatenate([full.variables[n] for n in pong.POSITION_NAMES], axis=1)
     err = np.abs(det - sym[:, :4])
     det_err = {"agent": float(err[:, 0].max()), "opponent": float(err[:, 1].max()),
                "ball": float(err[inside, 2:].max())}
@@ -107,23 +109,35 @@ def run(ctx):
     ctx.log(f"recorded game: {len(full.actions)} steps, score {record.score}, "
             f"{len(theta)} with the ball approaching; detector max error {det_err}")
 
-    # -- 3. induce programs from the single game (f = C + L, eq. 56 as in the thesis)
-    pm_trace = pong.to_pm_trace(trace)
-    spec = pm.Spec(actions={"move": 1}, loss_weight=1.0)
-    res = pm.induce(pm_trace, spec, key=jax.random.key(0), max_iterations=max_iterations,
-                    max_seconds=max_seconds)
-    timings["induce_s"] = res.seconds
-    timings["induce_compile_s"] = res.compile_seconds
-    best = list(res.best)[:3]
+    # -- 3. induce programs from the single game (f = C + L, eq. 56 as in the thesis), once
+    # with the motion detectors (positions + ball velocity) and, in full mode, once with the
+    # thesis's four position detectors alone
+    # ours: motion detectors and the actuator's saturation `sat`; the thesis: four positions
+    # and its functions + - *
+    detector_sets = [("motion", pong.SYMBOL_NAMES, pong.enable_saturation(), 1.0)]
+    if not quick:
+        detector_sets.append(("positions", pong.POSITION_NAMES, ("+", "-", "*"), 0.5))
     t_len = len(theta)
-    rows = []
-    for rank, s in enumerate(best, 1):
-        rows.append({"rank": rank, "program": str(s.program), "loss_L": float(s.loss),
-                     "mean_error": float(s.loss) / t_len, "complexity": float(s.complexity),
-                     "iteration": int(s.iteration)})
-        ctx.log(f"#{rank} {s.program}  L={s.loss:.4g} (it {s.iteration})")
+    results, rows = {}, []
+    for set_name, names, functions, share in detector_sets:
+        pm_trace = pong.to_pm_trace(trace, names=names)
+        spec = pm.Spec(actions={"move": 1}, functions=functions, loss_weight=1.0)
+        res = pm.induce(pm_trace, spec, key=jax.random.key(0), max_iterations=max_iterations,
+                        max_seconds=share * max_seconds)
+        results[set_name] = res
+        timings[f"induce_{set_name}_s"] = res.seconds
+        timings[f"induce_{set_name}_compile_s"] = res.compile_seconds
+        for rank, s in enumerate(list(res.best)[:3], 1):
+            rows.append({"detectors": set_name, "rank": rank, "program": str(s.program),
+                         "loss_L": float(s.loss), "mean_error": float(s.loss) / t_len,
+                         "complexity": float(s.complexity), "iteration": int(s.iteration)})
+            ctx.log(f"[{set_name}] #{rank} {s.program}  L={s.loss:.4g} (it {s.iteration})")
+    res = results["motion"]
+    best = list(res.best)[:3]
+    pm_trace = pong.to_pm_trace(trace)
 
-    # reference: the proportional controller the thesis reads (k fitted by grid on L)
+    # references: the proportional controller the thesis reads (k fitted by grid on L), and
+    # a hand-written lead controller on the motion detectors (what these symbols allow)
     d = trace.variables["ball-y"][:, 0] - trace.variables["agent"][:, 0]
     ks = np.linspace(0.0, 1.0, 201)
     losses = np.abs(ks[:, None] * d[None, :] - theta[None, :]).sum(1)
@@ -132,6 +146,7 @@ def run(ctx):
     _, th_p = pm.execute(p_ctrl, pm_trace)
     p_loss = float(np.abs(th_p[:, 0] - theta).sum())
     const_loss = float(np.abs(theta).sum())
+    lead = pm.parse("(move (- (+ ball-y (* 2.0 ball-vy)) agent))")
     ctx.log(f"reference {p_ctrl}: L={p_loss:.4g}; move(0): L={const_loss:.4g}")
 
     # -- 4. play: programs' greedy policies, the DQN, random, a tracker
@@ -141,25 +156,26 @@ def run(ctx):
     timings["play_dqn_s"] = time.perf_counter() - t0
     dqn_mean = float(np.mean(np.asarray(r_dqn.score)))
     table = [_score_row("DQN (greedy)", r_dqn)]
-    for rank, s in enumerate(best, 1):
-        pol = pong.detector_policy(pong.program_theta_fn(s.program))
-        r = pong.play(env, pol, key=keyp, num_games=num_games)
-        table.append(_score_row(f"program #{rank} greedy: {s.program}", r, dqn_mean))
-        rows[rank - 1]["greedy_score"] = table[-1]["mean_score"]
+
+    def play_program(label, program, mode="nearest"):
+        pol = pong.detector_policy(pong.program_theta_fn(program), mode=mode)
+        r = pong.play(env, pol, key=keyp, num_games=num_games,
+                      continuous=(mode == "continuous"))
+        table.append(_score_row(label, r, dqn_mean))
+        return table[-1]["mean_score"]
+
+    for set_name, res_s in results.items():
+        for rank, s in enumerate(list(res_s.best)[:3], 1):
+            sc = play_program(f"[{set_name}] program #{rank} greedy: {s.program}", s.program)
+            next(r for r in rows if r["detectors"] == set_name
+                 and r["rank"] == rank)["greedy_score"] = sc
     # the best program's other readings: its direction at full speed, its own real theta
-    theta_fn = pong.program_theta_fn(best[0].program)
-    r = pong.play(env, pong.detector_policy(theta_fn, mode="sign"), key=keyp,
-                  num_games=num_games)
-    table.append(_score_row("program #1, move(sign theta)", r, dqn_mean))
-    r = pong.play(env, pong.detector_policy(theta_fn, mode="continuous"), key=keyp,
-                  num_games=num_games, continuous=True)
-    table.append(_score_row("program #1, move(theta) continuous", r, dqn_mean))
-    r = pong.play(env, pong.detector_policy(pong.program_theta_fn(p_ctrl)), key=keyp,
-                  num_games=num_games)
-    table.append(_score_row(f"reference greedy: {p_ctrl}", r, dqn_mean))
-    table.append(_score_row("tracker (move toward ball, hand-written)",
-                            pong.play(env, pong.detector_policy(_tracker_theta), key=keyp,
-                                      num_games=num_games), dqn_mean))
+    sign_score = play_program("[motion] program #1, move(sign theta)", best[0].program, "sign")
+    play_program("[motion] program #1, move(theta) continuous", best[0].program, "continuous")
+    play_program(f"reference greedy: {p_ctrl}", p_ctrl)
+    play_program(f"reference move(sign theta): {p_ctrl} (the ball tracker)", p_ctrl, "sign")
+    lead_score = play_program(f"hand-written lead controller, move(sign theta): {lead}", lead,
+                              "sign")
     table.append(_score_row("random", pong.play(env, pong.random_policy, key=keyp,
                                                 num_games=num_games), dqn_mean))
     for r in table:
@@ -188,7 +204,7 @@ def run(ctx):
     ax.grid(alpha=0.3)
     ctx.savefig(fig, "log_error")
 
-    prog_mean = table[1]["mean_score"] if len(table) > 1 else float("nan")
+    prog_mean = table[1]["mean_score"]
     ratio = prog_mean / dqn_mean if dqn_mean > 0 else float("nan")
     notes += [
         "Pong is our own pure-JAX game (gymnax is not a dependency): 32x32 frames, 4 stacked, "
@@ -200,6 +216,11 @@ def run(ctx):
         f"the trace is one game ({len(full.actions)} steps), context 'ball approaching' "
         f"({t_len} steps); L is the sum over steps of |theta_hat - theta| (eq. 55, "
         "sigma_len = 0), mean_error = L / T; A* priority f = C + L (eq. 56)",
+        "detectors 'motion': the thesis's four positions plus the ball's velocity from the two "
+        "newest frames (pong.detect_symbols), functions + - * sat (sat: clip to [-1, 1], the "
+        "paddle's speed range); 'positions' (full mode): the thesis's four and + - *",
+        "greedy: the action nearest to the program's theta (0 for |theta| < 1/2); "
+        "move(sign theta): the direction it points to at full speed",
     ]
     return {
         "table": table,
@@ -209,9 +230,12 @@ def run(ctx):
             "best_program_score": prog_mean,
             "program_over_dqn": ratio,
             "thesis_program_over_dqn": 11.1 / 18.9,
+            "best_program_sign_score": sign_score,
+            "best_program_sign_over_dqn": sign_score / dqn_mean if dqn_mean > 0 else float("nan"),
             "random_score": table[-1]["mean_score"],
-            "tracker_score": table[-2]["mean_score"],
-            "induce_iterations": res.iterations,
+            "tracker_score": table[-3]["mean_score"],
+            "lead_controller_score": lead_score,
+            "induce_iterations": {k: r.iterations for k, r in results.items()},
             "trace_steps": t_len,
             "game_steps": len(full.actions),
             "reference_p_controller": str(p_ctrl),

@@ -1,24 +1,28 @@
 """Pong for the pi-machine's DQN experiment (thesis sec. 5.5.2, Fig. 42).
 
 A pure-JAX Pong in Brax's `Env` protocol (`Pong`, `PongConfig`: 32x32 frames, 4 stacked,
-frame skip 2, an opponent AI with limited speed), symbol detectors (`detect`), a DQN trained
-from pixels with a fully jitted loop (`train`, `train_runs`, `make_dqn`, `QNetwork`), games
-(`play`, `random_policy`, `detector_policy`), and one game as a pi-machine trace
-(`record_game`, `make_trace`, `to_pm_trace`) whose induced programs play through
-`program_theta_fn`.
+frame skip 2, an opponent AI with limited speed), symbol detectors (`detect`;
+`detect_symbols` adds the ball's motion), a DQN trained from pixels with a fully jitted loop
+(`train`, `train_runs`, `make_dqn`, `QNetwork`), games (`play`, `random_policy`,
+`detector_policy`), and one game as a pi-machine trace (`record_game`, `make_trace`,
+`to_pm_trace`) whose induced programs play through `program_theta_fn`.
 
 Example:
   >>> from jaxabs.pimachine import pong
   >>> env = pong.Pong()
   >>> rec = pong.record_game(env, pong.random_policy, key=jax.random.key(0), max_steps=200)
-  >>> tr = pong.make_trace(rec)   # variables agent, opponent, ball-x, ball-y; move(theta)
+  >>> tr = pong.make_trace(rec)   # variables agent, opponent, ball-x, ball-y, ball-vx, ball-vy
 """
 
 from pathlib import Path as _Path
 
+from jaxabs.pimachine.pong._detect import MOTION_NAMES as MOTION_NAMES
+from jaxabs.pimachine.pong._detect import POSITION_NAMES as POSITION_NAMES
 from jaxabs.pimachine.pong._detect import SYMBOL_NAMES as SYMBOL_NAMES
 from jaxabs.pimachine.pong._detect import Detection as Detection
+from jaxabs.pimachine.pong._detect import ball_motion as ball_motion
 from jaxabs.pimachine.pong._detect import detect as detect
+from jaxabs.pimachine.pong._detect import detect_symbols as detect_symbols
 from jaxabs.pimachine.pong._dqn import DQNConfig as DQNConfig
 from jaxabs.pimachine.pong._dqn import DQNState as DQNState
 from jaxabs.pimachine.pong._dqn import QNetwork as QNetwork
@@ -36,6 +40,8 @@ from jaxabs.pimachine.pong._play import detector_policy as detector_policy
 from jaxabs.pimachine.pong._play import nearest_action as nearest_action
 from jaxabs.pimachine.pong._play import play as play
 from jaxabs.pimachine.pong._play import random_policy as random_policy
+from jaxabs.pimachine.pong._program import PONG_FUNCTIONS as PONG_FUNCTIONS
+from jaxabs.pimachine.pong._program import enable_saturation as enable_saturation
 from jaxabs.pimachine.pong._program import program_theta_fn as program_theta_fn
 from jaxabs.pimachine.pong._render import render_frame as render_frame
 from jaxabs.pimachine.pong._trace import GameRecord as GameRecord
@@ -52,6 +58,9 @@ __all__ = [
     "DQNConfig",
     "DQNState",
     "Detection",
+    "MOTION_NAMES",
+    "PONG_FUNCTIONS",
+    "POSITION_NAMES",
     "GameRecord",
     "GameResults",
     "Pong",
@@ -60,8 +69,11 @@ __all__ = [
     "QNetwork",
     "SYMBOL_NAMES",
     "action_theta",
+    "ball_motion",
     "detect",
+    "detect_symbols",
     "detector_policy",
+    "enable_saturation",
     "greedy_actions",
     "learning_curve",
     "load_dqn",

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxabs.pimachine.pong._detect import detect
+from jaxabs.pimachine.pong._detect import detect_symbols
 from jaxabs.pimachine.pong._env import NUM_ACTIONS, THETAS, Pong
 
 __all__ = ["GameResults", "play", "nearest_action", "random_policy", "detector_policy"]
@@ -51,8 +51,9 @@ def detector_policy(theta_fn: Callable[[jax.Array], jax.Array], *,
     """The policy of a `move(theta)` program on detected symbols.
 
     Args:
-      theta_fn: `theta_fn(symbols [G, 4]) -> theta [G]` on the detectors' output
-        `[agent, opponent, ball-x, ball-y]` (see `pong.SYMBOL_NAMES`); any JAX function,
+      theta_fn: `theta_fn(symbols [G, 6]) -> theta [G]` on the detectors' output
+        `[agent, opponent, ball-x, ball-y, ball-vx, ball-vy]` (`pong.detect_symbols`, see
+        `pong.SYMBOL_NAMES`); any JAX function,
         or a host program wrapped by `jaxabs.host_program`.
       mode: `"nearest"`: the greedy policy over the game's three actions (the action whose
         theta is nearest, `nearest_action`); `"sign"`: move(sign(theta)) (bang-bang: the
@@ -65,7 +66,7 @@ def detector_policy(theta_fn: Callable[[jax.Array], jax.Array], *,
 
     def policy(key, obs):
         del key
-        pos = jax.vmap(detect)(obs).positions
+        pos = jax.vmap(detect_symbols)(obs)
         theta = jnp.reshape(theta_fn(pos), (obs.shape[0],)).astype(jnp.float32)
         if mode == "continuous":
             return theta

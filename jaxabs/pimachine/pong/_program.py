@@ -3,10 +3,10 @@
 Letters: G games (batch).
 
 `program_theta_fn(program)` turns a per-step `pm.Program` over the Pong symbols
-(`agent`, `opponent`, `ball-x`, `ball-y`) into `theta_fn(symbols [G, 4]) -> theta [G]`, a
-plain JAX function (no host round trip), whose greedy policy `pong.detector_policy` plays
-the game. It computes what `pm.execute` computes, one game per row instead of one time step
-per row.
+(`pong.SYMBOL_NAMES`: `agent`, `opponent`, `ball-x`, `ball-y`, `ball-vx`, `ball-vy`) into
+`theta_fn(symbols [G, 6]) -> theta [G]`, a plain JAX function (no host round trip), whose
+greedy policy `pong.detector_policy` plays the game. It computes what `pm.execute` computes,
+one game per row instead of one time step per row.
 
 References: thesis sec. 5.5.2 ("an agent following a greedy policy defined by the induced
 program").
@@ -18,10 +18,42 @@ from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxabs.pimachine.pong._detect import SYMBOL_NAMES
 
-__all__ = ["program_theta_fn"]
+__all__ = ["program_theta_fn", "enable_saturation", "PONG_FUNCTIONS"]
+
+PONG_FUNCTIONS = ("+", "-", "*", "sat")
+"""The thesis's functions and `sat` (see `enable_saturation`)."""
+
+
+def _sat(x):
+    return jnp.clip(x, -1.0, 1.0)
+
+
+def enable_saturation() -> tuple[str, ...]:
+    """Registers `sat`, the paddle's actuator range, and returns `PONG_FUNCTIONS`.
+
+    `(sat x)` is `x` clipped to `[-1, 1]`: what `Pong.step_move` does to `theta`, so a
+    program `(move (sat ...))` can say "full speed towards ..." with a dead band, which the
+    thesis's `+, -, *` can only approximate by a small gain (the L of eq. 55 on the DQN's
+    discrete actions then prefers `move(k d)` with k << 1, whose greedy action is mostly
+    NOOP). Registered with `pm.define_function` (the user-function path of the DSL);
+    calling it again is a no-op.
+
+    Returns:
+      `PONG_FUNCTIONS`, for `pm.Spec(functions=...)`.
+    """
+    from jaxabs import pimachine as pm
+
+    fn = pm.FUNCTIONS.get("sat")
+    if fn is None:
+        pm.define_function("sat", _sat, 1,
+                           numpy_fn=lambda x: np.clip(x, -1.0, 1.0))
+    elif fn.arity != 1:
+        raise ValueError("enable_saturation: a different function named 'sat' is registered.")
+    return PONG_FUNCTIONS
 
 
 def program_theta_fn(program, names: Sequence[str] = SYMBOL_NAMES
@@ -55,7 +87,9 @@ def program_theta_fn(program, names: Sequence[str] = SYMBOL_NAMES
         if isinstance(node, pm.Param):
             return jnp.asarray(node.value, jnp.float32)[None, :]  # [1, d]
         if isinstance(node, pm.Call):
-            return pm.FUNCTIONS[node.fn].numpy_impl(*(ev(a, sym) for a in node.args))
+            args = [ev(a, sym) for a in node.args]
+            dims = tuple(jnp.asarray(a.shape[-1], jnp.int32) for a in args)
+            return pm.FUNCTIONS[node.fn].impl(*args, dims)
         raise TypeError(f"program_theta_fn: unsupported node {node!r}.")
 
     def theta_fn(symbols: jax.Array) -> jax.Array:

@@ -3,8 +3,9 @@
 Letters: T time steps of the game, H/W/F frame height, width and stack.
 
 The trace of thesis sec. 5.5.2: at every step t the detectors read the positions of the
-agent's paddle, the opponent's paddle and the ball from the newest frame the agent sees,
-and the action it took is `move(theta_t)` with NOOP / RIGHT / LEFT as `move(0)`,
+agent's paddle, the opponent's paddle and the ball from the newest frame the agent sees
+(and the ball's motion from the two newest frames, `pong.ball_motion`), and the action it
+took is `move(theta_t)` with NOOP / RIGHT / LEFT as `move(0)`,
 `move(1)`, `move(-1)` (`A = {move(theta)}`, `sigma_act = L2`, `sigma_len = 0`). When the
 ball is not visible (it has left the court after a miss) its last seen position is kept.
 
@@ -20,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine.pong._detect import SYMBOL_NAMES, detect
+from jaxabs.pimachine.pong._detect import SYMBOL_NAMES, ball_motion, detect
 from jaxabs.pimachine.pong._env import Pong, action_theta
 
 __all__ = ["GameRecord", "PongTrace", "record_game", "make_trace", "to_pm_trace"]
@@ -105,13 +106,16 @@ def make_trace(record: GameRecord, *, context: str = "all") -> PongTrace:
     Args:
       record: a `GameRecord` (from `record_game`).
       context: which steps to explain: `"all"`, or `"approaching"`: only the steps where the
-        detected ball moves towards the agent (its x grew since the previous frame), the
+        detected ball moves towards the agent (`ball-vx > 0`: its x grew since the previous
+        frame, serves excluded), the
         thesis's question "how does the network control the paddle to hit the ball when it
         is approaching" (sec. 5.5.2).
 
     Returns:
-      A `PongTrace` with variables `agent`, `opponent`, `ball-x`, `ball-y` (`[T', 1]`,
-      pixels, `y` downwards), actions `"move"` and thetas `[T', 1]` in `{-1, 0, 1}`
+      A `PongTrace` with variables `agent`, `opponent`, `ball-x`, `ball-y`, `ball-vx`,
+      `ball-vy` (`pong.SYMBOL_NAMES`; `[T', 1]`, pixels and pixels per step, `y` downwards;
+      the velocities are what `pong.detect_symbols` computes from the agent's frame stack,
+      zero at the first step), actions `"move"` and thetas `[T', 1]` in `{-1, 0, 1}`
       (T' = T for `"all"`).
     """
     if context not in ("all", "approaching"):
@@ -122,13 +126,15 @@ def make_trace(record: GameRecord, *, context: str = "all") -> PongTrace:
         raise ValueError(f"make_trace: `record.frames` must be [T, H, W] with T >= 1, got "
                          f"shape {frames.shape}.")
     det = jax.vmap(detect)(frames)
+    # the frame before step t's is step t-1's (the first stack repeats the first frame)
+    prev = jax.tree.map(lambda a: jnp.concatenate([a[:1], a[:-1]]), det)
+    motion = ball_motion(prev, det)
     pos = det.positions
     ball = _forward_fill(pos[:, 2:], det.visible[:, 2])
-    pos = np.asarray(jnp.concatenate([pos[:, :2], ball], axis=1), np.float32)
+    pos = np.asarray(jnp.concatenate([pos[:, :2], ball, motion], axis=1), np.float32)
     thetas = np.asarray(action_theta(jnp.asarray(record.actions)), np.float32)[:, None]
     if context == "approaching":
-        bx = pos[:, 2]
-        keep = np.diff(bx, prepend=bx[:1]) > 0
+        keep = pos[:, 4] > 0
         if not keep.any():
             raise ValueError("make_trace: the ball never approaches the agent in `record`.")
         pos, thetas = pos[keep], thetas[keep]
@@ -136,9 +142,20 @@ def make_trace(record: GameRecord, *, context: str = "all") -> PongTrace:
     return PongTrace(variables=variables, actions=["move"] * int(pos.shape[0]), thetas=thetas)
 
 
-def to_pm_trace(trace: PongTrace):
-    """The `pm.Trace` of a `PongTrace` (needs the pi-machine core, `jaxabs.pimachine`)."""
+def to_pm_trace(trace: PongTrace, names=None):
+    """The `pm.Trace` of a `PongTrace` (needs the pi-machine core, `jaxabs.pimachine`).
+
+    Args:
+      trace: a `PongTrace`.
+      names: the variables to keep (default all; `pong.POSITION_NAMES` gives the thesis's
+        four position detectors).
+    """
     from jaxabs import pimachine as pm
 
-    return pm.Trace(variables={k: jnp.asarray(v) for k, v in trace.variables.items()},
+    names = list(trace.variables) if names is None else list(names)
+    unknown = [n for n in names if n not in trace.variables]
+    if unknown or not names:
+        raise ValueError(f"to_pm_trace: `names` must be a non-empty subset of "
+                         f"{list(trace.variables)}, got {names}.")
+    return pm.Trace(variables={k: jnp.asarray(trace.variables[k]) for k in names},
                     actions=list(trace.actions), thetas=jnp.asarray(trace.thetas))

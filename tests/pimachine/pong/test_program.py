@@ -13,7 +13,8 @@ if not hasattr(pm, "parse"):
 
 
 def _trace(key, t=50):
-    pos = np.asarray(jax.random.uniform(key, (t, 4), minval=0.0, maxval=32.0))
+    pos = np.asarray(jax.random.uniform(key, (t, len(pong.SYMBOL_NAMES)), minval=-4.0,
+                                     maxval=32.0))
     variables = {n: pos[:, i : i + 1] for i, n in enumerate(pong.SYMBOL_NAMES)}
     return pos, pm.Trace(variables, ["move"] * t, np.zeros((t, 1), np.float32))
 
@@ -22,8 +23,13 @@ def _trace(key, t=50):
     "(move (* (- ball-y agent) 0.25))",
     "(move (- (* 0.3 ball-y) (* 0.32 agent)))",
     "(move (+ (* 0.1 opponent) (- ball-x 3.0)))",
+    "(move (+ (* 0.08 (- ball-y agent)) (* 0.28 ball-vy)))",
+    "(move (- ball-vx 1.0))",
+    "(move (sat (* 0.5 (- (+ ball-y (* 2.0 ball-vy)) agent))))",
+    "(move (* (sat (- ball-y agent)) (sat (* 0.3 ball-vy))))",
 ])
 def test_program_theta_fn_matches_execute(key, text):
+    pong.enable_saturation()
     prog = pm.parse(text)
     pos, tr = _trace(key)
     _, ref = pm.execute(prog, tr)
@@ -46,3 +52,19 @@ def test_program_theta_fn_rejects_unknown_variable():
     fn = pong.program_theta_fn(pm.parse("(move (* 2.0 paddle))"))
     with pytest.raises(ValueError, match="paddle"):
         fn(jnp.zeros((3, 4)))
+
+
+def test_saturation_function():
+    """`sat` clips to the paddle's range, is idempotent to register, and has gradient 1 inside."""
+    assert pong.enable_saturation() == pong.enable_saturation() == pong.PONG_FUNCTIONS
+    fn = pm.FUNCTIONS["sat"]
+    x = jnp.asarray([[-3.0], [-0.4], [0.0], [0.7], [2.0]])
+    one = jnp.asarray(1, jnp.int32)
+    np.testing.assert_allclose(fn.impl(x, (one,))[:, 0], [-1.0, -0.4, 0.0, 0.7, 1.0])
+    g = jax.grad(lambda v: fn.impl(v, (one,)).sum())(x)
+    np.testing.assert_allclose(g[:, 0], [0.0, 1.0, 1.0, 1.0, 0.0])
+    # a saturating program's greedy action: full speed towards the ball beyond 1 px
+    theta = pong.program_theta_fn(pm.parse("(move (sat (- ball-y agent)))"))
+    pos = np.zeros((3, 6), np.float32)
+    pos[:, 0], pos[:, 3] = 16.0, [10.0, 16.4, 20.0]
+    np.testing.assert_array_equal(pong.nearest_action(theta(jnp.asarray(pos))), [2, 0, 1])

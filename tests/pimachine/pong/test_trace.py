@@ -79,6 +79,10 @@ def test_to_pm_trace(game):
     tr = pong.to_pm_trace(pong.make_trace(game))
     assert isinstance(tr, pm.Trace) and tr.length == game.frames.shape[0]
     assert tr.var_dims == {n: 1 for n in pong.SYMBOL_NAMES}
+    tr4 = pong.to_pm_trace(pong.make_trace(game), names=pong.POSITION_NAMES)
+    assert tr4.var_dims == {n: 1 for n in pong.POSITION_NAMES}
+    with pytest.raises(ValueError, match="names"):
+        pong.to_pm_trace(pong.make_trace(game), names=["paddle"])
 
 
 def test_detector_policy_modes():
@@ -95,8 +99,7 @@ def test_detector_policy_modes():
 def test_make_trace_approaching_context(game):
     full = pong.make_trace(game)
     app = pong.make_trace(game, context="approaching")
-    bx = full.variables["ball-x"][:, 0]
-    keep = np.diff(bx, prepend=bx[:1]) > 0
+    keep = full.variables["ball-vx"][:, 0] > 0
     assert 0 < len(app.actions) == keep.sum() < len(full.actions)
     np.testing.assert_array_equal(app.variables["ball-y"], full.variables["ball-y"][keep])
     np.testing.assert_array_equal(app.thetas, full.thetas[keep])
@@ -104,3 +107,34 @@ def test_make_trace_approaching_context(game):
     assert np.mean(game.symbols[keep, 4] > 0) > 0.9
     with pytest.raises(ValueError, match="context"):
         pong.make_trace(game, context="late")
+
+
+def test_trace_motion_matches_true_velocity(game):
+    """ball-vx / ball-vy are the ball's steps between frames: frame_skip x its velocity."""
+    tr = pong.make_trace(game)
+    sym = game.symbols
+    v = np.concatenate([tr.variables["ball-vx"], tr.variables["ball-vy"]], axis=1)
+    assert v.dtype == np.float32 and not v[0].any()  # the first stack repeats one frame
+    d_true = sym[1:, 2:4] - sym[:-1, 2:4]
+    # steps without a hit, bounce or serve: the true displacement is 2 x (vx, vy)
+    smooth = np.all(np.abs(d_true - 2 * sym[:-1, 4:6]) < 1e-4, axis=1)
+    smooth &= (sym[:-1, 2] > 1) & (sym[1:, 2] < 31)
+    assert smooth.mean() > 0.7
+    np.testing.assert_allclose(v[1:][smooth], d_true[smooth], atol=1.0 + 1e-5)
+    # serves (jumps back to the centre) are not motion
+    serve = np.abs(sym[1:, 2] - sym[:-1, 2]) > 5
+    assert serve.any() and not v[1:][serve].any()
+
+
+def test_detect_symbols_is_detect_plus_motion(game):
+    """The policy's detector sees what the trace records: stack = (previous, newest) frame."""
+    tr = pong.make_trace(game)
+    t = int(np.argmax(np.abs(tr.variables["ball-vy"][:, 0]) > 0.5))
+    assert t > 0
+    obs = jnp.stack([game.frames[t - 1], game.frames[t - 1], game.frames[t - 1],
+                     game.frames[t]], axis=-1)
+    got = np.asarray(jax.jit(pong.detect_symbols)(obs))
+    want = np.array([tr.variables[n][t, 0] for n in pong.SYMBOL_NAMES])
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    with pytest.raises(ValueError, match="obs"):
+        pong.detect_symbols(jnp.zeros((32, 32, 1)))
