@@ -96,6 +96,11 @@ class BatchedSearch:
       host_basis: closed-form fits evaluate their basis functions in float64 numpy with every
         parameter-free subtree cached for the whole search (`LinearBasis`: no compile, each
         distinct subtree computed once); False: the jitted tape pass (`basis_values`).
+      defer_nonlinear: the nonlinear children of the first `defer_nonlinear` iterations get
+        their LM fits one iteration later, after the next iteration's closed-form children (a
+        shallow law reachable with closed-form fits is found without waiting for LM; 0, the
+        default: never). On the medium SRBench slice, 2 found mid-depth Feynman laws ~2x
+        sooner but changed the search path enough to lose one Strogatz target in 20 s.
     """
 
     top_k: int = 8
@@ -112,12 +117,13 @@ class BatchedSearch:
     batch: int = 512
     early_exit: bool = True
     host_basis: bool = True
+    defer_nonlinear: int = 0
 
     def __post_init__(self):
         if (self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1
-                or self.lm_points < 2):
-            raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1 and "
-                             "`fit_points`, `lm_points` >= 2.")
+                or self.lm_points < 2 or self.defer_nonlinear < 0):
+            raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1, "
+                             "`fit_points`, `lm_points` >= 2 and `defer_nonlinear` >= 0.")
         if self.wrap_partners not in ("unary", "all"):
             raise ValueError(f"BatchedSearch: `wrap_partners` must be 'unary' or 'all', got "
                              f"{self.wrap_partners!r}.")
@@ -793,6 +799,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     rejected: set = set()
     pending: list = []  # children deferred (a sibling matched, or out of time)
     pending_parents: list = []  # parents not expanded yet (a child of a better one matched)
+    backlog: list = []  # nonlinear children waiting for their LM fit (`defer_nonlinear`)
     timing: dict = {}
     w = ctx.weights
 
@@ -854,6 +861,10 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
             fit_chunks(lin_p, _fit_linear, cfg.batch)
         ctx.duplicates += n_dup
         non = _cap_nonlinear(ctx, non, seen)
+        if iterations <= cfg.defer_nonlinear:  # LM fits wait for the next closed forms
+            non, backlog = backlog, non
+        else:
+            non, backlog = backlog + non, []
         fit_chunks(non, _fit_nonlinear, max(1, cfg.batch // cfg.restarts))
         for nd in scored:
             best_loss = min(best_loss, nd.loss)
@@ -893,7 +904,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
             print(f"[pm.induce_batched] it {iterations}: {n_lin + len(non)} children "
                   f"({n_dup} duplicates), best L={best_loss:.4g}, popped "
                   f"{history['popped'][-1]}", flush=True)
-        if result is not None or not (frontier or pending or pending_parents):
+        if result is not None or not (frontier or pending or pending_parents or backlog):
             break
     if result is None:
         if not best:

@@ -267,3 +267,14 @@ def test_matched_program_is_pruned_of_inert_parts():
         e = P(text).root.arg
         out, loss = _prune_matched(ctx, e, 0.0)
         assert _stats(out)[3] == 5 and loss <= ctx.e_max, out
+
+
+def test_deferred_nonlinear_fits_still_find_a_nonlinear_law():
+    X = _data(seed=1)
+    y = np.sin(1.3 * X["x"])
+    cfg = pm.BatchedSearch(fit_points=64, top_k=4, defer_nonlinear=2)
+    res = pm.regress(X, y, key=jax.random.key(1), functions=FNS, config=cfg, e_max=1e-3,
+                     max_iterations=6)
+    assert res.matched and res.history["nonlinear_fits"] > 0, res.program
+    with pytest.raises(ValueError, match="defer_nonlinear"):
+        pm.BatchedSearch(defer_nonlinear=-1)
