@@ -189,17 +189,20 @@ def run(ctx):
     fig, ax = plt.subplots(figsize=(7, 4))
     ok = np.isfinite(popped)
     ax.plot(it[ok], np.log(popped[ok]), ".-", color="0.6", lw=0.8, label="popped candidate")
-    ax.plot(it, np.log(best_l), "-", color="C0", lw=1.5, label="best so far")
+    ax.plot(it, np.log(best_l), "-", color="C0", lw=1.5,
+            label="lowest L so far (any complexity)")
     for rank, s in enumerate(best, 1):
         y = np.log(float(s.loss) / t_len)
         ax.plot([s.iteration], [y], "o", color=f"C{rank}", ms=7)
-        ax.annotate(f"#{rank} {s.program}", (s.iteration, y), textcoords="offset points",
-                    xytext=(6, 8 + 12 * (rank - 1)), fontsize=7, color=f"C{rank}")
+        ax.annotate(f"#{rank} {s.program}", (s.iteration, y), textcoords="axes fraction",
+                    xytext=(0.02, 0.5 - 0.08 * rank), fontsize=7, color=f"C{rank}",
+                    arrowprops={"arrowstyle": "-", "color": f"C{rank}", "lw": 0.6})
     ax.set_xlabel("iteration")
     ax.set_ylabel("log mean action error  log(L / T)")
     ax.axhline(np.log(p_loss / t_len), color="k", ls="--", lw=0.8,
                label=f"reference {p_ctrl}")
-    ax.set_title(f"pi-machine on one DQN Pong game (ball approaching, T = {t_len})")
+    ax.set_title(f"pi-machine on one DQN Pong game (ball approaching, T = {t_len}; "
+                 "3 best by f = C + L)", fontsize=10)
     ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3)
     ctx.savefig(fig, "log_error")
