@@ -481,6 +481,8 @@ def _targets(summary, rows, methods, sl):
             metrics["paired_median_time_to_structure_s"] = {"pi-machine": float(a),
                                                             "pyoperon": float(b),
                                                             "problems": len(both)}
+            notes.append(f"paired: median time to correct structure over the {len(both)} "
+                         f"problems both solved: {a:.2f} s vs pyoperon {b:.2f} s")
         if m_ours is not None:
             ok = m_op is None or m_ours < m_op
             notes.append(f"target median time to correct structure below pyoperon's: "

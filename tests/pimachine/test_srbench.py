@@ -89,3 +89,22 @@ def test_strogatz_targets_are_the_trajectory_derivatives():
         np.testing.assert_array_equal(yn, yc)
         fd = (X[var][2:200] - X[var][0:198]) / (2 * dt)
         np.testing.assert_allclose(fd, yc[1:199], atol=2e-2 * np.abs(yc[:200]).max())
+
+
+def test_suite_problem_and_method_filters(monkeypatch):
+    from types import SimpleNamespace
+
+    from benchmarks.suites.pimachine_srbench import _slice
+    monkeypatch.setenv("PM_SRBENCH", "medium")
+    monkeypatch.setenv("PM_SRBENCH_PROBLEMS", "I.18.14,vdp_x")
+    monkeypatch.setenv("PM_SRBENCH_METHODS", "pimachine,pyoperon")
+    s = _slice(SimpleNamespace(quick=False))
+    assert s["feynman"] == ("I.18.14",) and s["strogatz"] == (("vdp", 0),)
+    assert s["methods"] == ("pi-machine", "pyoperon")
+    monkeypatch.setenv("PM_SRBENCH_PROBLEMS", "I.99.9")
+    with pytest.raises(ValueError, match="PM_SRBENCH_PROBLEMS"):
+        _slice(SimpleNamespace(quick=False))
+    monkeypatch.delenv("PM_SRBENCH_PROBLEMS")
+    monkeypatch.setenv("PM_SRBENCH_METHODS", "eureqa")
+    with pytest.raises(ValueError, match="PM_SRBENCH_METHODS"):
+        _slice(SimpleNamespace(quick=False))
