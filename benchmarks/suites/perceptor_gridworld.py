@@ -47,15 +47,25 @@ SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1,
 POSE = (5, 5, 4)
 JOINT = (5, 5, 4, 5, 5)
 RECON = 100.0  # weight of the per-pixel-mean reconstruction loss (eq. 45 sums over pixels)
+# Entropy bonus on the symbols (0 in the thesis): without it the categorical posteriors
+# collapse early (quick mode, 1500 iterations: x 95%, y 74%, heading at chance); with 0.02,
+# x and y are 100% after 600 iterations.
+ENTROPY = 0.02
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
 
 
 def _settings(quick: bool) -> dict:
-    """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run)."""
+    """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
+    `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight."""
     s = _base_settings(quick)
     scale = float(os.environ.get("PC_GRID_ITERS_SCALE", "1"))
     if scale <= 0:
         raise ValueError(f"PC_GRID_ITERS_SCALE must be > 0, got {scale}.")
+    s["entropy"] = float(os.environ.get("PC_GRID_ENTROPY", s["entropy"]))
+    s["recon"] = float(os.environ.get("PC_GRID_RECON", s["recon"]))
+    if s["entropy"] < 0 or s["recon"] < 0:
+        raise ValueError(f"PC_GRID_ENTROPY and PC_GRID_RECON must be >= 0, got "
+                         f"{s['entropy']} and {s['recon']}.")
     for k in [k for k in s if k.startswith("it_")]:
         s[k] = max(int(round(s[k] * scale)), 1) if s[k] else 0
     return s
@@ -65,17 +75,17 @@ def _base_settings(quick: bool) -> dict:
     if quick:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=25, it_wood_ff=0, it_wood_pg=25, eval_episodes=100,
-                    lr=3e-3, lr_pg=3e-3, recon=RECON)
+                    lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY)
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=64, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
-                eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON)
+                eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY)
 
 
 def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float) -> TrainConfig:
     return TrainConfig(iterations=iterations, num_episodes=s["n"], episode_length=length,
                        learning_rate=lr, gamma=0.95, autoencode=autoencode, recon_coef=s["recon"],
-                       conv_features=s["feats"], hidden=s["hidden"], chunk_size=25,
-                       verbose=False)
+                       entropy_coef=s["entropy"], conv_features=s["feats"], hidden=s["hidden"],
+                       chunk_size=25, verbose=False)
 
 
 def _smooth(x: np.ndarray, w: int = 20) -> np.ndarray:
