@@ -56,8 +56,15 @@ NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", 
 
 def _settings(quick: bool) -> dict:
     """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
-    `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight."""
+    `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
+    `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
+    always runs it)."""
     s = _base_settings(quick)
+    ablation = os.environ.get("PC_GRID_ABLATION", "0")
+    if ablation not in ("0", "1"):
+        raise ValueError(f"PC_GRID_ABLATION must be 0 or 1, got {ablation!r}.")
+    if quick and ablation == "1":
+        s["it_ff"], s["it_wood_ff"] = s["it_pose"], s["it_wood"]
     scale = float(os.environ.get("PC_GRID_ITERS_SCALE", "1"))
     if scale <= 0:
         raise ValueError(f"PC_GRID_ITERS_SCALE must be > 0, got {scale}.")

@@ -25,7 +25,6 @@ References: thesis sec. 4.5.2-4.5.4, Fig. 22, 28, 30-34, 37.
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -36,10 +35,16 @@ import numpy as np
 import optax
 from brax.envs.base import Env, State
 
-from jaxabs._progress import run_chunked
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols
-from jaxabs.perceptor._train import PerceptorState, TrainConfig, make_loss, rollout
+from jaxabs.perceptor._train import (
+    PerceptorState,
+    TrainConfig,
+    _global_norm,
+    make_loss,
+    rollout,
+    run_iterations,
+)
 
 __all__ = ["ProgramEnv", "StackedConfig", "StackedPerceptorNet", "confusion_matrices",
            "evaluate", "generate", "init_stacked", "make_stacked_iteration", "stacked_optimizer",
@@ -240,7 +245,7 @@ def make_stacked_iteration(env, program: Callable, config: StackedConfig,
         params = optax.apply_updates(state.params, updates)
         metrics = {"mean_return": traj.reward.sum(0).mean(),
                    "mean_length": traj.mask.sum(0).mean(), "loss": loss,
-                   "grad_norm": optax.global_norm(grads), **aux}
+                   "grad_norm": _global_norm(grads), **aux}
         return state.replace(params=params, opt_state=opt_state, step=state.step + 1,
                              key=_key_data(key)), metrics
 
@@ -249,6 +254,7 @@ def make_stacked_iteration(env, program: Callable, config: StackedConfig,
 
 def train_stacked(env, program: Callable | None = None, *, key: jax.Array,
                   config: StackedConfig = StackedConfig(), pose_params: Any | None = None,
+                  callback: Callable[[int, PerceptorState, dict], None] | None = None,
                   ) -> tuple[PerceptorState, dict[str, np.ndarray]]:
     """Trains stacked pose + wood perceptors on collect wood (sec. 4.5.3.2).
 
@@ -259,35 +265,23 @@ def train_stacked(env, program: Callable | None = None, *, key: jax.Array,
         key: PRNG key.
         config: `StackedConfig`.
         pose_params: the pre-trained pose perceptor's params (see `init_stacked`).
+        callback: called after every chunk as `callback(step, state, metrics)`.
+
+    Checkpoints and resumption follow `config.train.checkpoint_dir` / `checkpoint_every`
+    as in `pc.train` (a resumed run keeps the checkpoint's parameters, not `pose_params`).
 
     Returns:
         `(state, history)` like `pc.train`: `history["mean_return"]` etc. per iteration,
         `env_steps`, `wall_s` and `compile_s`.
     """
     program = program if program is not None else (lambda s: jax.lax.stop_gradient(s))
+    if not isinstance(config, StackedConfig):
+        raise TypeError(f"train_stacked: `config` must be a StackedConfig, got "
+                        f"{type(config).__name__}.")
     state = init_stacked(env, key=key, config=config, pose_params=pose_params)
-    cfg = config.train
     iteration = make_stacked_iteration(env, program, config, state.network)
-    chunk = jax.jit(lambda s, n: jax.lax.scan(lambda c, _: iteration(c), s, None, length=n),
-                    static_argnums=1)
-    t0 = time.perf_counter()
-    sizes = {min(cfg.chunk_size, cfg.iterations), cfg.iterations % cfg.chunk_size} - {0}
-    compiled = {n: chunk.lower(state, n).compile() for n in sizes}
-    compile_s = time.perf_counter() - t0
-    marks = []
-    t_start = time.perf_counter()
-    state, history = run_chunked(
-        lambda s, n: compiled[n](s), state, cfg.iterations, chunk_size=cfg.chunk_size,
-        desc="stacked perceptors", verbose=cfg.verbose,
-        callback=lambda step, st, m: marks.append((step, time.perf_counter() - t_start)))
-    history = dict(history)
-    iters = np.arange(1, cfg.iterations + 1)
-    history["iteration"] = iters
-    history["env_steps"] = np.cumsum(history["mean_length"] * cfg.num_episodes)
-    steps, secs = zip(*marks, strict=True) if marks else ((), ())
-    history["wall_s"] = np.interp(iters, [0, *steps], [0.0, *secs])
-    history["compile_s"] = np.asarray(compile_s)
-    return state, history
+    return run_iterations(iteration, state, config.train, desc="stacked perceptors",
+                          callback=callback)
 
 
 def confusion_matrices(true: np.ndarray, pred: np.ndarray, sizes: tuple[int, ...],

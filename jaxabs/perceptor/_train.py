@@ -46,7 +46,7 @@ from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 
 __all__ = ["PerceptorState", "TrainConfig", "Trajectory", "discounted_returns", "init",
-           "make_iteration", "make_loss", "perceive", "rollout", "train"]
+           "make_iteration", "make_loss", "perceive", "rollout", "run_iterations", "train"]
 
 Symbols = GaussianSymbols | CategoricalSymbols
 
@@ -440,6 +440,28 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
     check_env(env, where="train")
     check_program(env, program, symbols, num_episodes=config.num_episodes, where="train")
     state = init(env, symbols, key=key, config=config, network=network)
+    iteration = make_iteration(env, program, symbols, config, state.network)
+    name = getattr(program, "name", None) or type(program).__name__
+    return run_iterations(iteration, state, config, desc="perceptor gradients",
+                          program_name=name, callback=callback)
+
+
+def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, dict]],
+                   state: PerceptorState, config: TrainConfig, *, desc: str,
+                   program_name: str = "program",
+                   callback: Callable[[int, PerceptorState, dict], None] | None = None,
+                   ) -> tuple[PerceptorState, dict[str, np.ndarray]]:
+    """The training loop shared by `train` and `train_stacked`.
+
+    Resumes from the newest checkpoint in `config.checkpoint_dir` (if any), compiles
+    `iteration` once, runs the remaining iterations in chunks of `config.chunk_size`
+    with a progress line, checkpoints every `config.checkpoint_every` iterations and
+    at the end, and stops with an error naming `program_name` when the program returned
+    non-finite actions (if `iteration` reports `nonfinite_actions`).
+
+    Returns:
+        `(state, history)` as documented in `train`.
+    """
     start = 0
     ckpt_dir = Path(config.checkpoint_dir) if config.checkpoint_dir else None
     if ckpt_dir is not None:
@@ -447,7 +469,6 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
         if latest is not None:
             state, start, _ = restore_checkpoint(latest, state)
             state = jax.tree_util.tree_map(jnp.asarray, state)
-    iteration = make_iteration(env, program, symbols, config, state.network)
     remaining = max(config.iterations - start, 0)
     t0 = time.perf_counter()
     step_fn = jax.jit(iteration).lower(state).compile() if remaining else None
@@ -459,15 +480,14 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
 
     def on_chunk(step, st, metrics):
         marks.append((step, time.perf_counter() - t_start))
-        bad = np.asarray(metrics["nonfinite_actions"])
+        bad = np.asarray(metrics.get("nonfinite_actions", np.zeros(1)))
         if np.any(bad > 0):
             first = step - len(bad) + 1 + int(np.argmax(bad > 0))
             kept = latest_checkpoint(ckpt_dir) if ckpt_dir is not None else None
             raise ValueError(
-                f"train: `program` {getattr(program, 'name', None) or type(program).__name__!r} "
-                f"returned {int(bad.max())} non-finite action entries in iteration {first}; "
-                "training stopped" + (f", last good checkpoint kept: {kept}" if kept else "")
-                + ".")
+                f"train: `program` {program_name!r} returned {int(bad.max())} non-finite action "
+                f"entries in iteration {first}; training stopped"
+                + (f", last good checkpoint kept: {kept}" if kept else "") + ".")
         if ckpt_dir is not None and ((every and step % every < config.chunk_size)
                                      or step == config.iterations):
             save_checkpoint(ckpt_dir / f"ckpt_{step}.msgpack", st, step=step)
@@ -475,7 +495,7 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
             callback(step, st, metrics)
 
     state, history = run_chunked(chunk, state, remaining,
-                                 chunk_size=config.chunk_size, desc="perceptor gradients",
+                                 chunk_size=config.chunk_size, desc=desc,
                                  verbose=config.verbose, start_step=start, callback=on_chunk)
     history = dict(history)
     iters = np.arange(start + 1, start + remaining + 1)

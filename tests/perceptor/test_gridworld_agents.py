@@ -123,6 +123,27 @@ def test_stacked_net_loads_the_pretrained_pose_perceptor(key):
         init_stacked(env, key=key, config=cfg, pose_params={"params": {"conv0": {}}})
 
 
+def test_stacked_training_resumes_from_a_checkpoint(tmp_path):
+    env = ProgramEnv(GridWorld("collect_wood", observation="symbols"), astar_jax("collect_wood"))
+    base = dict(num_episodes=4, episode_length=16, hidden=8, autoencode=True, chunk_size=2,
+                verbose=False)
+    cfg = lambda n, **kw: StackedConfig(train=TrainConfig(iterations=n, **base, **kw),
+                                        pretrained_learning_rate=1e-4)
+    straight, h = train_stacked(env, key=jax.random.key(0), config=cfg(4))
+    train_stacked(env, key=jax.random.key(0),
+                  config=cfg(2, checkpoint_dir=str(tmp_path), checkpoint_every=2))
+    assert [p.name for p in tmp_path.glob("*.msgpack")] == ["ckpt_2.msgpack"]
+    resumed, h2 = train_stacked(env, key=jax.random.key(0),
+                                config=cfg(4, checkpoint_dir=str(tmp_path)))
+    np.testing.assert_array_equal(h2["iteration"], [3, 4])
+    np.testing.assert_allclose(h2["mean_return"], h["mean_return"][2:], rtol=1e-5)
+    for a, b in zip(jax.tree_util.tree_leaves(resumed.params),
+                    jax.tree_util.tree_leaves(straight.params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    with pytest.raises(TypeError, match="StackedConfig"):
+        train_stacked(env, key=jax.random.key(0), config=TrainConfig())
+
+
 def test_confusion_matrices_brute_force():
     rng = np.random.default_rng(0)
     true = rng.integers(0, [5, 4], size=(200, 2))

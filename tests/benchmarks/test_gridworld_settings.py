@@ -1,0 +1,32 @@
+"""perceptor-gridworld's environment overrides: scaling, ablation switch, bad values refused."""
+
+import pytest
+
+from benchmarks.suites import perceptor_gridworld as grid
+
+
+def test_defaults_and_scaling(monkeypatch):
+    for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION"):
+        monkeypatch.delenv(k, raising=False)
+    quick = grid._settings(True)
+    assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
+    assert quick["entropy"] == grid.ENTROPY and quick["recon"] == grid.RECON
+    monkeypatch.setenv("PC_GRID_ITERS_SCALE", "0.5")
+    half = grid._settings(False)
+    assert half["it_pose"] == grid._base_settings(False)["it_pose"] // 2
+    assert half["eval_episodes"] == grid._base_settings(False)["eval_episodes"]
+
+
+def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
+    monkeypatch.setenv("PC_GRID_ABLATION", "1")
+    s = grid._settings(True)
+    assert s["it_ff"] == s["it_pose"] > 0 and s["it_wood_ff"] == s["it_wood"] > 0
+
+
+@pytest.mark.parametrize("name,value", [("PC_GRID_ITERS_SCALE", "0"),
+                                        ("PC_GRID_ENTROPY", "-1"),
+                                        ("PC_GRID_ABLATION", "yes")])
+def test_bad_overrides_are_refused(monkeypatch, name, value):
+    monkeypatch.setenv(name, value)
+    with pytest.raises(ValueError, match=name):
+        grid._settings(True)
