@@ -57,8 +57,8 @@ NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", 
 def _settings(quick: bool) -> dict:
     """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
     `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
-    `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
-    always runs it)."""
+    `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_ABLATION=1` adds the
+    feedforward-perceptor ablation to quick mode (full mode always runs it)."""
     s = _base_settings(quick)
     ablation = os.environ.get("PC_GRID_ABLATION", "0")
     if ablation not in ("0", "1"):
@@ -70,6 +70,10 @@ def _settings(quick: bool) -> dict:
         raise ValueError(f"PC_GRID_ITERS_SCALE must be > 0, got {scale}.")
     s["entropy"] = float(os.environ.get("PC_GRID_ENTROPY", s["entropy"]))
     s["recon"] = float(os.environ.get("PC_GRID_RECON", s["recon"]))
+    episodes = os.environ.get("PC_GRID_EPISODES", str(s["n"]))
+    if not episodes.isdigit() or int(episodes) < 1:
+        raise ValueError(f"PC_GRID_EPISODES must be a positive int, got {episodes!r}.")
+    s["n"] = int(episodes)
     if s["entropy"] < 0 or s["recon"] < 0:
         raise ValueError(f"PC_GRID_ENTROPY and PC_GRID_RECON must be >= 0, got "
                          f"{s['entropy']} and {s['recon']}.")
@@ -81,7 +85,7 @@ def _settings(quick: bool) -> dict:
 def _base_settings(quick: bool) -> dict:
     if quick:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
-                    it_ff=0, it_wood=25, it_wood_ff=0, it_wood_pg=25, eval_episodes=100,
+                    it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY)
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=64, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,

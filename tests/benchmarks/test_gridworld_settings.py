@@ -6,7 +6,8 @@ from benchmarks.suites import perceptor_gridworld as grid
 
 
 def test_defaults_and_scaling(monkeypatch):
-    for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION"):
+    for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION",
+              "PC_GRID_EPISODES"):
         monkeypatch.delenv(k, raising=False)
     quick = grid._settings(True)
     assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
@@ -15,6 +16,8 @@ def test_defaults_and_scaling(monkeypatch):
     half = grid._settings(False)
     assert half["it_pose"] == grid._base_settings(False)["it_pose"] // 2
     assert half["eval_episodes"] == grid._base_settings(False)["eval_episodes"]
+    monkeypatch.setenv("PC_GRID_EPISODES", "128")
+    assert grid._settings(True)["n"] == 128
 
 
 def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
@@ -25,6 +28,7 @@ def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
 
 @pytest.mark.parametrize("name,value", [("PC_GRID_ITERS_SCALE", "0"),
                                         ("PC_GRID_ENTROPY", "-1"),
+                                        ("PC_GRID_EPISODES", "0"),
                                         ("PC_GRID_ABLATION", "yes")])
 def test_bad_overrides_are_refused(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
