@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import register
+from jaxabs._checkpoint import save_checkpoint
 from jaxabs.perceptor._gridworld_agents import (
     ProgramEnv,
     StackedConfig,
@@ -57,7 +58,9 @@ NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", 
 def _settings(quick: bool) -> dict:
     """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
     `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
-    `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_ABLATION=1` adds the
+    `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
+    the pre-trained pose perceptor's learning rate is in stacked training (default 30),
+    `PC_GRID_ABLATION=1` adds the
     feedforward-perceptor ablation to quick mode (full mode always runs it)."""
     s = _base_settings(quick)
     ablation = os.environ.get("PC_GRID_ABLATION", "0")
@@ -74,6 +77,9 @@ def _settings(quick: bool) -> dict:
     if not episodes.isdigit() or int(episodes) < 1:
         raise ValueError(f"PC_GRID_EPISODES must be a positive int, got {episodes!r}.")
     s["n"] = int(episodes)
+    s["pose_lr_div"] = float(os.environ.get("PC_GRID_POSE_LR_DIV", s["pose_lr_div"]))
+    if not s["pose_lr_div"] >= 1:
+        raise ValueError(f"PC_GRID_POSE_LR_DIV must be >= 1, got {s['pose_lr_div']}.")
     if s["entropy"] < 0 or s["recon"] < 0:
         raise ValueError(f"PC_GRID_ENTROPY and PC_GRID_RECON must be >= 0, got "
                          f"{s['entropy']} and {s['recon']}.")
@@ -86,10 +92,11 @@ def _base_settings(quick: bool) -> dict:
     if quick:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
-                    lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY)
+                    lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0)
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=64, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
-                eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY)
+                eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY,
+                pose_lr_div=30.0)
 
 
 def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float) -> TrainConfig:
@@ -275,7 +282,7 @@ def run(ctx):
     def stacked(pose_state, iterations, autoencode):
         cfg = StackedConfig(train=_config(s, iterations, autoencode=autoencode, length=len_cw,
                                           lr=s["lr"]),
-                            pretrained_learning_rate=s["lr"] / 30)
+                            pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=next(keys), config=cfg, pose_params=pose_state.params)
 
     t0 = time.perf_counter()
@@ -294,6 +301,14 @@ def run(ctx):
                                     lr=s["lr_pg"]))
         record("collect_wood", "policy gradients", h, time.perf_counter() - t0)
     _plot_curves(ctx, curves, optimum)
+    # The trained perceptors, for reuse (`jaxabs._checkpoint.restore_checkpoint(path, target)`
+    # with a target from `pc.init` / `init_stacked` of the same sizes).
+    for tag, st in [("go_to_pose_autoencoding", ae_go), ("go_to_pose_feedforward", ff_go),
+                    ("collect_wood_stacked_autoencoding", ae_cw),
+                    ("collect_wood_stacked_feedforward", ff_cw)]:
+        if st is not None:
+            save_checkpoint(ctx.out_dir / f"perceptor-gridworld_{tag}.msgpack", st,
+                            step=int(st.step))
 
     # 5. Confusion matrices over greedy evaluation episodes (Fig. 30, 37).
     n_eval = s["eval_episodes"]
