@@ -7,11 +7,12 @@ from benchmarks.suites import perceptor_gridworld as grid
 
 def test_defaults_and_scaling(monkeypatch):
     for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION",
-              "PC_GRID_EPISODES"):
+              "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV"):
         monkeypatch.delenv(k, raising=False)
     quick = grid._settings(True)
     assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
     assert quick["entropy"] == grid.ENTROPY and quick["recon"] == grid.RECON
+    assert quick["pose_lr_div"] == 30.0
     monkeypatch.setenv("PC_GRID_ITERS_SCALE", "0.5")
     half = grid._settings(False)
     assert half["it_pose"] == grid._base_settings(False)["it_pose"] // 2
@@ -29,6 +30,7 @@ def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
 @pytest.mark.parametrize("name,value", [("PC_GRID_ITERS_SCALE", "0"),
                                         ("PC_GRID_ENTROPY", "-1"),
                                         ("PC_GRID_EPISODES", "0"),
+                                        ("PC_GRID_POSE_LR_DIV", "0.5"),
                                         ("PC_GRID_ABLATION", "yes")])
 def test_bad_overrides_are_refused(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
