@@ -60,8 +60,8 @@ def _settings(quick: bool) -> dict:
     `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
     `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
     the pre-trained pose perceptor's learning rate is in stacked training (default 30),
-    `PC_GRID_ABLATION=1` adds the
-    feedforward-perceptor ablation to quick mode (full mode always runs it)."""
+    `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
+    always runs it)."""
     s = _base_settings(quick)
     ablation = os.environ.get("PC_GRID_ABLATION", "0")
     if ablation not in ("0", "1"):

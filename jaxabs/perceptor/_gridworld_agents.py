@@ -40,6 +40,7 @@ from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
+    _count_nonfinite,
     _global_norm,
     make_loss,
     rollout,
@@ -245,7 +246,8 @@ def make_stacked_iteration(env, program: Callable, config: StackedConfig,
         params = optax.apply_updates(state.params, updates)
         metrics = {"mean_return": traj.reward.sum(0).mean(),
                    "mean_length": traj.mask.sum(0).mean(), "loss": loss,
-                   "grad_norm": _global_norm(grads), **aux}
+                   "grad_norm": _global_norm(grads), **aux,
+                   "nonfinite_actions": _count_nonfinite(traj.actions)}
         return state.replace(params=params, opt_state=opt_state, step=state.step + 1,
                              key=_key_data(key)), metrics
 
