@@ -40,9 +40,7 @@ from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
-    _count_nonfinite,
-    _global_norm,
-    make_loss,
+    make_iteration,
     rollout,
     run_iterations,
 )
@@ -232,26 +230,8 @@ def make_stacked_iteration(env, program: Callable, config: StackedConfig,
     `program(symbols [N, 5]) -> symbols-or-actions` as in `pc.train` (the identity for a
     `ProgramEnv`). Returns `iteration(state) -> (state, metrics)`.
     """
-    symbols = CategoricalSymbols(POSE_SIZES + WOOD_SIZES)
-    cfg = config.train
-    loss_fn = make_loss(network, symbols, cfg)
-    tx = stacked_optimizer(config)
-
-    def iteration(state: PerceptorState):
-        key, k_roll = jax.random.split(jax.random.wrap_key_data(state.key))
-        traj = rollout(env, program, network, symbols, state.params, k_roll,
-                       num_episodes=cfg.num_episodes, episode_length=cfg.episode_length)
-        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, traj)
-        updates, opt_state = tx.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
-        metrics = {"mean_return": traj.reward.sum(0).mean(),
-                   "mean_length": traj.mask.sum(0).mean(), "loss": loss,
-                   "grad_norm": _global_norm(grads), **aux,
-                   "nonfinite_actions": _count_nonfinite(traj.actions)}
-        return state.replace(params=params, opt_state=opt_state, step=state.step + 1,
-                             key=_key_data(key)), metrics
-
-    return iteration
+    return make_iteration(env, program, CategoricalSymbols(POSE_SIZES + WOOD_SIZES),
+                          config.train, network, tx=stacked_optimizer(config))
 
 
 def train_stacked(env, program: Callable | None = None, *, key: jax.Array,
@@ -283,7 +263,7 @@ def train_stacked(env, program: Callable | None = None, *, key: jax.Array,
     state = init_stacked(env, key=key, config=config, pose_params=pose_params)
     iteration = make_stacked_iteration(env, program, config, state.network)
     return run_iterations(iteration, state, config.train, desc="stacked perceptors",
-                          callback=callback)
+                          caller="train_stacked", callback=callback)
 
 
 def confusion_matrices(true: np.ndarray, pred: np.ndarray, sizes: tuple[int, ...],

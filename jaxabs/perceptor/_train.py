@@ -336,8 +336,12 @@ def make_loss(network: nn.Module, symbols: Symbols, config: TrainConfig) -> Call
 
 
 def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig,
-                   network: nn.Module) -> Callable[[PerceptorState], tuple[PerceptorState, dict]]:
+                   network: nn.Module, *, tx: optax.GradientTransformation | None = None,
+                   ) -> Callable[[PerceptorState], tuple[PerceptorState, dict]]:
     """One perceptor-gradient update (Alg. 3 lines 3-12) as a pure, jittable function.
+
+    `tx` replaces the optimiser built from `config` (e.g. the stacked perceptors'
+    two-rate `optax.multi_transform`); `state.opt_state` must be its state.
 
     Returns:
         `iteration(state) -> (state, metrics)`, metrics being scalars: `mean_return`
@@ -345,7 +349,7 @@ def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig
         `baseline_loss`, `entropy`, `recon_loss`, `grad_norm`, `nonfinite_actions` (NaN/inf
         entries of the program's actions; `train` stops with an error when it is > 0).
     """
-    tx = _optimizer(config)
+    tx = _optimizer(config) if tx is None else tx
     loss_fn = make_loss(network, symbols, config)
 
     def iteration(state: PerceptorState) -> tuple[PerceptorState, dict]:
@@ -448,7 +452,7 @@ def train(env, program: Callable | None, *, symbols: Symbols, key: jax.Array,
 
 def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, dict]],
                    state: PerceptorState, config: TrainConfig, *, desc: str,
-                   program_name: str = "program",
+                   program_name: str = "program", caller: str = "train",
                    callback: Callable[[int, PerceptorState, dict], None] | None = None,
                    ) -> tuple[PerceptorState, dict[str, np.ndarray]]:
     """The training loop shared by `train` and `train_stacked`.
@@ -457,7 +461,8 @@ def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, d
     `iteration` once, runs the remaining iterations in chunks of `config.chunk_size`
     with a progress line, checkpoints every `config.checkpoint_every` iterations and
     at the end, and stops with an error naming `program_name` when the program returned
-    non-finite actions (if `iteration` reports `nonfinite_actions`).
+    non-finite actions (if `iteration` reports `nonfinite_actions`); `caller` names the
+    public function in that error.
 
     Returns:
         `(state, history)` as documented in `train`.
@@ -485,7 +490,7 @@ def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, d
             first = step - len(bad) + 1 + int(np.argmax(bad > 0))
             kept = latest_checkpoint(ckpt_dir) if ckpt_dir is not None else None
             raise ValueError(
-                f"train: `program` {program_name!r} returned {int(bad.max())} non-finite action "
+                f"{caller}: `program` {program_name!r} returned {int(bad.max())} non-finite action "
                 f"entries in iteration {first}; training stopped"
                 + (f", last good checkpoint kept: {kept}" if kept else "") + ".")
         if ckpt_dir is not None and ((every and step % every < config.chunk_size)

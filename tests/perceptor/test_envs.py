@@ -145,7 +145,8 @@ def test_mjx_matches_twin_and_gym(twin, mjx_env, key):
     np.testing.assert_allclose(np.asarray(sm[:alive]), np.asarray(st[:alive]), atol=1e-4)
     np.testing.assert_allclose(np.asarray(om[:alive]), np.asarray(ot[:alive]), atol=2e-3)
     # And against the float64 gym transcription.
-    ref = np.asarray(mjx_env.reset(k1).info["symbols"], np.float64)
+    # (jitted: an eager MJX reset dispatches op by op, ~25 s on a 2-core CPU)
+    ref = np.asarray(jax.jit(mjx_env.reset)(k1).info["symbols"], np.float64)
     for t in range(min(alive, 30)):
         ref, _ = gym_step(ref, int(actions[t]))
         np.testing.assert_allclose(np.asarray(sm[t]), ref, atol=1e-4)
