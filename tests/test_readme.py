@@ -19,7 +19,13 @@ def test_readme_has_examples_and_both_setup_commands():
     assert len(BLOCKS) >= 1
 
 
-@pytest.mark.parametrize("index", range(len(BLOCKS)))
+# Examples that take > 30 s on a 2-core CPU run with `-m slow` (their APIs have unit tests).
+SLOW = {i for i, b in enumerate(BLOCKS) if "pong.record_game" in b}
+
+
+@pytest.mark.parametrize(
+    "index", [pytest.param(i, marks=pytest.mark.slow) if i in SLOW else i
+              for i in range(len(BLOCKS))])
 def test_readme_example_runs(index, tmp_path):
     script = tmp_path / f"example_{index}.py"
     script.write_text(BLOCKS[index])

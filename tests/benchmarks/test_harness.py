@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import pytest
 
 from benchmarks import format_table, time_jitted
+from benchmarks.__main__ import main
 from benchmarks._harness import run_suite
 from benchmarks._registry import Suite, get, suites
 
@@ -31,14 +32,15 @@ def test_registry_has_bridge_and_unknown_is_clear():
         get("nope")
 
 
-def test_cli_help_list_and_unknown():
-    res = _cli("--help")
+def test_cli_help_list_and_unknown(capsys):
+    res = _cli("--help")  # the `python -m benchmarks` entry point itself
     assert res.returncode == 0 and "quick" in res.stdout and "bridge" in res.stdout
-    res = _cli("list")
-    assert res.returncode == 0 and res.stdout.splitlines()[0].split()[0] in suites()
-    assert any(line.startswith("bridge") for line in res.stdout.splitlines())
-    res = _cli("no-such-suite")
-    assert res.returncode == 2 and "unknown suite" in res.stderr
+    assert main(["list"]) == 0  # the rest in-process (each subprocess re-imports every suite)
+    out = capsys.readouterr().out
+    assert out.splitlines()[0].split()[0] in suites()
+    assert any(line.startswith("bridge") for line in out.splitlines())
+    assert main(["no-such-suite"]) == 2
+    assert "unknown suite 'no-such-suite'" in capsys.readouterr().err
 
 
 def test_run_suite_writes_record_with_environment(tmp_path, capsys):

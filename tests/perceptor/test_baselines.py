@@ -42,6 +42,7 @@ def test_dci_extremes():
     assert mixed["disentanglement"] < 0.5
 
 
+@pytest.mark.slow  # ~15 s on 2 cores; PPO's update stays in the default run (next test)
 def test_ppo_learns_point_task(key):
     cfg = pc.PPOConfig(iterations=40, num_episodes=16, episode_length=10, learning_rate=3e-3,
                        hidden=16, minibatches=2, epochs=4, chunk_size=20, verbose=False,
@@ -69,6 +70,7 @@ def test_ppo_update_trains_a_perceptor_through_a_program(key):
         pc.train_ppo(Point(), symbols=pc.GaussianSymbols(1), key=key, config=cfg)
 
 
+@pytest.mark.slow  # ~20-30 s on 2 cores (a scan of conv updates is slow on XLA:CPU)
 def test_beta_vae_fits_frames(key):
     states = jax.random.uniform(key, (64, 4), minval=-0.5, maxval=0.5)
     frames = jax.vmap(pc.envs.render_frame)(states)[..., None]
