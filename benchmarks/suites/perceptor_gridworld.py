@@ -147,10 +147,13 @@ def _plot_curves(ctx, curves: dict, optimum: dict) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    # One colour per kind of agent in both panels (autoencoding, feedforward, policy gradients).
+    colours = {"autoencoding": "C0", "feedforward": "C2", "policy gradients": "C1"}
     for ax, task in zip(axes, ("go_to_pose", "collect_wood"), strict=True):
         for label, hist in curves[task].items():
             r = np.asarray(hist["mean_return"])
-            ax.plot(np.arange(1, len(r) + 1), r, alpha=0.25)
+            c = next((v for k, v in colours.items() if k in label), None)
+            ax.plot(np.arange(1, len(r) + 1), r, alpha=0.25, color=c)
             ax.plot(np.arange(1, len(r) + 1), _smooth(r), label=label,
                     color=ax.lines[-1].get_color())
         ax.axhline(optimum[task], color="k", ls="--", lw=1, label=f"optimal {optimum[task]:.2f}")
