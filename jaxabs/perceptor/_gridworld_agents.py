@@ -40,6 +40,7 @@ from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
+    _key_data,
     make_iteration,
     rollout,
     run_iterations,
@@ -177,10 +178,6 @@ def stacked_optimizer(config: StackedConfig) -> optax.GradientTransformation:
                                 "new": optax.adam(config.train.learning_rate)}, _labels)
     clip = config.train.max_grad_norm
     return optax.chain(optax.clip_by_global_norm(clip), tx) if clip > 0 else tx
-
-
-def _key_data(key):
-    return jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
 
 
 def init_stacked(env, *, key: jax.Array, config: StackedConfig = StackedConfig(),

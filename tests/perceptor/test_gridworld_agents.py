@@ -123,7 +123,6 @@ def test_stacked_net_loads_the_pretrained_pose_perceptor(key):
         init_stacked(env, key=key, config=cfg, pose_params={"params": {"conv0": {}}})
 
 
-@pytest.mark.slow  # 38 s on the 2-core CPU; train's resume test covers the shared loop
 def test_stacked_training_resumes_from_a_checkpoint(tmp_path):
     env = ProgramEnv(GridWorld("collect_wood", observation="symbols"), astar_jax("collect_wood"))
     base = dict(num_episodes=4, episode_length=16, hidden=8, autoencode=True, chunk_size=2,
