@@ -195,3 +195,43 @@ def test_stacked_training_runs_and_improves():
     st, hist = train_stacked(env, key=jax.random.key(0), config=cfg)
     assert hist["mean_return"].shape == (150,) and hist["env_steps"][-1] > 0
     assert hist["mean_return"][-20:].mean() > hist["mean_return"][:20].mean() + 1.0
+
+
+class _PaddedGoToPose(ProgramEnv):
+    """Go to pose on the symbolic view, padded with 10 zeros to collect wood's `[24]`
+    observation (the one-hot wood block absent), so its perceptor loads into the stack."""
+
+    def _pad(self, s):
+        return s.replace(obs=jnp.concatenate([s.obs, jnp.zeros((10,), s.obs.dtype)]))
+
+    def reset(self, rng):
+        return self._pad(super().reset(rng))
+
+    def step(self, state, action):
+        return self._pad(super().step(state.replace(obs=state.obs[:14]), action))
+
+    @property
+    def observation_size(self):
+        return (24,)
+
+
+@pytest.mark.slow
+def test_stacked_perceptors_solve_collect_wood_from_symbolic_observations():
+    """Sec. 4.5.3 end to end on the one-hot view: pose perceptor pre-trained on go to pose,
+    then stacked with a new wood perceptor (30x lower learning rate for the pose): greedy
+    returns within 5% of the optimum (4.87) and every symbol grounded. With 128 episodes per
+    iteration this takes ~400 stacked iterations (with 32, ~3000)."""
+    def cfg(iterations, length):
+        return TrainConfig(iterations=iterations, num_episodes=128, episode_length=length,
+                           learning_rate=1e-2, gamma=0.95, entropy_coef=0.02, hidden=32,
+                           chunk_size=50, verbose=False)
+
+    go = _PaddedGoToPose(GridWorld("go_to_pose", observation="symbols"), astar_jax("go_to_pose"))
+    pose, _ = train(go, None, symbols=CategoricalSymbols((5, 5, 4)), key=jax.random.key(1),
+                    config=cfg(500, 12))
+    cw = ProgramEnv(GridWorld("collect_wood", observation="symbols"), astar_jax("collect_wood"))
+    stacked = StackedConfig(train=cfg(600, 16), pretrained_learning_rate=1e-2 / 30)
+    st, _ = train_stacked(cw, key=jax.random.key(3), pose_params=pose.params, config=stacked)
+    ev = evaluate(cw, None, st, key=jax.random.key(4), num_episodes=500, episode_length=16)
+    assert ev["mean_return"] > 0.95 * 4.87
+    assert min(ev["accuracy"]) > 0.95
