@@ -93,7 +93,10 @@ def _base_settings(quick: bool) -> dict:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0)
-    return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=64, it_pose=2000,
+    # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)
+    # 128 rather than 32 takes go-to-pose heading from 87% to 99% in 500 iterations and stacked
+    # collect wood to the optimum in ~400 iterations instead of ~3000; on a GPU it costs little.
+    return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=128, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
                 eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY,
                 pose_lr_div=30.0)
