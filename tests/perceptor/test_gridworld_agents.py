@@ -219,8 +219,9 @@ class _PaddedGoToPose(ProgramEnv):
 def test_stacked_perceptors_solve_collect_wood_from_symbolic_observations():
     """Sec. 4.5.3 end to end on the one-hot view: pose perceptor pre-trained on go to pose,
     then stacked with a new wood perceptor (30x lower learning rate for the pose): greedy
-    returns within 5% of the optimum (4.87) and every symbol grounded. With 128 episodes per
-    iteration this takes ~400 stacked iterations (with 32, ~3000)."""
+    returns within 5% of the optimum (4.87: the perfect-perception A* agent's mean return,
+    the perceptor-gridworld suite's 20000-episode estimate) and every symbol grounded. With
+    128 episodes per iteration this takes ~400 stacked iterations (with 32, ~3000)."""
     def cfg(iterations, length):
         return TrainConfig(iterations=iterations, num_episodes=128, episode_length=length,
                            learning_rate=1e-2, gamma=0.95, entropy_coef=0.02, hidden=32,
