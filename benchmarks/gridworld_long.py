@@ -1,0 +1,233 @@
+"""Long, resumable grid-world runs in pieces: go to pose, then stacked collect wood.
+
+The `perceptor-gridworld` suite runs everything (policy gradients, ablations, images) in one
+go; this runs only the two perceptor-gradient phases of it, at the suite's sizes, under a wall
+budget, so a long full-size run can be made from several short sessions (e.g. 10-minute GPU
+calls). Each phase keeps its newest checkpoint and a per-iteration curve in `DIR/<phase>/`;
+running the same command again resumes where the last one stopped. Once both phases are done
+it evaluates both perceptors greedily (confusion matrices) and writes `DIR/summary.json` and
+`DIR/curves.png`.
+
+    python -m benchmarks.gridworld_long DIR [--quick] [--pose-iters N] [--cw-iters N]
+        [--episodes N] [--cw-episodes N] [--budget-s S] [--eval-episodes N]
+
+Settings not named here (learning rates, entropy bonus, reconstruction weight) are the
+suite's, with its `PC_GRID_*` environment overrides.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from benchmarks.suites.perceptor_gridworld import (
+    NAMES,
+    POSE,
+    _config,
+    _oracle_return,
+    _settings,
+    _smooth,
+)
+from jaxabs._checkpoint import latest_checkpoint, save_checkpoint
+from jaxabs.perceptor._gridworld_agents import ProgramEnv, StackedConfig, evaluate, train_stacked
+from jaxabs.perceptor._symbols import CategoricalSymbols
+from jaxabs.perceptor._train import train
+from jaxabs.perceptor.envs._gridworld import OPTIMAL_RETURN_GO_TO_POSE, GridWorld
+from jaxabs.perceptor.programs._astar import astar_jax
+
+_COLUMNS = ("iteration", "mean_return", "mean_length", "wall_s")
+
+
+class _OutOfTime(Exception):
+    pass
+
+
+def _read_curve(path: Path, upto: int) -> list[dict]:
+    """Rows of `path` with iteration <= `upto` (a run killed after its last checkpoint
+    leaves rows that the resumed run recomputes)."""
+    if not path.exists():
+        return []
+    with path.open() as f:
+        rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= upto]
+    return rows
+
+
+def _write_curve(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=_COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def _phase(name: str, out: Path, total: int, deadline: float, run) -> tuple[object, bool]:
+    """Runs `run(config_extras, callback)` until `total` iterations or the deadline.
+
+    Returns `(state or None, finished)`."""
+    d = out / name
+    d.mkdir(parents=True, exist_ok=True)
+    ck = latest_checkpoint(d)
+    start = int(ck.stem.split("_")[1]) if ck is not None else 0
+    rows = _read_curve(d / "curve.csv", start)
+    offset = float(rows[-1]["wall_s"]) if rows else 0.0
+    t0 = time.perf_counter()
+
+    def callback(step, state, metrics):
+        n = len(metrics["mean_return"])
+        now = time.perf_counter() - t0 + offset
+        for j in range(n):
+            rows.append({"iteration": step - n + 1 + j,
+                         "mean_return": float(metrics["mean_return"][j]),
+                         "mean_length": float(metrics["mean_length"][j]),
+                         "wall_s": round(now, 2)})
+        _write_curve(d / "curve.csv", rows)
+        recent = np.mean([float(r["mean_return"]) for r in rows[-20:]])
+        print(f"{name}: iteration {step}/{total}, return (last 20) {recent:.3f}, "
+              f"{now:.0f} s", flush=True)
+        out_of_time = time.perf_counter() > deadline and step < total
+        if out_of_time:
+            save_checkpoint(d / f"ckpt_{step}.msgpack", state, step=step)
+        keep = latest_checkpoint(d)
+        for old in d.glob("ckpt_*.msgpack"):
+            if old != keep:
+                old.unlink()
+        if out_of_time:
+            raise _OutOfTime
+
+    if start >= total:
+        print(f"{name}: done ({start} iterations), restoring", flush=True)
+    else:
+        print(f"{name}: from iteration {start} to {total}", flush=True)
+    try:
+        state = run(str(d), callback)
+    except _OutOfTime:
+        print(f"{name}: wall budget spent; run the same command again to resume", flush=True)
+        return None, False
+    return state, True
+
+
+def _plot(out: Path, optimum: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for ax, (phase, task) in zip(axes, [("pose", "go_to_pose"), ("cw", "collect_wood")],
+                                 strict=True):
+        rows = _read_curve(out / phase / "curve.csv", 10**9)
+        if rows:
+            r = np.array([float(x["mean_return"]) for x in rows])
+            it = np.array([int(x["iteration"]) for x in rows])
+            ax.plot(it, r, alpha=0.25, color="C0")
+            ax.plot(it, _smooth(r), color="C0", label="perceptor gradients (autoencoding)")
+        ax.axhline(optimum[task], color="k", ls="--", lw=1, label=f"optimal {optimum[task]:.2f}")
+        ax.set_title(task.replace("_", " "))
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("mean return per episode (sampled symbols)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.gridworld_long",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("dir", type=Path, help="checkpoints, curves and summary (resumed from)")
+    p.add_argument("--quick", action="store_true", help="the suite's quick sizes (CPU)")
+    p.add_argument("--pose-iters", type=int, default=2000)
+    p.add_argument("--cw-iters", type=int, default=3000)
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per iteration (default: the suite's)")
+    p.add_argument("--cw-episodes", type=int, default=None,
+                   help="episodes per iteration for collect wood (default: --episodes)")
+    p.add_argument("--budget-s", type=float, default=float("inf"),
+                   help="stop (with a checkpoint) after this many seconds of training")
+    p.add_argument("--eval-episodes", type=int, default=1000)
+    a = p.parse_args(argv)
+    for name in ("pose_iters", "cw_iters", "episodes", "cw_episodes", "eval_episodes"):
+        v = getattr(a, name)
+        if v is not None and v < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    if not a.budget_s > 0:
+        p.error(f"--budget-s must be > 0, got {a.budget_s}")
+    deadline = time.perf_counter() + a.budget_s
+    s = _settings(a.quick)
+    if a.episodes is not None:
+        s["n"] = a.episodes
+    s_cw = dict(s, n=a.cw_episodes or s["n"])
+    spec = s["spec"]
+    go = GridWorld("go_to_pose", render_spec=spec)
+    cw = GridWorld("collect_wood", render_spec=spec)
+    go_env = ProgramEnv(go, astar_jax("go_to_pose"))
+    cw_env = ProgramEnv(cw, astar_jax("collect_wood"))
+    a.dir.mkdir(parents=True, exist_ok=True)
+    print(f"devices {jax.devices()}; images {spec.shape}; settings "
+          f"{ {k: v for k, v in s.items() if k != 'spec'} }; collect-wood episodes {s_cw['n']}",
+          flush=True)
+
+    def run_pose(ckdir, callback):
+        cfg = _config(s, a.pose_iters, autoencode=True, length=go.max_steps, lr=s["lr"])
+        cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
+        return train(go_env, None, symbols=CategoricalSymbols(POSE), key=jax.random.key(1),
+                     config=cfg, callback=callback)[0]
+
+    pose, done = _phase("pose", a.dir, a.pose_iters, deadline, run_pose)
+    if not done:
+        return 3
+
+    def run_cw(ckdir, callback):
+        cfg = _config(s_cw, a.cw_iters, autoencode=True, length=cw.max_steps, lr=s["lr"])
+        cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
+        st = StackedConfig(train=cfg, pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
+        return train_stacked(cw_env, key=jax.random.key(2), config=st,
+                             pose_params=pose.params, callback=callback)[0]
+
+    stk, done = _phase("cw", a.dir, a.cw_iters, deadline, run_cw)
+    if not done:
+        return 3
+
+    optimum = {"go_to_pose": OPTIMAL_RETURN_GO_TO_POSE,
+               "collect_wood": _oracle_return(GridWorld("collect_wood", observation="symbols"),
+                                              astar_jax("collect_wood"), key=jax.random.key(3),
+                                              episodes=20000, length=cw.max_steps)}
+    summary = {"images": list(spec.shape), "settings": {k: v for k, v in s.items()
+                                                        if k != "spec"},
+               "collect_wood_episodes": s_cw["n"], "optimum": optimum,
+               "devices": [str(d) for d in jax.devices()]}
+    chunk = min(a.eval_episodes, 250)
+    for phase, task, env, st, length in [("pose", "go_to_pose", go_env, pose, go.max_steps),
+                                         ("cw", "collect_wood", cw_env, stk, cw.max_steps)]:
+        rows = _read_curve(a.dir / phase / "curve.csv", 10**9)
+        r = np.array([float(x["mean_return"]) for x in rows])
+        sm = _smooth(r) if len(r) else r
+        hit = np.flatnonzero(sm >= 0.98 * optimum[task])
+        ev = evaluate(env, None, st, key=jax.random.key(4), num_episodes=a.eval_episodes,
+                      episode_length=length, chunk=chunk)
+        summary[task] = {
+            "iterations": len(r), "final_return(last20)": float(np.mean(r[-20:])),
+            "iters_to_98%opt": int(hit[0]) + 1 if hit.size else None,
+            "train_wall_s": float(rows[-1]["wall_s"]) if rows else None,
+            "greedy_return": ev["mean_return"],
+            "accuracy": dict(zip(NAMES[task], ev["accuracy"], strict=True)),
+            "confusion": {n: c.tolist() for n, c in zip(NAMES[task], ev["confusion"],
+                                                         strict=True)}}
+        print(f"{task}: " + json.dumps({k: v for k, v in summary[task].items()
+                                        if k != "confusion"}), flush=True)
+    (a.dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    _plot(a.dir, optimum)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
