@@ -177,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
 
     def run_pose(ckdir, callback):
-        cfg = _config(s, a.pose_iters, autoencode=True, length=go.max_steps, lr=s["lr"])
+        cfg = _config(s, a.pose_iters, autoencode=True, length=go.max_steps, lr=s["lr"],
+                      gamma=s["gamma"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
         return train(go_env, None, symbols=CategoricalSymbols(POSE), key=jax.random.key(1),
                      config=cfg, callback=callback)[0]
@@ -187,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
     def run_cw(ckdir, callback):
-        cfg = _config(s_cw, a.cw_iters, autoencode=True, length=cw.max_steps, lr=s["lr"])
+        cfg = _config(s_cw, a.cw_iters, autoencode=True, length=cw.max_steps, lr=s["lr"],
+                      gamma=s["gamma_cw"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
         st = StackedConfig(train=cfg, pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=jax.random.key(2), config=st,

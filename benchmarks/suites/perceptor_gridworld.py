@@ -52,6 +52,8 @@ RECON = 100.0  # weight of the per-pixel-mean reconstruction loss (eq. 45 sums o
 # collapse early (quick mode, 1500 iterations: x 95%, y 74%, heading at chance); with 0.02,
 # x and y are 100% after 600 iterations.
 ENTROPY = 0.02
+GAMMA = 0.95
+GAMMA_CW = 0.95
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
 
 
@@ -60,6 +62,7 @@ def _settings(quick: bool) -> dict:
     `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
     `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
     the pre-trained pose perceptor's learning rate is in stacked training (default 30),
+    `PC_GRID_GAMMA` and `PC_GRID_GAMMA_CW` the discounts of go to pose and collect wood,
     `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
     always runs it)."""
     s = _base_settings(quick)
@@ -80,6 +83,10 @@ def _settings(quick: bool) -> dict:
     s["pose_lr_div"] = float(os.environ.get("PC_GRID_POSE_LR_DIV", s["pose_lr_div"]))
     if not s["pose_lr_div"] >= 1:
         raise ValueError(f"PC_GRID_POSE_LR_DIV must be >= 1, got {s['pose_lr_div']}.")
+    for name, k in (("PC_GRID_GAMMA", "gamma"), ("PC_GRID_GAMMA_CW", "gamma_cw")):
+        s[k] = float(os.environ.get(name, s[k]))
+        if not 0 < s[k] <= 1:
+            raise ValueError(f"{name} must be in (0, 1], got {s[k]}.")
     if s["entropy"] < 0 or s["recon"] < 0:
         raise ValueError(f"PC_GRID_ENTROPY and PC_GRID_RECON must be >= 0, got "
                          f"{s['entropy']} and {s['recon']}.")
@@ -92,19 +99,21 @@ def _base_settings(quick: bool) -> dict:
     if quick:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
-                    lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0)
+                    lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0,
+                    gamma=GAMMA, gamma_cw=GAMMA_CW)
     # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)
     # 128 rather than 32 takes go-to-pose heading from 87% to 99% in 500 iterations and stacked
     # collect wood to the optimum in ~400 iterations instead of ~3000; on a GPU it costs little.
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=128, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
                 eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY,
-                pose_lr_div=30.0)
+                pose_lr_div=30.0, gamma=GAMMA, gamma_cw=GAMMA_CW)
 
 
-def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float) -> TrainConfig:
+def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float,
+            gamma: float) -> TrainConfig:
     return TrainConfig(iterations=iterations, num_episodes=s["n"], episode_length=length,
-                       learning_rate=lr, gamma=0.95, autoencode=autoencode, recon_coef=s["recon"],
+                       learning_rate=lr, gamma=gamma, autoencode=autoencode, recon_coef=s["recon"],
                        entropy_coef=s["entropy"], conv_features=s["feats"], hidden=s["hidden"],
                        chunk_size=25, verbose=False)
 
@@ -264,7 +273,8 @@ def run(ctx):
     # 1. Go to pose: autoencoding perceptor (eq. 44) through the A* program.
     t0 = time.perf_counter()
     ae_go, h = train(go_env, None, symbols=CategoricalSymbols(POSE), key=next(keys),
-                     config=_config(s, s["it_pose"], autoencode=True, length=len_go, lr=s["lr"]))
+                     config=_config(s, s["it_pose"], autoencode=True, length=len_go, lr=s["lr"],
+                                    gamma=s["gamma"]))
     reach_ae = record("go_to_pose", "perceptor grads (autoencoding)", h, time.perf_counter() - t0)
 
     # 2. Go to pose: policy gradients from pixels with the goal drawn as an arrow.
@@ -272,7 +282,7 @@ def run(ctx):
     pg_env = GridWorld("go_to_pose", render_spec=spec, show_goal=True)
     _, h = train(pg_env, None, symbols=CategoricalSymbols((pg_env.num_actions,)),
                  key=next(keys), config=_config(s, s["it_pg"], autoencode=False, length=len_go,
-                                                lr=s["lr_pg"]))
+                                                lr=s["lr_pg"], gamma=s["gamma"]))
     reach_pg = record("go_to_pose", "policy gradients", h, time.perf_counter() - t0)
 
     # 3. Go to pose: feedforward perceptor (ablation, Fig. 35).
@@ -281,13 +291,13 @@ def run(ctx):
         t0 = time.perf_counter()
         ff_go, h = train(go_env, None, symbols=CategoricalSymbols(POSE), key=next(keys),
                          config=_config(s, s["it_ff"], autoencode=False, length=len_go,
-                                        lr=s["lr"]))
+                                        lr=s["lr"], gamma=s["gamma"]))
         record("go_to_pose", "perceptor grads (feedforward)", h, time.perf_counter() - t0)
 
     # 4. Collect wood: stacked perceptors, pose pre-trained on go to pose (low LR).
     def stacked(pose_state, iterations, autoencode):
         cfg = StackedConfig(train=_config(s, iterations, autoencode=autoencode, length=len_cw,
-                                          lr=s["lr"]),
+                                          lr=s["lr"], gamma=s["gamma_cw"]),
                             pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=next(keys), config=cfg, pose_params=pose_state.params)
 
@@ -304,7 +314,7 @@ def run(ctx):
         t0 = time.perf_counter()
         _, h = train(cw, None, symbols=CategoricalSymbols((cw.num_actions,)), key=next(keys),
                      config=_config(s, s["it_wood_pg"], autoencode=False, length=len_cw,
-                                    lr=s["lr_pg"]))
+                                    lr=s["lr_pg"], gamma=s["gamma_cw"]))
         record("collect_wood", "policy gradients", h, time.perf_counter() - t0)
     _plot_curves(ctx, curves, optimum)
     # The trained perceptors, for reuse (`jaxabs._checkpoint.restore_checkpoint(path, target)`
@@ -398,7 +408,8 @@ def run(ctx):
     metrics["collect_wood_iters_to_98%opt"] = reach_cw[0]
     timings["suite_s"] = time.perf_counter() - t_suite
     notes.append(f"images {spec.shape}, CNN {s['feats']}, hidden {s['hidden']}, "
-                 f"{s['n']} episodes/iteration, gamma 0.95; training uses the pure-JAX planner "
+                 f"{s['n']} episodes/iteration, gamma {s['gamma']} (go to pose) / {s['gamma_cw']} "
+                 f"(collect wood); training uses the pure-JAX planner "
                  f"(host A* gives the same returns: {metrics['host_astar_equals_jax_returns']}).")
     notes.append("98%opt: 20-iteration moving average of the training return (sampled symbols) "
                  "reaching 98% of the optimal mean return.")

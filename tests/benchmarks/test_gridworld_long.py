@@ -1,0 +1,44 @@
+"""benchmarks.gridworld_long: a run cut by its wall budget resumes where it stopped."""
+
+import csv
+import json
+
+import pytest
+
+from benchmarks import gridworld_long
+
+
+def _iterations(path):
+    with path.open() as f:
+        return [int(r["iteration"]) for r in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("flag,value", [("--pose-iters", "0"), ("--episodes", "-2"),
+                                        ("--budget-s", "0")])
+def test_bad_arguments_are_refused(tmp_path, capsys, flag, value):
+    with pytest.raises(SystemExit):
+        gridworld_long.main([str(tmp_path), "--quick", flag, value])
+    assert flag in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_budgeted_run_resumes_to_a_contiguous_curve_and_one_checkpoint(tmp_path):
+    args = [str(tmp_path), "--quick", "--pose-iters", "50", "--cw-iters", "25", "--episodes",
+            "4", "--eval-episodes", "8"]
+    # A budget spent at the first chunk: one checkpoint at 25, curve 1..25, exit code 3.
+    assert gridworld_long.main([*args, "--budget-s", "1e-3"]) == 3
+    assert [p.name for p in (tmp_path / "pose").glob("ckpt_*")] == ["ckpt_25.msgpack"]
+    assert _iterations(tmp_path / "pose" / "curve.csv") == list(range(1, 26))
+    assert not (tmp_path / "cw").exists()
+    # Resumed: pose 26..50 appended, older checkpoint pruned, then collect wood and the summary.
+    assert gridworld_long.main(args) == 0
+    assert [p.name for p in (tmp_path / "pose").glob("ckpt_*")] == ["ckpt_50.msgpack"]
+    assert _iterations(tmp_path / "pose" / "curve.csv") == list(range(1, 51))
+    assert _iterations(tmp_path / "cw" / "curve.csv") == list(range(1, 26))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["go_to_pose"]["iterations"] == 50
+    assert set(summary["collect_wood"]["accuracy"]) == {"x", "y", "alpha", "x_w", "y_w"}
+    assert (tmp_path / "curves.png").stat().st_size > 0
+    # Once done, a rerun trains nothing more and rewrites the same summary.
+    assert gridworld_long.main(args) == 0
+    assert _iterations(tmp_path / "pose" / "curve.csv") == list(range(1, 51))
