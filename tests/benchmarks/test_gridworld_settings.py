@@ -7,7 +7,8 @@ from benchmarks.suites import perceptor_gridworld as grid
 
 def test_defaults_and_scaling(monkeypatch):
     for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION",
-              "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV", "PC_GRID_GAMMA", "PC_GRID_GAMMA_CW"):
+              "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV", "PC_GRID_GAMMA", "PC_GRID_GAMMA_CW",
+              "PC_GRID_RECON_CW"):
         monkeypatch.delenv(k, raising=False)
     quick = grid._settings(True)
     assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
@@ -17,6 +18,10 @@ def test_defaults_and_scaling(monkeypatch):
     monkeypatch.setenv("PC_GRID_GAMMA_CW", "0.5")
     assert grid._settings(True)["gamma_cw"] == 0.5 and grid._settings(True)["gamma"] == grid.GAMMA
     monkeypatch.delenv("PC_GRID_GAMMA_CW")
+    assert quick["recon_cw"] == grid.RECON_CW
+    monkeypatch.setenv("PC_GRID_RECON_CW", "10")
+    assert grid._settings(True)["recon_cw"] == 10 and grid._settings(True)["recon"] == grid.RECON
+    monkeypatch.delenv("PC_GRID_RECON_CW")
     monkeypatch.setenv("PC_GRID_ITERS_SCALE", "0.5")
     half = grid._settings(False)
     assert half["it_pose"] == grid._base_settings(False)["it_pose"] // 2
@@ -37,7 +42,8 @@ def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
                                         ("PC_GRID_POSE_LR_DIV", "0.5"),
                                         ("PC_GRID_ABLATION", "yes"),
                                         ("PC_GRID_GAMMA", "0"),
-                                        ("PC_GRID_GAMMA_CW", "1.5")])
+                                        ("PC_GRID_GAMMA_CW", "1.5"),
+                                        ("PC_GRID_RECON_CW", "-1")])
 def test_bad_overrides_are_refused(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
     with pytest.raises(ValueError, match=name):
