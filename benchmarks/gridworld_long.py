@@ -189,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def run_cw(ckdir, callback):
         cfg = _config(s_cw, a.cw_iters, autoencode=True, length=cw.max_steps, lr=s["lr"],
-                      gamma=s["gamma_cw"], recon=s["recon_cw"])
+                      gamma=s["gamma_cw"], recon=s["recon_cw"],
+                      entropy=s["entropy_cw"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
         st = StackedConfig(train=cfg, pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=jax.random.key(2), config=st,

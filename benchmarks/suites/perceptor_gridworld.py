@@ -53,6 +53,7 @@ RECON_CW = RECON  # the same for stacked collect wood
 # collapse early (quick mode, 1500 iterations: x 95%, y 74%, heading at chance); with 0.02,
 # x and y are 100% after 600 iterations.
 ENTROPY = 0.02
+ENTROPY_CW = ENTROPY
 GAMMA = 0.95
 GAMMA_CW = 0.95
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
@@ -61,7 +62,8 @@ NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", 
 def _settings(quick: bool) -> dict:
     """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
     `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
-    `PC_GRID_RECON_CW` the reconstruction weight of stacked collect wood,
+    `PC_GRID_RECON_CW` and `PC_GRID_ENTROPY_CW` the reconstruction weight and entropy bonus of
+    collect wood,
     `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
     the pre-trained pose perceptor's learning rate is in stacked training (default 30),
     `PC_GRID_GAMMA` and `PC_GRID_GAMMA_CW` the discounts of go to pose and collect wood,
@@ -79,6 +81,7 @@ def _settings(quick: bool) -> dict:
     s["entropy"] = float(os.environ.get("PC_GRID_ENTROPY", s["entropy"]))
     s["recon"] = float(os.environ.get("PC_GRID_RECON", s["recon"]))
     s["recon_cw"] = float(os.environ.get("PC_GRID_RECON_CW", s["recon_cw"]))
+    s["entropy_cw"] = float(os.environ.get("PC_GRID_ENTROPY_CW", s["entropy_cw"]))
     episodes = os.environ.get("PC_GRID_EPISODES", str(s["n"]))
     if not episodes.isdigit() or int(episodes) < 1:
         raise ValueError(f"PC_GRID_EPISODES must be a positive int, got {episodes!r}.")
@@ -90,10 +93,10 @@ def _settings(quick: bool) -> dict:
         s[k] = float(os.environ.get(name, s[k]))
         if not 0 < s[k] <= 1:
             raise ValueError(f"{name} must be in (0, 1], got {s[k]}.")
-    if s["entropy"] < 0 or s["recon"] < 0 or s["recon_cw"] < 0:
-        raise ValueError(f"PC_GRID_ENTROPY and PC_GRID_RECON must be >= 0, got "
-                         f"{s['entropy']} and {s['recon']}; PC_GRID_RECON_CW too, got "
-                         f"{s['recon_cw']}.")
+    for name, k in (("PC_GRID_ENTROPY", "entropy"), ("PC_GRID_RECON", "recon"),
+                    ("PC_GRID_ENTROPY_CW", "entropy_cw"), ("PC_GRID_RECON_CW", "recon_cw")):
+        if not s[k] >= 0:
+            raise ValueError(f"{name} must be >= 0, got {s[k]}.")
     for k in [k for k in s if k.startswith("it_")]:
         s[k] = max(int(round(s[k] * scale)), 1) if s[k] else 0
     return s
@@ -104,22 +107,25 @@ def _base_settings(quick: bool) -> dict:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0,
-                    gamma=GAMMA, recon_cw=RECON_CW, gamma_cw=GAMMA_CW)
+                    gamma=GAMMA, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma_cw=GAMMA_CW)
     # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)
     # 128 rather than 32 takes go-to-pose heading from 87% to 99% in 500 iterations and stacked
     # collect wood to the optimum in ~400 iterations instead of ~3000; on a GPU it costs little.
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=128, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
                 eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY,
-                pose_lr_div=30.0, recon_cw=RECON_CW, gamma=GAMMA, gamma_cw=GAMMA_CW)
+                pose_lr_div=30.0, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma=GAMMA,
+                gamma_cw=GAMMA_CW)
 
 
 def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float,
-            gamma: float, recon: float | None = None) -> TrainConfig:
+            gamma: float, recon: float | None = None,
+            entropy: float | None = None) -> TrainConfig:
     return TrainConfig(iterations=iterations, num_episodes=s["n"], episode_length=length,
                        learning_rate=lr, gamma=gamma, autoencode=autoencode,
                        recon_coef=s["recon"] if recon is None else recon,
-                       entropy_coef=s["entropy"], conv_features=s["feats"], hidden=s["hidden"],
+                       entropy_coef=s["entropy"] if entropy is None else entropy,
+                       conv_features=s["feats"], hidden=s["hidden"],
                        chunk_size=25, verbose=False)
 
 
@@ -303,7 +309,7 @@ def run(ctx):
     def stacked(pose_state, iterations, autoencode):
         cfg = StackedConfig(train=_config(s, iterations, autoencode=autoencode, length=len_cw,
                                           lr=s["lr"], gamma=s["gamma_cw"],
-                                          recon=s["recon_cw"]),
+                                          recon=s["recon_cw"], entropy=s["entropy_cw"]),
                             pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=next(keys), config=cfg, pose_params=pose_state.params)
 
@@ -320,7 +326,8 @@ def run(ctx):
         t0 = time.perf_counter()
         _, h = train(cw, None, symbols=CategoricalSymbols((cw.num_actions,)), key=next(keys),
                      config=_config(s, s["it_wood_pg"], autoencode=False, length=len_cw,
-                                    lr=s["lr_pg"], gamma=s["gamma_cw"]))
+                                    lr=s["lr_pg"], gamma=s["gamma_cw"],
+                                    entropy=s["entropy_cw"]))
         record("collect_wood", "policy gradients", h, time.perf_counter() - t0)
     _plot_curves(ctx, curves, optimum)
     # The trained perceptors, for reuse (`jaxabs._checkpoint.restore_checkpoint(path, target)`

@@ -8,7 +8,7 @@ from benchmarks.suites import perceptor_gridworld as grid
 def test_defaults_and_scaling(monkeypatch):
     for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION",
               "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV", "PC_GRID_GAMMA", "PC_GRID_GAMMA_CW",
-              "PC_GRID_RECON_CW"):
+              "PC_GRID_RECON_CW", "PC_GRID_ENTROPY_CW"):
         monkeypatch.delenv(k, raising=False)
     quick = grid._settings(True)
     assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
@@ -22,6 +22,10 @@ def test_defaults_and_scaling(monkeypatch):
     monkeypatch.setenv("PC_GRID_RECON_CW", "10")
     assert grid._settings(True)["recon_cw"] == 10 and grid._settings(True)["recon"] == grid.RECON
     monkeypatch.delenv("PC_GRID_RECON_CW")
+    monkeypatch.setenv("PC_GRID_ENTROPY_CW", "0.05")
+    assert grid._settings(True)["entropy_cw"] == 0.05
+    assert grid._settings(True)["entropy"] == grid.ENTROPY
+    monkeypatch.delenv("PC_GRID_ENTROPY_CW")
     monkeypatch.setenv("PC_GRID_ITERS_SCALE", "0.5")
     half = grid._settings(False)
     assert half["it_pose"] == grid._base_settings(False)["it_pose"] // 2
@@ -43,7 +47,8 @@ def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
                                         ("PC_GRID_ABLATION", "yes"),
                                         ("PC_GRID_GAMMA", "0"),
                                         ("PC_GRID_GAMMA_CW", "1.5"),
-                                        ("PC_GRID_RECON_CW", "-1")])
+                                        ("PC_GRID_RECON_CW", "-1"),
+                                        ("PC_GRID_ENTROPY_CW", "-0.1")])
 def test_bad_overrides_are_refused(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
     with pytest.raises(ValueError, match=name):
