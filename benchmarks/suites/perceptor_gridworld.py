@@ -48,14 +48,21 @@ SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1,
 POSE = (5, 5, 4)
 JOINT = (5, 5, 4, 5, 5)
 RECON = 100.0  # weight of the per-pixel-mean reconstruction loss (eq. 45 sums over pixels)
-RECON_CW = RECON  # the same for stacked collect wood
 # Entropy bonus on the symbols (0 in the thesis): without it the categorical posteriors
 # collapse early (quick mode, 1500 iterations: x 95%, y 74%, heading at chance); with 0.02,
 # x and y are 100% after 600 iterations.
 ENTROPY = 0.02
-ENTROPY_CW = ENTROPY
 GAMMA = 0.95
-GAMMA_CW = 0.95
+# Collect wood from pixels (quick sizes, wood perceptor alone with the true pose, 128 episodes,
+# 500 iterations): the wood is grounded only with both a short horizon and a larger entropy
+# bonus (gamma 0.5 + entropy 0.05: optimal from iteration ~250, wood 100% / 98%; either alone,
+# or neither: ~2.0 of 4.87). The A* step a wood sample drives is credited mostly by that
+# step's reward, so a long discount only adds the noise of later samples. A reconstruction
+# weight of 100 competes with the REINFORCE signal on the symbol head (equal gradient norms
+# there at initialisation) and slows grounding (1.3 vs 2.2 at 500 iterations); 10 does not.
+GAMMA_CW = 0.5
+ENTROPY_CW = 0.05
+RECON_CW = 10.0
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
 
 
