@@ -32,6 +32,7 @@ from benchmarks.suites.perceptor_gridworld import (
     NAMES,
     POSE,
     _config,
+    _first_reach,
     _oracle_return,
     _settings,
     _smooth,
@@ -50,14 +51,13 @@ class _OutOfTime(Exception):
     pass
 
 
-def _read_curve(path: Path, upto: int) -> list[dict]:
+def _read_curve(path: Path, upto: int | None = None) -> list[dict]:
     """Rows of `path` with iteration <= `upto` (a run killed after its last checkpoint
     leaves rows that the resumed run recomputes)."""
     if not path.exists():
         return []
     with path.open() as f:
-        rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= upto]
-    return rows
+        return [r for r in csv.DictReader(f) if upto is None or int(r["iteration"]) <= upto]
 
 
 def _write_curve(path: Path, rows: list[dict]) -> None:
@@ -70,7 +70,7 @@ def _write_curve(path: Path, rows: list[dict]) -> None:
 
 
 def _phase(name: str, out: Path, total: int, deadline: float, run) -> tuple[object, bool]:
-    """Runs `run(config_extras, callback)` until `total` iterations or the deadline.
+    """Runs `run(checkpoint_dir, callback)` until `total` iterations or the deadline.
 
     Returns `(state or None, finished)`."""
     d = out / name
@@ -96,7 +96,7 @@ def _phase(name: str, out: Path, total: int, deadline: float, run) -> tuple[obje
         out_of_time = time.perf_counter() > deadline and step < total
         if out_of_time:
             save_checkpoint(d / f"ckpt_{step}.msgpack", state, step=step)
-        keep = latest_checkpoint(d)
+        keep = latest_checkpoint(d)  # the training loop saves every 100 iterations and at the end
         for old in d.glob("ckpt_*.msgpack"):
             if old != keep:
                 old.unlink()
@@ -124,7 +124,7 @@ def _plot(out: Path, optimum: dict) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
     for ax, (phase, task) in zip(axes, [("pose", "go_to_pose"), ("cw", "collect_wood")],
                                  strict=True):
-        rows = _read_curve(out / phase / "curve.csv", 10**9)
+        rows = _read_curve(out / phase / "curve.csv")
         if rows:
             r = np.array([float(x["mean_return"]) for x in rows])
             it = np.array([int(x["iteration"]) for x in rows])
@@ -209,17 +209,19 @@ def main(argv: list[str] | None = None) -> int:
                "collect_wood_episodes": s_cw["n"], "optimum": optimum,
                "devices": [str(d) for d in jax.devices()]}
     chunk = min(a.eval_episodes, 250)
-    for phase, task, env, st, length in [("pose", "go_to_pose", go_env, pose, go.max_steps),
-                                         ("cw", "collect_wood", cw_env, stk, cw.max_steps)]:
-        rows = _read_curve(a.dir / phase / "curve.csv", 10**9)
+    for phase, task, env, st, length, n in [
+            ("pose", "go_to_pose", go_env, pose, go.max_steps, s["n"]),
+            ("cw", "collect_wood", cw_env, stk, cw.max_steps, s_cw["n"])]:
+        rows = _read_curve(a.dir / phase / "curve.csv")
         r = np.array([float(x["mean_return"]) for x in rows])
-        sm = _smooth(r) if len(r) else r
-        hit = np.flatnonzero(sm >= 0.98 * optimum[task])
+        steps = np.cumsum([float(x["mean_length"]) * n for x in rows])
+        hit_it, hit_steps = _first_reach({"mean_return": r, "env_steps": steps},
+                                         0.98 * optimum[task])
         ev = evaluate(env, None, st, key=jax.random.key(4), num_episodes=a.eval_episodes,
                       episode_length=length, chunk=chunk)
         summary[task] = {
             "iterations": len(r), "final_return(last20)": float(np.mean(r[-20:])),
-            "iters_to_98%opt": int(hit[0]) + 1 if hit.size else None,
+            "iters_to_98%opt": hit_it, "env_steps_to_98%opt": hit_steps,
             "train_wall_s": float(rows[-1]["wall_s"]) if rows else None,
             "greedy_return": ev["mean_return"],
             "accuracy": dict(zip(NAMES[task], ev["accuracy"], strict=True)),
