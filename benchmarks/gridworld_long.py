@@ -9,7 +9,7 @@ it evaluates both perceptors greedily (confusion matrices) and writes `DIR/summa
 `DIR/curves.png`.
 
     python -m benchmarks.gridworld_long DIR [--quick] [--pose-iters N] [--cw-iters N]
-        [--episodes N] [--cw-episodes N] [--budget-s S] [--eval-episodes N]
+        [--episodes N] [--cw-episodes N] [--budget-s S] [--eval-episodes N] [--seed S]
 
 Settings not named here (learning rates, entropy bonus, reconstruction weight) are the
 suite's, with its `PC_GRID_*` environment overrides.
@@ -154,14 +154,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget-s", type=float, default=float("inf"),
                    help="stop (with a checkpoint) after this many seconds of training")
     p.add_argument("--eval-episodes", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0,
+                   help="PRNG seed (a resumed run must be given the same one)")
     a = p.parse_args(argv)
     for name in ("pose_iters", "cw_iters", "episodes", "cw_episodes", "eval_episodes"):
         v = getattr(a, name)
         if v is not None and v < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    if a.seed < 0:
+        p.error(f"--seed must be >= 0, got {a.seed}")
     if not a.budget_s > 0:
         p.error(f"--budget-s must be > 0, got {a.budget_s}")
+    a.dir.mkdir(parents=True, exist_ok=True)
+    seed_file = a.dir / "seed.json"
+    resumed = json.loads(seed_file.read_text())["seed"] if seed_file.exists() else a.seed
+    if resumed != a.seed:
+        p.error(f"--seed {a.seed} differs from the seed {resumed} of the run being resumed "
+                f"in {a.dir}")
+    seed_file.write_text(json.dumps({"seed": a.seed}))
     deadline = time.perf_counter() + a.budget_s
+    # Seed 0 keeps the keys of the runs quoted in README (1, 2, 3, 4).
+    key = {name: jax.random.key(1000 * a.seed + i)
+           for i, name in enumerate(("pose", "cw", "optimum", "eval"), start=1)}
     s = _settings(a.quick)
     if a.episodes is not None:
         s["n"] = a.episodes
@@ -171,7 +185,6 @@ def main(argv: list[str] | None = None) -> int:
     cw = GridWorld("collect_wood", render_spec=spec)
     go_env = ProgramEnv(go, astar_jax("go_to_pose"))
     cw_env = ProgramEnv(cw, astar_jax("collect_wood"))
-    a.dir.mkdir(parents=True, exist_ok=True)
     print(f"devices {jax.devices()}; images {spec.shape}; settings "
           f"{ {k: v for k, v in s.items() if k != 'spec'} }; collect-wood episodes {s_cw['n']}",
           flush=True)
@@ -180,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = _config(s, a.pose_iters, autoencode=True, length=go.max_steps, lr=s["lr"],
                       gamma=s["gamma"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
-        return train(go_env, None, symbols=CategoricalSymbols(POSE), key=jax.random.key(1),
+        return train(go_env, None, symbols=CategoricalSymbols(POSE), key=key["pose"],
                      config=cfg, callback=callback)[0]
 
     pose, done = _phase("pose", a.dir, a.pose_iters, deadline, run_pose)
@@ -193,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
                       entropy=s["entropy_cw"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
         st = StackedConfig(train=cfg, pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
-        return train_stacked(cw_env, key=jax.random.key(2), config=st,
+        return train_stacked(cw_env, key=key["cw"], config=st,
                              pose_params=pose.params, callback=callback)[0]
 
     stk, done = _phase("cw", a.dir, a.cw_iters, deadline, run_cw)
@@ -202,11 +215,11 @@ def main(argv: list[str] | None = None) -> int:
 
     optimum = {"go_to_pose": OPTIMAL_RETURN_GO_TO_POSE,
                "collect_wood": _oracle_return(GridWorld("collect_wood", observation="symbols"),
-                                              astar_jax("collect_wood"), key=jax.random.key(3),
+                                              astar_jax("collect_wood"), key=key["optimum"],
                                               episodes=20000, length=cw.max_steps)}
     summary = {"images": list(spec.shape), "settings": {k: v for k, v in s.items()
                                                         if k != "spec"},
-               "collect_wood_episodes": s_cw["n"], "optimum": optimum,
+               "collect_wood_episodes": s_cw["n"], "optimum": optimum, "seed": a.seed,
                "devices": [str(d) for d in jax.devices()]}
     chunk = min(a.eval_episodes, 250)
     for phase, task, env, st, length, n in [
@@ -217,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         steps = np.cumsum([float(x["mean_length"]) * n for x in rows])
         hit_it, hit_steps = _first_reach({"mean_return": r, "env_steps": steps},
                                          0.98 * optimum[task])
-        ev = evaluate(env, None, st, key=jax.random.key(4), num_episodes=a.eval_episodes,
+        ev = evaluate(env, None, st, key=key["eval"], num_episodes=a.eval_episodes,
                       episode_length=length, chunk=chunk)
         summary[task] = {
             "iterations": len(r), "final_return(last20)": float(np.mean(r[-20:])),

@@ -21,6 +21,15 @@ def test_bad_arguments_are_refused(tmp_path, capsys, flag, value):
     assert flag in capsys.readouterr().err
 
 
+def test_resuming_with_another_seed_is_refused(tmp_path, capsys):
+    (tmp_path / "seed.json").write_text(json.dumps({"seed": 1}))
+    with pytest.raises(SystemExit):
+        gridworld_long.main([str(tmp_path), "--quick", "--seed", "2"])
+    err = capsys.readouterr().err
+    assert "--seed 2" in err and "seed 1" in err
+    assert json.loads((tmp_path / "seed.json").read_text()) == {"seed": 1}
+
+
 @pytest.mark.slow
 def test_budgeted_run_resumes_to_a_contiguous_curve_and_one_checkpoint(tmp_path):
     args = [str(tmp_path), "--quick", "--pose-iters", "50", "--cw-iters", "25", "--episodes",
