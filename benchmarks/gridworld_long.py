@@ -1,15 +1,18 @@
-"""Long, resumable grid-world runs in pieces: go to pose, then stacked collect wood.
+"""Long, resumable grid-world runs in pieces: go to pose, stacked collect wood, policy gradients.
 
 The `perceptor-gridworld` suite runs everything (policy gradients, ablations, images) in one
 go; this runs only the two perceptor-gradient phases of it, at the suite's sizes, under a wall
 budget, so a long full-size run can be made from several short sessions (e.g. 10-minute GPU
-calls). Each phase keeps its newest checkpoint and a per-iteration curve in `DIR/<phase>/`;
-running the same command again resumes where the last one stopped. Once both phases are done
-it evaluates both perceptors greedily (confusion matrices) and writes `DIR/summary.json` and
-`DIR/curves.png`.
+calls). With `--pg-iters N` a third phase trains the go-to-pose policy-gradient baseline (goal
+drawn as an arrow, the same discount and entropy bonus) for the env-step comparison. Each
+phase keeps its newest checkpoint and a per-iteration curve in `DIR/<phase>/`; running the
+same command again resumes where the last one stopped. Once all phases are done it evaluates
+both perceptors greedily (confusion matrices) and writes `DIR/summary.json` and
+`DIR/curves.png` (returns against environment steps).
 
     python -m benchmarks.gridworld_long DIR [--quick] [--pose-iters N] [--cw-iters N]
-        [--episodes N] [--cw-episodes N] [--budget-s S] [--eval-episodes N] [--seed S]
+        [--episodes N] [--cw-episodes N] [--pg-iters N] [--pg-episodes N] [--budget-s S]
+        [--eval-episodes N] [--seed S]
 
 Settings not named here (learning rates, entropy bonus, reconstruction weight) are the
 suite's, with its `PC_GRID_*` environment overrides.
@@ -115,24 +118,37 @@ def _phase(name: str, out: Path, total: int, deadline: float, run) -> tuple[obje
     return state, True
 
 
-def _plot(out: Path, optimum: dict) -> None:
+def _curve(out: Path, phase: str, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Iterations, returns and cumulative env steps (`n` episodes per iteration) of a phase."""
+    rows = _read_curve(out / phase / "curve.csv")
+    it = np.array([int(x["iteration"]) for x in rows], np.int64)
+    r = np.array([float(x["mean_return"]) for x in rows])
+    steps = np.cumsum([float(x["mean_length"]) * n for x in rows])
+    return it, r, steps
+
+
+def _plot(out: Path, optimum: dict, episodes: dict) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    for ax, (phase, task) in zip(axes, [("pose", "go_to_pose"), ("cw", "collect_wood")],
-                                 strict=True):
-        rows = _read_curve(out / phase / "curve.csv")
-        if rows:
-            r = np.array([float(x["mean_return"]) for x in rows])
-            it = np.array([int(x["iteration"]) for x in rows])
-            ax.plot(it, r, alpha=0.25, color="C0")
-            ax.plot(it, _smooth(r), color="C0", label="perceptor gradients (autoencoding)")
+    panels = [("go_to_pose", [("pose", "perceptor gradients (autoencoding)", "C0"),
+                              ("pg", "policy gradients (goal arrow)", "C1")]),
+              ("collect_wood", [("cw", "stacked perceptors (autoencoding)", "C0")])]
+    for ax, (task, phases) in zip(axes, panels, strict=True):
+        for phase, label, color in phases:
+            if phase not in episodes:
+                continue
+            _, r, steps = _curve(out, phase, episodes[phase])
+            if len(r):
+                ax.plot(steps, r, alpha=0.25, color=color)
+                ax.plot(steps, _smooth(r), color=color, label=label)
         ax.axhline(optimum[task], color="k", ls="--", lw=1, label=f"optimal {optimum[task]:.2f}")
+        ax.axhline(0.98 * optimum[task], color="k", ls=":", lw=1, label="98% of optimal")
         ax.set_title(task.replace("_", " "))
-        ax.set_xlabel("iteration")
+        ax.set_xlabel("environment steps")
         ax.set_ylabel("mean return per episode (sampled symbols)")
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -151,13 +167,20 @@ def main(argv: list[str] | None = None) -> int:
                    help="episodes per iteration (default: the suite's)")
     p.add_argument("--cw-episodes", type=int, default=None,
                    help="episodes per iteration for collect wood (default: --episodes)")
+    p.add_argument("--pg-iters", type=int, default=0,
+                   help="go-to-pose policy-gradient iterations after the two phases (default 0)")
+    p.add_argument("--pg-episodes", type=int, default=None,
+                   help="episodes per policy-gradient iteration (default: --episodes)")
     p.add_argument("--budget-s", type=float, default=float("inf"),
                    help="stop (with a checkpoint) after this many seconds of training")
     p.add_argument("--eval-episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0,
                    help="PRNG seed (a resumed run must be given the same one)")
     a = p.parse_args(argv)
-    for name in ("pose_iters", "cw_iters", "episodes", "cw_episodes", "eval_episodes"):
+    if a.pg_iters < 0:
+        p.error(f"--pg-iters must be >= 0, got {a.pg_iters}")
+    for name in ("pose_iters", "cw_iters", "episodes", "cw_episodes", "pg_episodes",
+                 "eval_episodes"):
         v = getattr(a, name)
         if v is not None and v < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
@@ -175,11 +198,12 @@ def main(argv: list[str] | None = None) -> int:
     deadline = time.perf_counter() + a.budget_s
     # Seed 0 keeps the keys of the runs quoted in README (1, 2, 3, 4).
     key = {name: jax.random.key(1000 * a.seed + i)
-           for i, name in enumerate(("pose", "cw", "optimum", "eval"), start=1)}
+           for i, name in enumerate(("pose", "cw", "optimum", "eval", "pg"), start=1)}
     s = _settings(a.quick)
     if a.episodes is not None:
         s["n"] = a.episodes
     s_cw = dict(s, n=a.cw_episodes or s["n"])
+    s_pg = dict(s, n=a.pg_episodes or s["n"])
     spec = s["spec"]
     go = GridWorld("go_to_pose", render_spec=spec)
     cw = GridWorld("collect_wood", render_spec=spec)
@@ -213,6 +237,20 @@ def main(argv: list[str] | None = None) -> int:
     if not done:
         return 3
 
+    if a.pg_iters:
+        pg_env = GridWorld("go_to_pose", render_spec=spec, show_goal=True)
+
+        def run_pg(ckdir, callback):
+            cfg = _config(s_pg, a.pg_iters, autoencode=False, length=go.max_steps,
+                          lr=s["lr_pg"], gamma=s["gamma"])
+            cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
+            return train(pg_env, None, symbols=CategoricalSymbols((pg_env.num_actions,)),
+                         key=key["pg"], config=cfg, callback=callback)[0]
+
+        _, done = _phase("pg", a.dir, a.pg_iters, deadline, run_pg)
+        if not done:
+            return 3
+
     optimum = {"go_to_pose": OPTIMAL_RETURN_GO_TO_POSE,
                "collect_wood": _oracle_return(GridWorld("collect_wood", observation="symbols"),
                                               astar_jax("collect_wood"), key=key["optimum"],
@@ -222,12 +260,12 @@ def main(argv: list[str] | None = None) -> int:
                "collect_wood_episodes": s_cw["n"], "optimum": optimum, "seed": a.seed,
                "devices": [str(d) for d in jax.devices()]}
     chunk = min(a.eval_episodes, 250)
-    for phase, task, env, st, length, n in [
-            ("pose", "go_to_pose", go_env, pose, go.max_steps, s["n"]),
-            ("cw", "collect_wood", cw_env, stk, cw.max_steps, s_cw["n"])]:
+    episodes = {"pose": s["n"], "cw": s_cw["n"]}
+    for phase, task, env, st, length in [
+            ("pose", "go_to_pose", go_env, pose, go.max_steps),
+            ("cw", "collect_wood", cw_env, stk, cw.max_steps)]:
+        _, r, steps = _curve(a.dir, phase, episodes[phase])
         rows = _read_curve(a.dir / phase / "curve.csv")
-        r = np.array([float(x["mean_return"]) for x in rows])
-        steps = np.cumsum([float(x["mean_length"]) * n for x in rows])
         hit_it, hit_steps = _first_reach({"mean_return": r, "env_steps": steps},
                                          0.98 * optimum[task])
         ev = evaluate(env, None, st, key=key["eval"], num_episodes=a.eval_episodes,
@@ -242,8 +280,25 @@ def main(argv: list[str] | None = None) -> int:
                                                          strict=True)}}
         print(f"{task}: " + json.dumps({k: v for k, v in summary[task].items()
                                         if k != "confusion"}), flush=True)
+    if a.pg_iters:
+        episodes["pg"] = s_pg["n"]
+        _, r, steps = _curve(a.dir, "pg", s_pg["n"])
+        hit_it, hit_steps = _first_reach({"mean_return": r, "env_steps": steps},
+                                         0.98 * optimum["go_to_pose"])
+        ours = summary["go_to_pose"]["env_steps_to_98%opt"]
+        pg = {"iterations": len(r), "episodes": s_pg["n"],
+              "final_return(last20)": float(np.mean(r[-20:])),
+              "best_return(20-iteration mean)": float(np.max(_smooth(r))),
+              "iters_to_98%opt": hit_it, "env_steps_to_98%opt": hit_steps,
+              "env_steps_total": float(steps[-1])}
+        if ours is not None:
+            # A lower bound when policy gradients never reach 98%: all their steps count.
+            pg["env_step_ratio_pg_over_perceptor"] = (hit_steps or float(steps[-1])) / ours
+            pg["ratio_is_lower_bound"] = hit_steps is None
+        summary["go_to_pose_policy_gradients"] = pg
+        print("go_to_pose_policy_gradients: " + json.dumps(pg), flush=True)
     (a.dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    _plot(a.dir, optimum)
+    _plot(a.dir, optimum, episodes)
     return 0
 
 
