@@ -50,9 +50,11 @@ JOINT = (5, 5, 4, 5, 5)
 RECON = 100.0  # weight of the per-pixel-mean reconstruction loss (eq. 45 sums over pixels)
 # Entropy bonus on the symbols (0 in the thesis): without it the categorical posteriors
 # collapse early (quick mode, 1500 iterations: x 95%, y 74%, heading at chance); with 0.02,
-# x and y are 100% after 600 iterations.
-ENTROPY = 0.02
-GAMMA = 0.95
+# x and y are 100% after 600 iterations. Go to pose with 0.05 and a discount of 0.5 (quick
+# sizes, 128 episodes, two seeds): 98% of the optimum at iterations 453 and 614, heading 79%
+# at 500; with 0.02 and 0.95, 98% is not reached in 1000 iterations and heading is 57%.
+ENTROPY = 0.05
+GAMMA = 0.5
 # Collect wood from pixels (quick sizes, wood perceptor alone with the true pose, 128 episodes,
 # 500 iterations): the wood is grounded only with both a short horizon and a larger entropy
 # bonus (gamma 0.5 + entropy 0.05: optimal from iteration ~250, wood 100% / 98%; either alone,

@@ -15,15 +15,15 @@ def test_defaults_and_scaling(monkeypatch):
     assert quick["entropy"] == grid.ENTROPY and quick["recon"] == grid.RECON
     assert quick["pose_lr_div"] == 30.0
     assert (quick["gamma"], quick["gamma_cw"]) == (grid.GAMMA, grid.GAMMA_CW)
-    monkeypatch.setenv("PC_GRID_GAMMA_CW", "0.5")
-    assert grid._settings(True)["gamma_cw"] == 0.5 and grid._settings(True)["gamma"] == grid.GAMMA
+    monkeypatch.setenv("PC_GRID_GAMMA_CW", "0.7")
+    assert grid._settings(True)["gamma_cw"] == 0.7 and grid._settings(True)["gamma"] == grid.GAMMA
     monkeypatch.delenv("PC_GRID_GAMMA_CW")
     assert quick["recon_cw"] == grid.RECON_CW
     monkeypatch.setenv("PC_GRID_RECON_CW", "10")
     assert grid._settings(True)["recon_cw"] == 10 and grid._settings(True)["recon"] == grid.RECON
     monkeypatch.delenv("PC_GRID_RECON_CW")
-    monkeypatch.setenv("PC_GRID_ENTROPY_CW", "0.05")
-    assert grid._settings(True)["entropy_cw"] == 0.05
+    monkeypatch.setenv("PC_GRID_ENTROPY_CW", "0.03")
+    assert grid._settings(True)["entropy_cw"] == 0.03
     assert grid._settings(True)["entropy"] == grid.ENTROPY
     monkeypatch.delenv("PC_GRID_ENTROPY_CW")
     monkeypatch.setenv("PC_GRID_ITERS_SCALE", "0.5")
