@@ -118,13 +118,13 @@ def _phase(name: str, out: Path, total: int, deadline: float, run) -> tuple[obje
     return state, True
 
 
-def _curve(out: Path, phase: str, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Iterations, returns and cumulative env steps (`n` episodes per iteration) of a phase."""
+def _curve(out: Path, phase: str, n: int) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """Returns, cumulative env steps (`n` episodes per iteration) and training wall seconds
+    of a phase."""
     rows = _read_curve(out / phase / "curve.csv")
-    it = np.array([int(x["iteration"]) for x in rows], np.int64)
     r = np.array([float(x["mean_return"]) for x in rows])
     steps = np.cumsum([float(x["mean_length"]) * n for x in rows])
-    return it, r, steps
+    return r, steps, float(rows[-1]["wall_s"]) if rows else None
 
 
 def _plot(out: Path, optimum: dict, episodes: dict) -> None:
@@ -141,7 +141,7 @@ def _plot(out: Path, optimum: dict, episodes: dict) -> None:
         for phase, label, color in phases:
             if phase not in episodes:
                 continue
-            _, r, steps = _curve(out, phase, episodes[phase])
+            r, steps, _ = _curve(out, phase, episodes[phase])
             if len(r):
                 ax.plot(steps, r, alpha=0.25, color=color)
                 ax.plot(steps, _smooth(r), color=color, label=label)
@@ -264,8 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     for phase, task, env, st, length in [
             ("pose", "go_to_pose", go_env, pose, go.max_steps),
             ("cw", "collect_wood", cw_env, stk, cw.max_steps)]:
-        _, r, steps = _curve(a.dir, phase, episodes[phase])
-        rows = _read_curve(a.dir / phase / "curve.csv")
+        r, steps, wall = _curve(a.dir, phase, episodes[phase])
         hit_it, hit_steps = _first_reach({"mean_return": r, "env_steps": steps},
                                          0.98 * optimum[task])
         ev = evaluate(env, None, st, key=key["eval"], num_episodes=a.eval_episodes,
@@ -273,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         summary[task] = {
             "iterations": len(r), "final_return(last20)": float(np.mean(r[-20:])),
             "iters_to_98%opt": hit_it, "env_steps_to_98%opt": hit_steps,
-            "train_wall_s": float(rows[-1]["wall_s"]) if rows else None,
+            "train_wall_s": wall,
             "greedy_return": ev["mean_return"],
             "accuracy": dict(zip(NAMES[task], ev["accuracy"], strict=True)),
             "confusion": {n: c.tolist() for n, c in zip(NAMES[task], ev["confusion"],
@@ -282,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
                                         if k != "confusion"}), flush=True)
     if a.pg_iters:
         episodes["pg"] = s_pg["n"]
-        _, r, steps = _curve(a.dir, "pg", s_pg["n"])
+        r, steps, _ = _curve(a.dir, "pg", s_pg["n"])
         hit_it, hit_steps = _first_reach({"mean_return": r, "env_steps": steps},
                                          0.98 * optimum["go_to_pose"])
         ours = summary["go_to_pose"]["env_steps_to_98%opt"]

@@ -19,8 +19,8 @@ def test_defaults_and_scaling(monkeypatch):
     assert grid._settings(True)["gamma_cw"] == 0.7 and grid._settings(True)["gamma"] == grid.GAMMA
     monkeypatch.delenv("PC_GRID_GAMMA_CW")
     assert quick["recon_cw"] == grid.RECON_CW
-    monkeypatch.setenv("PC_GRID_RECON_CW", "10")
-    assert grid._settings(True)["recon_cw"] == 10 and grid._settings(True)["recon"] == grid.RECON
+    monkeypatch.setenv("PC_GRID_RECON_CW", "30")
+    assert grid._settings(True)["recon_cw"] == 30 and grid._settings(True)["recon"] == grid.RECON
     monkeypatch.delenv("PC_GRID_RECON_CW")
     monkeypatch.setenv("PC_GRID_ENTROPY_CW", "0.03")
     assert grid._settings(True)["entropy_cw"] == 0.03
