@@ -7,12 +7,14 @@ calls). With `--pg-iters N` a third phase trains the go-to-pose policy-gradient 
 drawn as an arrow, the same discount and entropy bonus) for the env-step comparison. Each
 phase keeps its newest checkpoint and a per-iteration curve in `DIR/<phase>/`; running the
 same command again resumes where the last one stopped. Once all phases are done it evaluates
-both perceptors greedily (confusion matrices) and writes `DIR/summary.json` and
-`DIR/curves.png` (returns against environment steps).
+both perceptors greedily (confusion matrices), re-perceives their decoders' images of
+symbolic specifications (as trained and refitted to the perceptor's own codes, against the
+renderer's images of the same specifications), and writes `DIR/summary.json`,
+`DIR/curves.png` (returns against environment steps) and `DIR/generated_joint.png`.
 
     python -m benchmarks.gridworld_long DIR [--quick] [--pose-iters N] [--cw-iters N]
         [--episodes N] [--cw-episodes N] [--pg-iters N] [--pg-episodes N] [--budget-s S]
-        [--eval-episodes N] [--seed S]
+        [--eval-episodes N] [--seed S] [--refine-steps N]
 
 Settings not named here (learning rates, entropy bonus, reconstruction weight) are the
 suite's, with its `PC_GRID_*` environment overrides.
@@ -39,6 +41,9 @@ from benchmarks.suites.perceptor_gridworld import (
     _oracle_return,
     _settings,
     _smooth,
+    image_grid,
+    reperception,
+    specifications,
 )
 from jaxabs._checkpoint import latest_checkpoint, save_checkpoint
 from jaxabs.perceptor._gridworld_agents import ProgramEnv, StackedConfig, evaluate, train_stacked
@@ -176,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0,
                    help="PRNG seed (a resumed run must be given the same one)")
+    p.add_argument("--refine-steps", type=int, default=None,
+                   help="Adam steps of the decoder refit before re-perceiving decoder images "
+                        "(default: the suite's; 0 skips re-perception)")
     a = p.parse_args(argv)
     if a.pg_iters < 0:
         p.error(f"--pg-iters must be >= 0, got {a.pg_iters}")
@@ -186,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
     if a.seed < 0:
         p.error(f"--seed must be >= 0, got {a.seed}")
+    if a.refine_steps is not None and a.refine_steps < 0:
+        p.error(f"--refine-steps must be >= 0, got {a.refine_steps}")
     if not a.budget_s > 0:
         p.error(f"--budget-s must be > 0, got {a.budget_s}")
     a.dir.mkdir(parents=True, exist_ok=True)
@@ -260,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
                "collect_wood_episodes": s_cw["n"], "optimum": optimum, "seed": a.seed,
                "devices": [str(d) for d in jax.devices()]}
     chunk = min(a.eval_episodes, 250)
+    refine_steps = s["refine_steps"] if a.refine_steps is None else a.refine_steps
     episodes = {"pose": s["n"], "cw": s_cw["n"]}
     for phase, task, env, st, length in [
             ("pose", "go_to_pose", go_env, pose, go.max_steps),
@@ -279,6 +290,25 @@ def main(argv: list[str] | None = None) -> int:
                                                          strict=True)}}
         print(f"{task}: " + json.dumps({k: v for k, v in summary[task].items()
                                         if k != "confusion"}), flush=True)
+        if refine_steps:
+            m, images = reperception(task, env, st, key=jax.random.fold_in(key["eval"], 1),
+                                     refine_steps=refine_steps)
+            summary[task]["reperception"] = m
+            print(f"{task} re-perception: " + json.dumps(m), flush=True)
+            if task == "collect_wood":
+                import matplotlib
+
+                matplotlib.use("Agg")
+                import matplotlib.pyplot as plt
+
+                spec_rows = specifications(task)[:8]
+                titles = ["[" + ",".join(str(int(v)) for v in r) + "]" for r in spec_rows]
+                fig = image_grid([(f"{name} {label}", images[name][:8], titles)
+                                  for name, label in (("generated", "decoder"),
+                                                      ("refined", "refitted decoder"),
+                                                      ("rendered", "renderer"))])
+                fig.savefig(a.dir / "generated_joint.png", dpi=110)
+                plt.close(fig)
     if a.pg_iters:
         episodes["pg"] = s_pg["n"]
         r, steps, _ = _curve(a.dir, "pg", s_pg["n"])

@@ -36,10 +36,11 @@ from jaxabs.perceptor._gridworld_agents import (
     StackedConfig,
     evaluate,
     generate,
+    refine_decoder,
     train_stacked,
 )
 from jaxabs.perceptor._symbols import CategoricalSymbols
-from jaxabs.perceptor._train import TrainConfig, perceive, train
+from jaxabs.perceptor._train import TrainConfig, perceive, rollout, train
 from jaxabs.perceptor.envs._gridworld import OPTIMAL_RETURN_GO_TO_POSE, GridWorld
 from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec
 from jaxabs.perceptor.programs._astar import astar, astar_jax
@@ -76,6 +77,7 @@ def _settings(quick: bool) -> dict:
     `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
     the pre-trained pose perceptor's learning rate is in stacked training (default 30),
     `PC_GRID_GAMMA` and `PC_GRID_GAMMA_CW` the discounts of go to pose and collect wood,
+    `PC_GRID_REFINE_STEPS` the Adam steps of the decoder refit before re-perception,
     `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
     always runs it)."""
     s = _base_settings(quick)
@@ -95,6 +97,10 @@ def _settings(quick: bool) -> dict:
     if not episodes.isdigit() or int(episodes) < 1:
         raise ValueError(f"PC_GRID_EPISODES must be a positive int, got {episodes!r}.")
     s["n"] = int(episodes)
+    refine = os.environ.get("PC_GRID_REFINE_STEPS", str(s["refine_steps"]))
+    if not refine.isdigit() or int(refine) < 1:
+        raise ValueError(f"PC_GRID_REFINE_STEPS must be a positive int, got {refine!r}.")
+    s["refine_steps"] = int(refine)
     s["pose_lr_div"] = float(os.environ.get("PC_GRID_POSE_LR_DIV", s["pose_lr_div"]))
     if not s["pose_lr_div"] >= 1:
         raise ValueError(f"PC_GRID_POSE_LR_DIV must be >= 1, got {s['pose_lr_div']}.")
@@ -116,7 +122,8 @@ def _base_settings(quick: bool) -> dict:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0,
-                    gamma=GAMMA, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma_cw=GAMMA_CW)
+                    gamma=GAMMA, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma_cw=GAMMA_CW,
+                    refine_steps=300)
     # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)
     # 128 rather than 32 takes go-to-pose heading from 87% to 99% in 500 iterations and stacked
     # collect wood to the optimum in ~400 iterations instead of ~3000; on a GPU it costs little.
@@ -124,7 +131,7 @@ def _base_settings(quick: bool) -> dict:
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
                 eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY,
                 pose_lr_div=30.0, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma=GAMMA,
-                gamma_cw=GAMMA_CW)
+                gamma_cw=GAMMA_CW, refine_steps=2000)
 
 
 def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float,
@@ -225,6 +232,12 @@ def _plot_confusion(ctx, evals: dict) -> None:
 
 
 def _plot_images(ctx, rows: list[tuple[str, np.ndarray, list[str]]], name: str) -> None:
+    ctx.savefig(image_grid(rows), name)
+
+
+def image_grid(rows: list[tuple[str, np.ndarray, list[str]]]):
+    """A matplotlib figure with one labelled row of titled images per `(label, images,
+    titles)`."""
     import matplotlib.pyplot as plt
 
     ncol = max(len(imgs) for _, imgs, _ in rows)
@@ -240,12 +253,69 @@ def _plot_images(ctx, rows: list[tuple[str, np.ndarray, list[str]]], name: str) 
         axes[r, 0].text(-0.1, 0.5, label, transform=axes[r, 0].transAxes, rotation=90,
                         ha="right", va="center", fontsize=7)
     fig.tight_layout()
-    ctx.savefig(fig, name)
+    return fig
 
 
 def _reperceive(state, spec_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     imgs = generate(state, jnp.asarray(spec_rows))
     return np.asarray(imgs), np.asarray(perceive(state, imgs))
+
+
+def specifications(task: str) -> np.ndarray:
+    """The specifications whose decoder images are re-perceived: all 100 poses (go to pose),
+    200 random joint pose + wood rows with the block off the agent's cell (collect wood)."""
+    if task == "go_to_pose":
+        return np.array([[x, y, h] for x in range(5) for y in range(5) for h in range(4)],
+                        np.int32)
+    rng = np.random.default_rng(0)
+    joint = []
+    while len(joint) < 200:
+        r = rng.integers(0, [5, 5, 4, 5, 5])
+        if (r[0], r[1]) != (r[3], r[4]):
+            joint.append(r)
+    return np.asarray(joint, np.int32)
+
+
+def reperception(task: str, env, state, *, key: jax.Array, refine_steps: int,
+                 episodes: int = 1024) -> tuple[dict, dict]:
+    """Decoder images of `specifications(task)` re-perceived by the perceptor.
+
+    Returns `(metrics, images)`. Agreement is over positions (x, y and, for collect wood,
+    x_w, y_w) and over all symbols, for the trained decoder, for the decoder refitted to the
+    perceptor's own most likely codes (`refine_decoder`, on the observations of `episodes`
+    training-like rollouts, sampled symbols), and for the renderer's images of the same
+    specifications: the perceptor's own ceiling, which no decoder image can be expected to
+    beat. `images` holds `generated`, `refined` and `rendered` `[B, H, W, 3]` arrays."""
+    spec = specifications(task)
+    pos = [0, 1] if task == "go_to_pose" else [0, 1, 3, 4]
+    world = env.env if isinstance(env, ProgramEnv) else env
+    rendered = np.asarray(jax.jit(jax.vmap(world.render))(
+        jnp.asarray(spec), jnp.zeros((len(spec), world.goal_size), jnp.int32)))
+    k_roll, k_fit = jax.random.split(key)
+    chunk = min(episodes, 256)
+    run = jax.jit(lambda p, k: rollout(env, lambda x: jax.lax.stop_gradient(x), state.network,
+                                       state.symbols, p, k, num_episodes=chunk,
+                                       episode_length=world.max_steps))
+    obs = []
+    for k in jax.random.split(k_roll, -(-episodes // chunk)):
+        traj = run(state.params, k)
+        o = np.asarray(traj.obs).reshape(-1, *traj.obs.shape[2:])
+        obs.append(o[np.asarray(traj.mask).reshape(-1) > 0])
+    refined, losses = refine_decoder(state, np.concatenate(obs), key=k_fit, steps=refine_steps)
+    metrics, images = {}, {"rendered": rendered}
+    for name, st, imgs in (("generated", state, None), ("refined", refined, None),
+                           ("rendered", state, rendered)):
+        if imgs is None:
+            imgs = np.asarray(generate(st, jnp.asarray(spec)))
+            images[name] = imgs
+        per = np.asarray(perceive(state, jnp.asarray(imgs)))
+        metrics[f"{name}_reperceived_position_agreement[{task}]"] = float(
+            np.mean(np.all(per[:, pos] == spec[:, pos], 1)))
+        metrics[f"{name}_reperceived_all_agreement[{task}]"] = float(
+            np.mean(np.all(per == spec, 1)))
+    metrics[f"refine_decoder_loss_first_last[{task}]"] = [float(losses[:20].mean()),
+                                                          float(losses[-20:].mean())]
+    return metrics, images
 
 
 @register("perceptor-gridworld",
@@ -368,38 +438,29 @@ def run(ctx):
         ctx.log(f"{label}: return {ev['mean_return']:.3f}, accuracy {ev['accuracy']}")
     _plot_confusion(ctx, evals)
 
-    # 6. Generated images: a symbolic trajectory (Fig. 31) and joint specifications (Fig. 34).
+    # 6. Generated images: a symbolic trajectory (Fig. 31) and joint specifications (Fig. 34),
+    # re-perceived; the decoders refitted to the perceptors' own codes; the renderer's images
+    # of the same specifications as the perceptors' ceiling.
     traj = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [2, 1, 1], [2, 2, 1], [3, 2, 2],
                      [3, 3, 2], [4, 3, 3], [4, 4, 3]], np.int32)
     gen_go, _ = _reperceive(ae_go, traj)
     real_go = np.asarray(jax.vmap(go.render)(jnp.asarray(traj), jnp.zeros((len(traj), 3),
                                                                           jnp.int32)))
-    all_poses = np.array([[x, y, h] for x in range(5) for y in range(5) for h in range(4)],
-                         np.int32)
-    _, per_go = _reperceive(ae_go, all_poses)
-    agree_go_pos = float(np.mean(np.all(per_go[:, :2] == all_poses[:, :2], 1)))
-    agree_go_all = float(np.mean(np.all(per_go == all_poses, 1)))
-    metrics["generated_reperceived_position_agreement[go_to_pose]"] = agree_go_pos
-    metrics["generated_reperceived_pose_agreement[go_to_pose]"] = agree_go_all
-    rng = np.random.default_rng(0)
-    joint = []
-    while len(joint) < 200:
-        r = rng.integers(0, [5, 5, 4, 5, 5])
-        if (r[0], r[1]) != (r[3], r[4]):
-            joint.append(r)
-    joint = np.asarray(joint, np.int32)
-    gen_cw, per_cw = _reperceive(ae_cw, joint)
-    agree_cw = float(np.mean(np.all(per_cw[:, [0, 1, 3, 4]] == joint[:, [0, 1, 3, 4]], 1)))
-    metrics["generated_reperceived_position_agreement[collect_wood]"] = agree_cw
-    metrics["generated_reperceived_all_agreement[collect_wood]"] = float(
-        np.mean(np.all(per_cw == joint, 1)))
-    real_cw = np.asarray(jax.vmap(cw.render)(jnp.asarray(joint[:8]),
-                                             jnp.zeros((8, 0), jnp.int32)))
+    m_go, _ = reperception("go_to_pose", go_env, ae_go, key=next(keys),
+                           refine_steps=s["refine_steps"])
+    m_cw, img_cw = reperception("collect_wood", cw_env, ae_cw, key=next(keys),
+                                refine_steps=s["refine_steps"])
+    metrics.update(m_go)
+    metrics.update(m_cw)
+    ctx.log(f"re-perception: {m_go} {m_cw}")
+    joint = specifications("collect_wood")
     title = lambda r: "[" + ",".join(str(int(v)) for v in r) + "]"
     _plot_images(ctx, [("decoder", gen_go, [f"t={i} {title(r)}" for i, r in enumerate(traj)]),
                        ("renderer", real_go, [title(r) for r in traj])], "generated_trajectory")
-    _plot_images(ctx, [("decoder", gen_cw[:8], [title(r) for r in joint[:8]]),
-                       ("renderer", real_cw, [title(r) for r in joint[:8]])], "generated_joint")
+    _plot_images(ctx, [("decoder", img_cw["generated"][:8], [title(r) for r in joint[:8]]),
+                       ("refitted decoder", img_cw["refined"][:8], [title(r) for r in joint[:8]]),
+                       ("renderer", img_cw["rendered"][:8], [title(r) for r in joint[:8]])],
+                 "generated_joint")
 
     # 7. Host A* vs pure-JAX planner inside the same greedy evaluation.
     host_env = ProgramEnv(go, astar("go_to_pose"))

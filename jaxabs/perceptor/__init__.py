@@ -10,6 +10,9 @@ Import as `from jaxabs import perceptor as pc`.
 - `pc.train(env, program, *, symbols, key, config) -> (state, history)`: Alg. 3;
   `pc.perceive(state, obs)`: perceived symbols; `pc.GaussianSymbols`,
   `pc.CategoricalSymbols`, `pc.TrainConfig`.
+- Grid world (sec. 4.5.2-4.5.4): `pc.ProgramEnv`, `pc.train_stacked` (stacked perceptors),
+  `pc.evaluate_symbols` (confusion matrices), `pc.generate` (decoder images) and
+  `pc.refine_decoder` (the decoder refitted to the perceptor's own codes).
 - Baselines and analysis: `pc.train_ppo` (PPO from pixels), `pc.train_beta_vae` (eq. 52),
   `pc.align_similarity`, `pc.linear_probe`, `pc.r2_score`, `pc.dci` (sec. 4.5.1.5).
 """
@@ -23,6 +26,7 @@ from jaxabs.perceptor._gridworld_agents import StackedConfig as StackedConfig
 from jaxabs.perceptor._gridworld_agents import confusion_matrices as confusion_matrices
 from jaxabs.perceptor._gridworld_agents import evaluate as evaluate_symbols
 from jaxabs.perceptor._gridworld_agents import generate as generate
+from jaxabs.perceptor._gridworld_agents import refine_decoder as refine_decoder
 from jaxabs.perceptor._gridworld_agents import train_stacked as train_stacked
 from jaxabs.perceptor._latent import LinearMap as LinearMap
 from jaxabs.perceptor._latent import align_similarity as align_similarity
@@ -80,6 +84,7 @@ __all__ = [
     "perceive",
     "programs",
     "r2_score",
+    "refine_decoder",
     "rollout",
     "train",
     "train_beta_vae",

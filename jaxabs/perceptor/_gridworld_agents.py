@@ -18,6 +18,9 @@ Letters: B batch, N episodes, T time steps, H, W image, P head outputs, Z latent
 - `evaluate`: greedy rollouts, mean return, and confusion matrices of
   perceived vs true symbols (Fig. 30, 37).
 - `generate`: decoder images from symbolic specifications (Fig. 31, 34).
+- `refine_decoder`: after training, fits the decoder alone to observations coded
+  by the perceptor's own most likely symbols (the codes `generate` feeds it),
+  leaving perception, baseline and optimiser state untouched.
 
 References: thesis sec. 4.5.2-4.5.4, Fig. 22, 28, 30-34, 37.
 """
@@ -48,7 +51,7 @@ from jaxabs.perceptor._train import (
 
 __all__ = ["ProgramEnv", "StackedConfig", "StackedPerceptorNet", "confusion_matrices",
            "evaluate", "generate", "init_stacked", "make_stacked_iteration", "stacked_optimizer",
-           "train_stacked"]
+           "refine_decoder", "train_stacked"]
 
 POSE_SIZES = (5, 5, 4)
 WOOD_SIZES = (5, 5)
@@ -343,3 +346,87 @@ def generate(state: PerceptorState, symbols: jax.Array) -> jax.Array:
         raise ValueError(f"generate: `symbols` must be [B, {len(sizes)}], got {sym.shape}.")
     z = jnp.concatenate([jax.nn.one_hot(sym[:, i], n) for i, n in enumerate(sizes)], -1)
     return jax.nn.sigmoid(state.network.apply(state.params, z, method="decode"))
+
+
+def _is_decoder_leaf(path) -> bool:
+    return any(str(getattr(p, "key", "")).startswith(("dec_", "deconv")) for p in path)
+
+
+def refine_decoder(state: PerceptorState, obs: jax.Array, *, key: jax.Array, steps: int = 1000,
+                   batch_size: int = 256, learning_rate: float = 3e-3,
+                   ) -> tuple[PerceptorState, np.ndarray]:
+    """Fits the decoder alone to `obs` coded by the perceptor's most likely symbols.
+
+    During training (eq. 44-45) the decoder reconstructs each image from *sampled*
+    symbols, which the entropy bonus keeps from always being the perceived ones, so
+    its images of a given specification blur towards its neighbours'. This step
+    trains only the decoder omega_v, by minibatch Adam on the same per-pixel
+    Bernoulli loss, on `(code(psi(obs)), obs)` pairs, where the code is the
+    relaxed symbol at zero noise: the one-hot of the most likely categories (what
+    `generate` decodes) or the Gaussian mean. No true symbols are used. Encoder,
+    symbol head, baseline, optimiser state and step are returned unchanged.
+
+    Args:
+        state: an autoencoding perceptor's `PerceptorState` (`pc.train` with
+            `autoencode=True`, or `train_stacked`).
+        obs: `[D, *O]` observations in `[0, 1]` (e.g. `rollout(...).obs` at valid steps).
+        key: PRNG key (minibatch draws).
+        steps, batch_size, learning_rate: the Adam fit; all steps run in one `lax.scan`.
+
+    Returns:
+        `(state, losses [steps])`: the state with refitted decoder parameters and the
+        minibatch loss of each step.
+    """
+    obs = jnp.asarray(obs, jnp.float32)
+    network = state.network
+    shape = tuple(int(d) for d in getattr(network, "obs_shape", obs.shape[1:]))
+    if obs.ndim != len(shape) + 1 or tuple(obs.shape[1:]) != shape or obs.shape[0] < 1:
+        raise ValueError(f"refine_decoder: `obs` must be [D, {', '.join(map(str, shape))}] "
+                         f"with D >= 1, got {obs.shape}.")
+    lo, hi = float(jnp.min(obs)), float(jnp.max(obs))
+    if lo < 0.0 or hi > 1.0:
+        raise ValueError(f"refine_decoder: `obs` must lie in [0, 1] (Bernoulli targets), got "
+                         f"values in [{lo:.3g}, {hi:.3g}].")
+    for name, v in (("steps", steps), ("batch_size", batch_size)):
+        if not isinstance(v, int | np.integer) or v < 1:
+            raise ValueError(f"refine_decoder: `{name}` must be a positive int, got {v!r}.")
+    if not learning_rate > 0:
+        raise ValueError(f"refine_decoder: `learning_rate` must be > 0, got {learning_rate}.")
+    labels = jax.tree_util.tree_map_with_path(
+        lambda p, _: "decoder" if _is_decoder_leaf(p) else "frozen", state.params)
+    if "decoder" not in jax.tree_util.tree_leaves(labels):
+        raise ValueError("refine_decoder: `state` has no decoder (train it with "
+                         "TrainConfig(autoencode=True)).")
+    symbols = state.symbols
+    noise = jnp.zeros((symbols.noise_size,), jnp.float32)
+
+    @jax.jit
+    def codes(params, x):
+        head, _ = network.apply(params, x)
+        return symbols.relaxed(head, jnp.broadcast_to(noise, (x.shape[0], noise.shape[0])))
+
+    z = jnp.concatenate([codes(state.params, obs[i : i + 1024])
+                         for i in range(0, obs.shape[0], 1024)])
+    tx = optax.multi_transform({"decoder": optax.adam(learning_rate),
+                                "frozen": optax.set_to_zero()}, labels)
+
+    @jax.jit
+    def fit(params, obs, z, k):
+        def step(carry, k):
+            params, opt = carry
+            idx = jax.random.randint(k, (batch_size,), 0, obs.shape[0])
+
+            def loss(p):
+                logits = network.apply(p, z[idx], method="decode")
+                return optax.sigmoid_binary_cross_entropy(logits, obs[idx]).mean()
+
+            value, grads = jax.value_and_grad(loss)(params)
+            updates, opt = tx.update(grads, opt, params)
+            return (optax.apply_updates(params, updates), opt), value
+
+        (params, _), losses = jax.lax.scan(step, (params, tx.init(params)),
+                                           jax.random.split(k, steps))
+        return params, losses
+
+    params, losses = fit(state.params, obs, z, key)
+    return state.replace(params=params), np.asarray(losses)

@@ -8,7 +8,7 @@ from benchmarks.suites import perceptor_gridworld as grid
 def test_defaults_and_scaling(monkeypatch):
     for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION",
               "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV", "PC_GRID_GAMMA", "PC_GRID_GAMMA_CW",
-              "PC_GRID_RECON_CW", "PC_GRID_ENTROPY_CW"):
+              "PC_GRID_RECON_CW", "PC_GRID_ENTROPY_CW", "PC_GRID_REFINE_STEPS"):
         monkeypatch.delenv(k, raising=False)
     quick = grid._settings(True)
     assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
@@ -32,6 +32,9 @@ def test_defaults_and_scaling(monkeypatch):
     assert half["eval_episodes"] == grid._base_settings(False)["eval_episodes"]
     monkeypatch.setenv("PC_GRID_EPISODES", "128")
     assert grid._settings(True)["n"] == 128
+    assert quick["refine_steps"] == 300 and grid._base_settings(False)["refine_steps"] == 2000
+    monkeypatch.setenv("PC_GRID_REFINE_STEPS", "77")
+    assert grid._settings(True)["refine_steps"] == 77
 
 
 def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
@@ -48,7 +51,9 @@ def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
                                         ("PC_GRID_GAMMA", "0"),
                                         ("PC_GRID_GAMMA_CW", "1.5"),
                                         ("PC_GRID_RECON_CW", "-1"),
-                                        ("PC_GRID_ENTROPY_CW", "-0.1")])
+                                        ("PC_GRID_ENTROPY_CW", "-0.1"),
+                                        ("PC_GRID_REFINE_STEPS", "0"),
+                                        ("PC_GRID_REFINE_STEPS", "1.5")])
 def test_bad_overrides_are_refused(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
     with pytest.raises(ValueError, match=name):

@@ -13,13 +13,22 @@ from jaxabs.perceptor._gridworld_agents import (
     StackedPerceptorNet,
     confusion_matrices,
     evaluate,
+    generate,
     init_stacked,
+    refine_decoder,
     stacked_optimizer,
     train_stacked,
 )
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols
-from jaxabs.perceptor._train import TrainConfig, make_loss, rollout, train
+from jaxabs.perceptor._train import (
+    PerceptorState,
+    TrainConfig,
+    make_loss,
+    perceive,
+    rollout,
+    train,
+)
 from jaxabs.perceptor.envs._gridworld import GridWorld
 from jaxabs.perceptor.programs._astar import astar, astar_jax
 
@@ -121,6 +130,77 @@ def test_stacked_net_loads_the_pretrained_pose_perceptor(key):
     assert "dec_dense1" not in st.params["params"]["pose"]  # the pose decoder is dropped
     with pytest.raises(ValueError, match="lacks"):
         init_stacked(env, key=key, config=cfg, pose_params={"params": {"conv0": {}}})
+
+
+def _pattern_perceptor(key):
+    """A (4, 4, 3)-image autoencoding perceptor whose symbol head is solved so that it
+    perceives pattern k as category k, and the three patterns (bright square k)."""
+    pats = np.full((3, 4, 4, 3), 0.1, np.float32)
+    for k, (r, c) in enumerate([(0, 0), (0, 2), (2, 1)]):
+        pats[k, r : r + 2, c : c + 2] = 0.9
+    net = PerceptorNet(obs_shape=(4, 4, 3), num_outputs=3, conv_features=(16,), hidden=32,
+                       decoder=True, latent_size=3)
+    params = jax.jit(net.init)(key, jnp.zeros((1, 4, 4, 3)))
+    feats = np.asarray(net.apply(params, jnp.asarray(pats), method="features"))
+    w = np.linalg.lstsq(feats, 10.0 * np.eye(3), rcond=None)[0]
+    inner = dict(params["params"])
+    inner["symbol_head"] = {"kernel": jnp.asarray(w, jnp.float32), "bias": jnp.zeros(3)}
+    st = PerceptorState(params={"params": inner}, opt_state=(), step=jnp.asarray(7, jnp.int32),
+                        key=jnp.zeros(2, jnp.uint32), network=net,
+                        symbols=CategoricalSymbols((3,)))
+    return st, pats
+
+
+def test_refine_decoder_fits_the_perceived_codes_and_nothing_else(key):
+    """Known answer: with each pattern perceived as its own category, the decoder's
+    Bernoulli optimum for code k is pattern k; encoder, head, baseline, step unchanged."""
+    st, pats = _pattern_perceptor(key)
+    np.testing.assert_array_equal(np.asarray(perceive(st, jnp.asarray(pats))), [[0], [1], [2]])
+    obs = np.repeat(pats, 20, axis=0)
+    before = np.asarray(generate(st, jnp.arange(3)[:, None]))
+    assert np.abs(before - pats).max() > 0.3
+    new, losses = refine_decoder(st, obs, key=jax.random.key(1), steps=400, batch_size=32,
+                                 learning_rate=1e-2)
+    after = np.asarray(generate(new, jnp.arange(3)[:, None]))
+    np.testing.assert_allclose(after, pats, atol=0.05)
+    assert losses.shape == (400,) and losses[-50:].mean() < losses[:50].mean()
+    changed = jax.tree_util.tree_map_with_path(
+        lambda p, a, b: (jax.tree_util.keystr(p), bool(np.any(np.asarray(a) != np.asarray(b)))),
+        st.params, new.params)
+    flags = dict(jax.tree_util.tree_leaves(changed, is_leaf=lambda x: isinstance(x, tuple)))
+    assert all(v for k, v in flags.items() if "dec" in k)
+    assert not any(v for k, v in flags.items() if "dec" not in k)
+    assert int(new.step) == 7 and new.opt_state == ()
+
+
+def test_refine_decoder_on_stacked_perceptors_fits_only_the_joint_decoder(key):
+    env = GridWorld("collect_wood", observation="symbols")  # one-hot obs [24] in [0, 1]
+    st = init_stacked(env, key=key, config=StackedConfig(train=TrainConfig(hidden=16,
+                                                                           autoencode=True)))
+    obs = jax.vmap(env.reset)(jax.random.split(key, 64)).obs
+    new, losses = refine_decoder(st, obs, key=key, steps=20, batch_size=16)
+    assert losses.shape == (20,) and np.all(np.isfinite(losses))
+    for part in ("pose", "wood"):
+        for name, leaf in st.params["params"][part].items():
+            same = jax.tree_util.tree_all(jax.tree_util.tree_map(
+                lambda a, b: bool(np.array_equal(a, b)), leaf, new.params["params"][part][name]))
+            assert same == (not name.startswith("dec")), (part, name)
+
+
+def test_refine_decoder_rejects_bad_input(key):
+    st, pats = _pattern_perceptor(key)
+    with pytest.raises(ValueError, match="`obs` must be \\[D, 4, 4, 3\\]"):
+        refine_decoder(st, pats[:, :3], key=key)
+    with pytest.raises(ValueError, match="`obs` must lie in \\[0, 1\\]"):
+        refine_decoder(st, pats * 255.0, key=key)
+    with pytest.raises(ValueError, match="`steps` must be a positive int"):
+        refine_decoder(st, pats, key=key, steps=0)
+    with pytest.raises(ValueError, match="`learning_rate` must be > 0"):
+        refine_decoder(st, pats, key=key, learning_rate=0.0)
+    plain = PerceptorNet(obs_shape=(4, 4, 3), num_outputs=3, conv_features=(16,), hidden=32)
+    no_dec = st.replace(params=jax.jit(plain.init)(key, jnp.zeros((1, 4, 4, 3))), network=plain)
+    with pytest.raises(ValueError, match="`state` has no decoder"):
+        refine_decoder(no_dec, pats, key=key)
 
 
 def test_stacked_training_resumes_from_a_checkpoint(tmp_path):
