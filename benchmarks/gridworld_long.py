@@ -303,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
 
                 spec_rows = specifications(task)[:8]
                 titles = ["[" + ",".join(str(int(v)) for v in r) + "]" for r in spec_rows]
-                fig = image_grid([(f"{name} {label}", images[name][:8], titles)
+                fig = image_grid([(label, images[name][:8], titles)
                                   for name, label in (("generated", "decoder"),
                                                       ("refined", "refitted decoder"),
                                                       ("rendered", "renderer"))])
