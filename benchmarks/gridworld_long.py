@@ -43,6 +43,7 @@ from benchmarks.suites.perceptor_gridworld import (
     _smooth,
     image_grid,
     reperception,
+    spec_title,
     specifications,
 )
 from jaxabs._checkpoint import latest_checkpoint, save_checkpoint
@@ -302,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
                 import matplotlib.pyplot as plt
 
                 spec_rows = specifications(task)[:8]
-                titles = ["[" + ",".join(str(int(v)) for v in r) + "]" for r in spec_rows]
+                titles = [spec_title(r) for r in spec_rows]
                 fig = image_grid([(label, images[name][:8], titles)
                                   for name, label in (("generated", "decoder"),
                                                       ("refined", "refitted decoder"),

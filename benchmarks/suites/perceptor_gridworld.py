@@ -261,6 +261,11 @@ def _reperceive(state, spec_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(imgs), np.asarray(perceive(state, imgs))
 
 
+def spec_title(row) -> str:
+    """`[4,3,2,1,1]`: a specification row as an image title."""
+    return "[" + ",".join(str(int(v)) for v in row) + "]"
+
+
 def specifications(task: str) -> np.ndarray:
     """The specifications whose decoder images are re-perceived: all 100 poses (go to pose),
     200 random joint pose + wood rows with the block off the agent's cell (collect wood)."""
@@ -454,7 +459,7 @@ def run(ctx):
     metrics.update(m_cw)
     ctx.log(f"re-perception: {m_go} {m_cw}")
     joint = specifications("collect_wood")
-    title = lambda r: "[" + ",".join(str(int(v)) for v in r) + "]"
+    title = spec_title
     _plot_images(ctx, [("decoder", gen_go, [f"t={i} {title(r)}" for i, r in enumerate(traj)]),
                        ("renderer", real_go, [title(r) for r in traj])], "generated_trajectory")
     _plot_images(ctx, [("decoder", img_cw["generated"][:8], [title(r) for r in joint[:8]]),

@@ -28,6 +28,7 @@ References: thesis sec. 4.5.2-4.5.4, Fig. 22, 28, 30-34, 37.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -352,6 +353,40 @@ def _is_decoder_leaf(path) -> bool:
     return any(str(getattr(p, "key", "")).startswith(("dec_", "deconv")) for p in path)
 
 
+def _decoder_labels(params) -> Any:
+    return jax.tree_util.tree_map_with_path(
+        lambda p, _: "decoder" if _is_decoder_leaf(p) else "frozen", params)
+
+
+@functools.partial(jax.jit, static_argnames=("network", "symbols", "steps", "batch_size",
+                                             "learning_rate"))
+def _fit_decoder(params, obs, key, *, network, symbols, steps, batch_size, learning_rate):
+    """`steps` Adam steps on the decoder leaves only, in one `lax.scan` (one compile per
+    network, data shape and settings). Minibatches are coded by the frozen perceptor:
+    the relaxed symbol at zero noise."""
+    tx = optax.multi_transform({"decoder": optax.adam(learning_rate),
+                                "frozen": optax.set_to_zero()}, _decoder_labels(params))
+    frozen = params
+
+    def step(carry, k):
+        params, opt = carry
+        x = obs[jax.random.randint(k, (batch_size,), 0, obs.shape[0])]
+        head, _ = network.apply(frozen, x)
+        z = symbols.relaxed(head, jnp.zeros((batch_size, symbols.noise_size), head.dtype))
+
+        def loss(p):
+            logits = network.apply(p, z, method="decode")
+            return optax.sigmoid_binary_cross_entropy(logits, x).mean()
+
+        value, grads = jax.value_and_grad(loss)(params)
+        updates, opt = tx.update(grads, opt, params)
+        return (optax.apply_updates(params, updates), opt), value
+
+    (params, _), losses = jax.lax.scan(step, (params, tx.init(params)),
+                                       jax.random.split(key, steps))
+    return params, losses
+
+
 def refine_decoder(state: PerceptorState, obs: jax.Array, *, key: jax.Array, steps: int = 1000,
                    batch_size: int = 256, learning_rate: float = 3e-3,
                    ) -> tuple[PerceptorState, np.ndarray]:
@@ -392,41 +427,10 @@ def refine_decoder(state: PerceptorState, obs: jax.Array, *, key: jax.Array, ste
             raise ValueError(f"refine_decoder: `{name}` must be a positive int, got {v!r}.")
     if not learning_rate > 0:
         raise ValueError(f"refine_decoder: `learning_rate` must be > 0, got {learning_rate}.")
-    labels = jax.tree_util.tree_map_with_path(
-        lambda p, _: "decoder" if _is_decoder_leaf(p) else "frozen", state.params)
-    if "decoder" not in jax.tree_util.tree_leaves(labels):
+    if "decoder" not in jax.tree_util.tree_leaves(_decoder_labels(state.params)):
         raise ValueError("refine_decoder: `state` has no decoder (train it with "
                          "TrainConfig(autoencode=True)).")
-    symbols = state.symbols
-    noise = jnp.zeros((symbols.noise_size,), jnp.float32)
-
-    @jax.jit
-    def codes(params, x):
-        head, _ = network.apply(params, x)
-        return symbols.relaxed(head, jnp.broadcast_to(noise, (x.shape[0], noise.shape[0])))
-
-    z = jnp.concatenate([codes(state.params, obs[i : i + 1024])
-                         for i in range(0, obs.shape[0], 1024)])
-    tx = optax.multi_transform({"decoder": optax.adam(learning_rate),
-                                "frozen": optax.set_to_zero()}, labels)
-
-    @jax.jit
-    def fit(params, obs, z, k):
-        def step(carry, k):
-            params, opt = carry
-            idx = jax.random.randint(k, (batch_size,), 0, obs.shape[0])
-
-            def loss(p):
-                logits = network.apply(p, z[idx], method="decode")
-                return optax.sigmoid_binary_cross_entropy(logits, obs[idx]).mean()
-
-            value, grads = jax.value_and_grad(loss)(params)
-            updates, opt = tx.update(grads, opt, params)
-            return (optax.apply_updates(params, updates), opt), value
-
-        (params, _), losses = jax.lax.scan(step, (params, tx.init(params)),
-                                           jax.random.split(k, steps))
-        return params, losses
-
-    params, losses = fit(state.params, obs, z, key)
+    params, losses = _fit_decoder(state.params, obs, key, network=network,
+                                  symbols=state.symbols, steps=int(steps),
+                                  batch_size=int(batch_size), learning_rate=float(learning_rate))
     return state.replace(params=params), np.asarray(losses)
