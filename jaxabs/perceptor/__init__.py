@@ -9,7 +9,8 @@ Import as `from jaxabs import perceptor as pc`.
   pure-JAX twin, `pc.programs.lqr_gain(A, B, Q, R)` the gain (eq. 49).
 - `pc.train(env, program, *, symbols, key, config) -> (state, history)`: Alg. 3;
   `pc.perceive(state, obs)`: perceived symbols; `pc.GaussianSymbols`,
-  `pc.CategoricalSymbols`, `pc.TrainConfig`.
+  `pc.CategoricalSymbols`, `pc.MixedSymbols`, `pc.TrainConfig` (`pc.TrainConfig.thesis()`:
+  the literal eq. 39-41).
 - Grid world (sec. 4.5.2-4.5.4): `pc.ProgramEnv`, `pc.train_stacked` (stacked perceptors),
   `pc.evaluate_symbols` (confusion matrices), `pc.generate` (decoder images) and
   `pc.refine_decoder` (the decoder refitted to the perceptor's own codes).
@@ -39,15 +40,19 @@ from jaxabs.perceptor._ppo import PPOConfig as PPOConfig
 from jaxabs.perceptor._ppo import train_ppo as train_ppo
 from jaxabs.perceptor._symbols import CategoricalSymbols as CategoricalSymbols
 from jaxabs.perceptor._symbols import GaussianSymbols as GaussianSymbols
+from jaxabs.perceptor._symbols import MixedSymbols as MixedSymbols
 from jaxabs.perceptor._train import PerceptorState as PerceptorState
 from jaxabs.perceptor._train import TrainConfig as TrainConfig
 from jaxabs.perceptor._train import Trajectory as Trajectory
 from jaxabs.perceptor._train import discounted_returns as discounted_returns
+from jaxabs.perceptor._train import gae_advantages as gae_advantages
 from jaxabs.perceptor._train import init as init
 from jaxabs.perceptor._train import make_iteration as make_iteration
 from jaxabs.perceptor._train import make_loss as make_loss
+from jaxabs.perceptor._train import normalize_advantages as normalize_advantages
 from jaxabs.perceptor._train import perceive as perceive
 from jaxabs.perceptor._train import rollout as rollout
+from jaxabs.perceptor._train import time_centred as time_centred
 from jaxabs.perceptor._train import train as train
 from jaxabs.perceptor._vae import VAEConfig as VAEConfig
 from jaxabs.perceptor._vae import VAEState as VAEState
@@ -59,6 +64,7 @@ __all__ = [
     "GaussianSymbols",
     "HostProgram",
     "LinearMap",
+    "MixedSymbols",
     "PPOConfig",
     "PerceptorNet",
     "PerceptorState",
@@ -74,6 +80,7 @@ __all__ = [
     "discounted_returns",
     "envs",
     "evaluate_symbols",
+    "gae_advantages",
     "generate",
     "host_program",
     "init",
@@ -81,11 +88,13 @@ __all__ = [
     "mae",
     "make_iteration",
     "make_loss",
+    "normalize_advantages",
     "perceive",
     "programs",
     "r2_score",
     "refine_decoder",
     "rollout",
+    "time_centred",
     "train",
     "train_beta_vae",
     "train_ppo",

@@ -20,7 +20,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["CategoricalSymbols", "GaussianSymbols"]
+__all__ = ["CategoricalSymbols", "GaussianSymbols", "MixedSymbols"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -29,8 +29,12 @@ _LOG_2PI = math.log(2.0 * math.pi)
 class GaussianSymbols:
     """`dim` real symbols with a diagonal Gaussian `N(mu(s), diag(std(s)^2))`.
 
-    The head emits `[mu, log_std]` (P = 2 dim); `log_std` is clipped to
-    `[min_log_std, max_log_std]` and offset by `init_log_std`.
+    The head emits `[mu, raw]` (P = 2 dim). With `std_floor == 0` (the thesis's
+    literal parameterisation) `log_std = clip(raw + init_log_std, min_log_std,
+    max_log_std)`; with `std_floor > 0`, `std = std_floor + softplus(raw + c)` (`c`
+    chosen so that `raw = 0` gives `exp(init_log_std)`), capped at `exp(max_log_std)`:
+    the std can never collapse below the floor, so `1 / std^2` in the score stays
+    bounded, and its gradient never dies at a clip.
 
     Example:
         >>> sp = GaussianSymbols(4)
@@ -43,10 +47,15 @@ class GaussianSymbols:
     init_log_std: float = 0.0
     min_log_std: float = -5.0
     max_log_std: float = 2.0
+    std_floor: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.dim, int) or self.dim <= 0:
             raise ValueError(f"GaussianSymbols: `dim` must be a positive int, got {self.dim!r}.")
+        if not (isinstance(self.std_floor, (int, float)) and 0.0 <= self.std_floor
+                < math.exp(self.init_log_std)):
+            raise ValueError("GaussianSymbols: `std_floor` must be in [0, exp(init_log_std)), "
+                             f"got {self.std_floor!r}.")
 
     @property
     def num_outputs(self) -> int:
@@ -74,8 +83,12 @@ class GaussianSymbols:
     def params(self, head: jax.Array) -> tuple[jax.Array, jax.Array]:
         """`(mean [..., S], log_std [..., S])`."""
         self._check(head)
-        mean, log_std = jnp.split(head, 2, axis=-1)
-        log_std = jnp.clip(log_std + self.init_log_std, self.min_log_std, self.max_log_std)
+        mean, raw = jnp.split(head, 2, axis=-1)
+        if self.std_floor > 0:
+            offset = math.log(math.expm1(math.exp(self.init_log_std) - self.std_floor))
+            std = self.std_floor + jax.nn.softplus(raw + offset)
+            return mean, jnp.minimum(jnp.log(std), self.max_log_std)
+        log_std = jnp.clip(raw + self.init_log_std, self.min_log_std, self.max_log_std)
         return mean, log_std
 
     def sample(self, key: jax.Array, head: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -191,3 +204,82 @@ class CategoricalSymbols:
             hard = jax.nn.one_hot(jnp.argmax(g, -1), g.shape[-1], dtype=soft.dtype)
             outs.append(soft + jax.lax.stop_gradient(hard - soft))
         return jnp.concatenate(outs, -1)
+
+
+@dataclasses.dataclass(frozen=True)
+class MixedSymbols:
+    """Several symbol spaces side by side, e.g. Gaussian positions and a categorical shape.
+
+    `parts` are `GaussianSymbols` / `CategoricalSymbols`; the head is their heads
+    concatenated, the symbols their symbols concatenated as float32 (categorical
+    indices as exact small floats), so a program sees one `[..., S]` array with
+    `S = sum(len(part symbols))`.
+
+    Example:
+        >>> sp = MixedSymbols((GaussianSymbols(2), CategoricalSymbols((3,))))
+        >>> sym, _ = sp.sample(jax.random.key(0), jnp.zeros((5, sp.num_outputs)))
+        >>> sym.shape, sp.log_prob(jnp.zeros((5, 7)), sym).shape
+        ((5, 3), (5,))
+    """
+
+    parts: tuple
+
+    def __post_init__(self):
+        parts = tuple(self.parts)
+        if not parts or not all(isinstance(p, (GaussianSymbols, CategoricalSymbols))
+                                for p in parts):
+            raise ValueError("MixedSymbols: `parts` must be a non-empty sequence of "
+                             f"GaussianSymbols / CategoricalSymbols, got {self.parts!r}.")
+        object.__setattr__(self, "parts", parts)
+
+    @property
+    def num_outputs(self) -> int:
+        return sum(p.num_outputs for p in self.parts)
+
+    @property
+    def symbol_shape(self) -> tuple[int, ...]:
+        return (sum(p.symbol_shape[0] for p in self.parts),)
+
+    @property
+    def noise_size(self) -> int:
+        return sum(p.noise_size for p in self.parts)
+
+    @property
+    def latent_size(self) -> int:
+        return sum(p.latent_size for p in self.parts)
+
+    def _cut(self, x: jax.Array, sizes: list[int], what: str) -> list[jax.Array]:
+        if x.shape[-1] != sum(sizes):
+            raise ValueError(f"MixedSymbols: `{what}` must end in {sum(sizes)}, got shape "
+                             f"{x.shape}.")
+        cuts = [sum(sizes[:i]) for i in range(1, len(sizes))]
+        return jnp.split(x, cuts, axis=-1)
+
+    def _heads(self, head):
+        return self._cut(head, [p.num_outputs for p in self.parts], "head")
+
+    def _syms(self, symbols):
+        return self._cut(symbols, [p.symbol_shape[0] for p in self.parts], "symbols")
+
+    def sample(self, key: jax.Array, head: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Draws `(symbols [..., S] float32, noise [..., E])`, each part with its own key."""
+        outs = [p.sample(k, h) for p, k, h in zip(
+            self.parts, jax.random.split(key, len(self.parts)), self._heads(head), strict=True)]
+        return (jnp.concatenate([s.astype(jnp.float32) for s, _ in outs], -1),
+                jnp.concatenate([n for _, n in outs], -1))
+
+    def log_prob(self, head: jax.Array, symbols: jax.Array) -> jax.Array:
+        return sum(p.log_prob(h, s) for p, h, s in zip(
+            self.parts, self._heads(head), self._syms(symbols), strict=True))
+
+    def entropy(self, head: jax.Array) -> jax.Array:
+        return sum(p.entropy(h) for p, h in zip(self.parts, self._heads(head), strict=True))
+
+    def mode(self, head: jax.Array) -> jax.Array:
+        return jnp.concatenate([p.mode(h).astype(jnp.float32) for p, h in zip(
+            self.parts, self._heads(head), strict=True)], -1)
+
+    def relaxed(self, head: jax.Array, noise: jax.Array, temperature: float = 1.0) -> jax.Array:
+        noises = self._cut(noise, [p.noise_size for p in self.parts], "noise")
+        return jnp.concatenate([p.relaxed(h, n, temperature) for p, h, n in zip(
+            self.parts, self._heads(head), noises, strict=True)], -1)

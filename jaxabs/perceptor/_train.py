@@ -43,12 +43,13 @@ from jaxabs._checkpoint import latest_checkpoint, restore_checkpoint, save_check
 from jaxabs._progress import run_chunked
 from jaxabs.perceptor._checks import check_env, check_program
 from jaxabs.perceptor._networks import PerceptorNet
-from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
+from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols, MixedSymbols
 
 __all__ = ["PerceptorState", "TrainConfig", "Trajectory", "discounted_returns", "init",
-           "make_iteration", "make_loss", "perceive", "rollout", "run_iterations", "train"]
+           "gae_advantages", "make_iteration", "make_loss", "normalize_advantages", "perceive",
+           "rollout", "run_iterations", "time_centred", "train"]
 
-Symbols = GaussianSymbols | CategoricalSymbols
+Symbols = GaussianSymbols | CategoricalSymbols | MixedSymbols
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +65,23 @@ class TrainConfig:
         baseline_coef: weight of the baseline loss (eq. 41).
         entropy_coef: weight of an entropy bonus (0 in the thesis).
         normalize_advantages: standardise advantages per batch.
+        advantage_floor: with `normalize_advantages`, the advantages' std is floored at
+            `advantage_floor * rms(baseline target)` before dividing (0: plain
+            standardisation). When nearly every episode earns the same return, the
+            advantages are only the baseline's regression noise, and plain
+            standardisation blows that noise up to unit size.
+        lr_end_fraction: the learning rate decays linearly from `learning_rate` to
+            `lr_end_fraction * learning_rate` over `iterations` (1: constant).
+        epochs: updates per batch (1: the thesis's single step). With more, every
+            update after the first maximises PPO's clipped surrogate on the ratio of
+            symbol likelihoods to those that sampled the batch.
+        clip_eps: the ratio clip of those updates.
+        time_baseline: also subtract, at each time step, the batch mean of the advantages
+            at that step (over the episodes still running): a baseline that knows the
+            time left, which an observation-only `b_phi` cannot on a finite horizon.
+        gae_lambda: lambda of GAE advantages on the learnt baseline (1: Monte Carlo
+            returns minus the baseline, the thesis's estimator). The rollout's last step
+            bootstraps from nothing: the horizon is the episode's end.
         max_grad_norm: global gradient-norm clip (0 disables).
         autoencode: train the decoder too (eq. 44-45).
         recon_coef: weight of the per-pixel reconstruction loss.
@@ -84,6 +102,12 @@ class TrainConfig:
     baseline_coef: float = 0.5
     entropy_coef: float = 0.0
     normalize_advantages: bool = True
+    advantage_floor: float = 0.0
+    lr_end_fraction: float = 1.0
+    epochs: int = 1
+    clip_eps: float = 0.2
+    time_baseline: bool = False
+    gae_lambda: float = 1.0
     max_grad_norm: float = 1.0
     autoencode: bool = False
     recon_coef: float = 1.0
@@ -97,13 +121,14 @@ class TrainConfig:
 
     def __post_init__(self):
         for name in ("iterations", "num_episodes", "episode_length", "chunk_size", "hidden",
-                     "checkpoint_every"):
+                     "checkpoint_every", "epochs"):
             v = getattr(self, name)
             low = 0 if name in ("iterations", "checkpoint_every") else 1
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
                 raise ValueError(f"TrainConfig: `{name}` must be an int >= {low}, got {v!r}.")
         for name in ("learning_rate", "gamma", "baseline_coef", "entropy_coef", "max_grad_norm",
-                     "recon_coef", "temperature"):
+                     "recon_coef", "temperature", "advantage_floor", "lr_end_fraction",
+                     "clip_eps", "gae_lambda"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
                 raise TypeError(f"TrainConfig: `{name}` must be a finite number, got {v!r}.")
@@ -119,7 +144,27 @@ class TrainConfig:
         if self.learning_rate <= 0:
             raise ValueError(f"TrainConfig: `learning_rate` must be > 0, got "
                              f"{self.learning_rate}.")
+        if not 0.0 < self.lr_end_fraction <= 1.0 or self.advantage_floor < 0 \
+                or self.clip_eps <= 0 or not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError("TrainConfig: `lr_end_fraction` must be in (0, 1], "
+                             "`advantage_floor` >= 0, `clip_eps` > 0 and `gae_lambda` in [0, 1], "
+                             f"got {self.lr_end_fraction}, {self.advantage_floor}, "
+                             f"{self.clip_eps}, {self.gae_lambda}.")
         object.__setattr__(self, "conv_features", tuple(self.conv_features))
+
+    @classmethod
+    def thesis(cls, **overrides) -> TrainConfig:
+        """The thesis's literal eq. 39-41 (Alg. 3): one plain REINFORCE step per batch.
+
+        No advantage standardisation, no gradient clip, no entropy bonus, a constant
+        learning rate, one update per batch. Pair it with `GaussianSymbols(dim)`
+        (`std_floor=0`, the clipped log-std) for the literal Gaussian perceptor.
+        `overrides` set any other field (sizes, learning rate, discount...).
+        """
+        literal = dict(normalize_advantages=False, advantage_floor=0.0, max_grad_norm=0.0,
+                       entropy_coef=0.0, lr_end_fraction=1.0, epochs=1, time_baseline=False,
+                       gae_lambda=1.0)
+        return cls(**{**literal, **overrides})
 
 
 class PerceptorState(struct.PyTreeNode):
@@ -170,14 +215,19 @@ def _check_key(key, where: str) -> None:
 
 
 def _check_symbols(symbols) -> None:
-    if not isinstance(symbols, (GaussianSymbols, CategoricalSymbols)):
-        raise TypeError("train: `symbols` must be a GaussianSymbols or CategoricalSymbols, got "
+    if not isinstance(symbols, (GaussianSymbols, CategoricalSymbols, MixedSymbols)):
+        raise TypeError("train: `symbols` must be a GaussianSymbols, CategoricalSymbols or "
+                        "MixedSymbols, got "
                         f"{type(symbols).__name__}.")
 
 
 def _optimizer(config: TrainConfig) -> optax.GradientTransformation:
     parts = [optax.clip_by_global_norm(config.max_grad_norm)] if config.max_grad_norm > 0 else []
-    return optax.chain(*parts, optax.adam(config.learning_rate))
+    lr = config.learning_rate
+    if config.lr_end_fraction < 1.0:
+        lr = optax.linear_schedule(lr, lr * config.lr_end_fraction,
+                                   max(config.iterations * config.epochs, 1))
+    return optax.chain(*parts, optax.adam(lr))
 
 
 def default_network(obs_shape: tuple[int, ...], symbols: Symbols,
@@ -298,10 +348,75 @@ def _return_scale(gamma: float, horizon: int) -> float:
     return 1.0 / float(sum(gamma**t for t in range(horizon)))
 
 
+def normalize_advantages(adv: jax.Array, mask: jax.Array, target: jax.Array,
+                         floor: float = 0.0) -> jax.Array:
+    """Standardised advantages `(A - mean) / max(std, floor * rms(target))` over valid steps.
+
+    Args:
+        adv: `[T, N]` advantages.
+        mask: `[T, N]` 1.0 on valid steps.
+        target: `[T, N]` the baseline's targets (scaled returns), whose root mean square
+            sets the floor's scale.
+        floor: relative floor of the std (0: plain standardisation, `+ 1e-6`).
+
+    Returns:
+        `[T, N]` advantages.
+
+    Example:
+        >>> a = jnp.array([[1.0, 5.0]]); m = jnp.ones((1, 2))  # std 2 < 0.5 * rms 8
+        >>> np.round(normalize_advantages(a, m, jnp.full((1, 2), 8.0), 0.5), 3).tolist()
+        [[-0.5, 0.5]]
+    """
+    count = jnp.maximum(mask.sum(), 1.0)
+    mean = lambda x: jnp.sum(x * mask) / count
+    mu = mean(adv)
+    std = jnp.sqrt(mean((adv - mu) ** 2))
+    if floor > 0:
+        std = jnp.maximum(std, floor * jnp.sqrt(mean(target**2)))
+    return (adv - mu) / (std + 1e-6)
+
+
+def time_centred(adv: jax.Array, mask: jax.Array) -> jax.Array:
+    """`A_t - mean_n A_{t,n}` over the valid episodes at each step `t` (`[T, N]` arrays).
+
+    Example:
+        >>> time_centred(jnp.array([[1.0, 3.0], [2.0, 9.0]]), jnp.array([[1., 1.], [1., 0.]]))
+        Array([[-1.,  1.],
+               [ 0.,  0.]], dtype=float32)
+    """
+    mu = jnp.sum(adv * mask, axis=1, keepdims=True) / jnp.maximum(mask.sum(1, keepdims=True), 1)
+    return (adv - mu) * mask
+
+
+def gae_advantages(reward: jax.Array, value: jax.Array, mask: jax.Array, gamma: float,
+                   lam: float) -> jax.Array:
+    """GAE(lambda) `A_t = sum_k (gamma lam)^k delta_{t+k}`, `delta_t = r_t + gamma V_{t+1} - V_t`.
+
+    `[T, N]` arrays; `V_{t+1}` is 0 after the episode ends (`mask` drops to 0) and after
+    the last step.
+
+    Example:
+        >>> r = jnp.array([[1.0], [1.0]]); v = jnp.array([[0.5], [0.25]]); m = jnp.ones((2, 1))
+        >>> gae_advantages(r, v, m, 0.5, 0.5).tolist()  # delta = [0.625, 0.75]
+        [[0.8125], [0.75]]
+    """
+    next_value = jnp.concatenate([value[1:] * mask[1:], jnp.zeros_like(value[:1])], 0)
+    delta = (reward + gamma * next_value - value) * mask
+    next_mask = jnp.concatenate([mask[1:], jnp.zeros_like(mask[:1])], 0)
+
+    def body(acc, x):
+        d, nm = x
+        acc = d + gamma * lam * nm * acc
+        return acc, acc
+
+    _, adv = jax.lax.scan(body, jnp.zeros_like(reward[0]), (delta, next_mask), reverse=True)
+    return adv * mask
+
+
 def make_loss(network: nn.Module, symbols: Symbols, config: TrainConfig) -> Callable:
     """Builds `loss(params, traj) -> (loss, aux)` of eq. 39-41 (+ eq. 44-45 if autoencoding)."""
 
-    def loss(params, traj: Trajectory):
+    def loss(params, traj: Trajectory, old_logp: jax.Array | None = None):
         t, n = traj.reward.shape
         obs = traj.obs.reshape((t * n, *traj.obs.shape[2:]))
         head, value = network.apply(params, obs)
@@ -312,12 +427,23 @@ def make_loss(network: nn.Module, symbols: Symbols, config: TrainConfig) -> Call
         mean = lambda x: jnp.sum(x * mask) / count
         target = discounted_returns(traj.reward, mask, config.gamma) * _return_scale(
             config.gamma, t)
-        adv = jax.lax.stop_gradient(target - value)
+        if config.gae_lambda < 1.0:
+            adv = gae_advantages(traj.reward * _return_scale(config.gamma, t),
+                                 jax.lax.stop_gradient(value), mask, config.gamma,
+                                 config.gae_lambda)
+        else:
+            adv = jax.lax.stop_gradient(target - value)
+        if config.time_baseline:
+            adv = time_centred(adv, mask)
         if config.normalize_advantages:
-            mu = mean(adv)
-            adv = (adv - mu) / (jnp.sqrt(mean((adv - mu) ** 2)) + 1e-6)
+            adv = normalize_advantages(adv, mask, target, config.advantage_floor)
         logp = symbols.log_prob(head, traj.symbols)
-        policy_loss = -mean(logp * adv)  # eq. 40 (ascent on E[log psi * A])
+        if old_logp is None:
+            policy_loss = -mean(logp * adv)  # eq. 40 (ascent on E[log psi * A])
+        else:  # a later epoch on the same batch: PPO's clipped surrogate
+            ratio = jnp.exp(logp - old_logp)
+            clipped = jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps)
+            policy_loss = -mean(jnp.minimum(ratio * adv, clipped * adv))
         baseline_loss = mean((target - value) ** 2)  # eq. 41
         entropy = mean(symbols.entropy(head))
         total = policy_loss + config.baseline_coef * baseline_loss - config.entropy_coef * entropy
@@ -329,7 +455,7 @@ def make_loss(network: nn.Module, symbols: Symbols, config: TrainConfig) -> Call
             recon = mean(per_px.reshape((t, n, -1)).mean(-1))  # eq. 45 (per pixel)
             total = total + config.recon_coef * recon
         aux = {"policy_loss": policy_loss, "baseline_loss": baseline_loss, "entropy": entropy,
-               "recon_loss": recon}
+               "recon_loss": recon, "logp": jax.lax.stop_gradient(logp)}
         return total, aux
 
     return loss
@@ -356,9 +482,15 @@ def make_iteration(env, program: Callable, symbols: Symbols, config: TrainConfig
         key, k_roll = jax.random.split(_wrap(state.key))
         traj = rollout(env, program, network, symbols, state.params, k_roll,
                        num_episodes=config.num_episodes, episode_length=config.episode_length)
-        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, traj)
+        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+        (loss, aux), grads = grad_fn(state.params, traj)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
+        old_logp = aux.pop("logp")
+        for _ in range(config.epochs - 1):  # unrolled: convolutions in loops are slow on CPU
+            (_, _), g = grad_fn(params, traj, old_logp)
+            updates, opt_state = tx.update(g, opt_state, params)
+            params = optax.apply_updates(params, updates)
         metrics = {"mean_return": traj.reward.sum(0).mean(), "mean_length": traj.mask.sum(0).mean(),
                    "loss": loss, "grad_norm": _global_norm(grads), **aux,
                    "nonfinite_actions": _count_nonfinite(traj.actions)}

@@ -3,6 +3,7 @@
 - `CartPole`: Brax `PipelineEnv` (MJX) of gym's cart-pole with gym's explicit Euler.
 - `CartPoleTwin`: the same dynamics in pure JAX (fast path).
 - `render_frame`: the JAX rasteriser (`[4] state -> [32, 128] frame`).
+- `FunctionalEnv`: any task written as pure functions `init`, `step`, `observe`.
 - `GridWorld`: the 2.5D Minecraft-like 5x5 world (`go_to_pose`, `collect_wood`), rendered
   by `render_grid`.
 """
@@ -12,6 +13,7 @@ from jaxabs.perceptor.envs._cartpole import CartPoleTwin as CartPoleTwin
 from jaxabs.perceptor.envs._cartpole import cartpole_mjcf as cartpole_mjcf
 from jaxabs.perceptor.envs._dynamics import GYM_PARAMS as GYM_PARAMS
 from jaxabs.perceptor.envs._dynamics import CartPoleParams as CartPoleParams
+from jaxabs.perceptor.envs._functional import FunctionalEnv as FunctionalEnv
 from jaxabs.perceptor.envs._gridworld import OPTIMAL_RETURN_GO_TO_POSE as OPTIMAL_RETURN_GO_TO_POSE
 from jaxabs.perceptor.envs._gridworld import GridWorld as GridWorld
 from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec as GridRenderSpec
@@ -20,6 +22,7 @@ from jaxabs.perceptor.envs._render import RenderSpec as RenderSpec
 from jaxabs.perceptor.envs._render import pole_tip_pixel as pole_tip_pixel
 from jaxabs.perceptor.envs._render import render_frame as render_frame
 
-__all__ = ["CartPole", "CartPoleParams", "CartPoleTwin", "GYM_PARAMS", "GridRenderSpec",
+__all__ = ["CartPole", "CartPoleParams", "CartPoleTwin", "FunctionalEnv", "GYM_PARAMS",
+           "GridRenderSpec",
            "GridWorld", "OPTIMAL_RETURN_GO_TO_POSE", "RenderSpec", "cartpole_mjcf",
            "pole_tip_pixel", "render_frame", "render_grid"]

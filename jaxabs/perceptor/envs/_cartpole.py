@@ -89,8 +89,10 @@ class _PixelCartPoleMixin:
         return render_frame(symbols, self.render_spec)
 
     def _first_state(self, pipeline_state, symbols: jax.Array) -> State:
-        frame = self._render(symbols)
-        obs = jnp.repeat(frame[:, :, None], NUM_FRAMES, axis=2)
+        if getattr(self, "observation", "pixels") == "state":
+            obs = symbols
+        else:
+            obs = jnp.repeat(self._render(symbols)[:, :, None], NUM_FRAMES, axis=2)
         info = {"symbols": symbols, "steps": jnp.zeros((), jnp.int32),
                 "truncation": jnp.zeros((), jnp.float32)}
         return State(pipeline_state=pipeline_state, obs=obs, reward=jnp.zeros((), jnp.float32),
@@ -102,8 +104,11 @@ class _PixelCartPoleMixin:
         term = terminated(symbols, self.params)
         trunc = (steps >= self.params.max_steps) & ~term
         done = term | trunc
-        frame = self._render(symbols)
-        obs = jnp.concatenate([state.obs[:, :, 1:], frame[:, :, None]], axis=2)
+        if getattr(self, "observation", "pixels") == "state":
+            obs = symbols
+        else:
+            obs = jnp.concatenate([state.obs[:, :, 1:], self._render(symbols)[:, :, None]],
+                                  axis=2)
         keep = lambda old, new: jax.tree_util.tree_map(
             lambda a, b: jnp.where(was_done, a, b), old, new)
         pipeline_state, symbols, obs = keep((state.pipeline_state, state.info["symbols"],
@@ -118,8 +123,10 @@ class _PixelCartPoleMixin:
             done=jnp.where(was_done | done, 1.0, 0.0).astype(jnp.float32), info=info)
 
     @property
-    def observation_size(self) -> tuple[int, int, int]:
-        """Observation shape `(H, W, F)` = `(32, 128, 4)`."""
+    def observation_size(self) -> tuple[int, ...]:
+        """Observation shape `(H, W, F)` = `(32, 128, 4)` (or `(4,)` for the state view)."""
+        if getattr(self, "observation", "pixels") == "state":
+            return (4,)
         return (self.render_spec.height, self.render_spec.width, NUM_FRAMES)
 
     @property
@@ -138,6 +145,7 @@ class CartPoleTwin(_PixelCartPoleMixin, Env):
     `state.pipeline_state` is `None`; the physical state lives in
     `state.info["symbols"]`. Identical dynamics to `CartPole` (the MJX env), but
     cheaper: the fast path for tests, baselines and quick benchmarks.
+    `observation="state"` observes the true state `[4]` instead of pixels (no rendering).
 
     Example:
         >>> env = CartPoleTwin()
@@ -147,9 +155,13 @@ class CartPoleTwin(_PixelCartPoleMixin, Env):
     """
 
     def __init__(self, params: CartPoleParams = GYM_PARAMS,
-                 render_spec: RenderSpec = DEFAULT_SPEC):
+                 render_spec: RenderSpec = DEFAULT_SPEC, *, observation: str = "pixels"):
+        if observation not in ("pixels", "state"):
+            raise ValueError(f"CartPoleTwin: `observation` must be 'pixels' or 'state', got "
+                             f"{observation!r}.")
         self.params = params
         self.render_spec = render_spec
+        self.observation = observation
 
     def reset(self, rng: jax.Array) -> State:
         """Samples an initial state (uniform in +-0.05). Returns a Brax `State`."""
