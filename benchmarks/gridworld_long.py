@@ -4,7 +4,7 @@ The `perceptor-gridworld` suite runs everything (policy gradients, ablations, im
 go; this runs only the two perceptor-gradient phases of it, at the suite's sizes, under a wall
 budget, so a long full-size run can be made from several short sessions (e.g. 10-minute GPU
 calls). With `--pg-iters N` a third phase trains the go-to-pose policy-gradient baseline (goal
-drawn as an arrow, the same discount and entropy bonus) for the env-step comparison. Each
+drawn as an arrow, the same learning rule) for the env-step comparison. Each
 phase keeps its newest checkpoint and a per-iteration curve in `DIR/<phase>/`; running the
 same command again resumes where the last one stopped. Once all phases are done it evaluates
 both perceptors greedily (confusion matrices), re-perceives their decoders' images of
@@ -16,8 +16,8 @@ renderer's images of the same specifications), and writes `DIR/summary.json`,
         [--episodes N] [--cw-episodes N] [--pg-iters N] [--pg-episodes N] [--budget-s S]
         [--eval-episodes N] [--seed S] [--refine-steps N]
 
-Settings not named here (learning rates, entropy bonus, reconstruction weight) are the
-suite's, with its `PC_GRID_*` environment overrides.
+Settings not named here (learning rates, reconstruction weight) are the suite's, with its
+`PC_GRID_*` environment overrides; the learning rule is the library's default.
 """
 
 from __future__ import annotations
@@ -225,8 +225,7 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
 
     def run_pose(ckdir, callback):
-        cfg = _config(s, a.pose_iters, autoencode=True, length=go.max_steps, lr=s["lr"],
-                      gamma=s["gamma"])
+        cfg = _config(s, a.pose_iters, autoencode=True, length=go.max_steps, lr=s["lr"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
         return train(go_env, None, symbols=CategoricalSymbols(POSE), key=key["pose"],
                      config=cfg, callback=callback)[0]
@@ -237,8 +236,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def run_cw(ckdir, callback):
         cfg = _config(s_cw, a.cw_iters, autoencode=True, length=cw.max_steps, lr=s["lr"],
-                      gamma=s["gamma_cw"], recon=s["recon_cw"],
-                      entropy=s["entropy_cw"])
+                      recon=s["recon_cw"])
         cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
         st = StackedConfig(train=cfg, pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=key["cw"], config=st,
@@ -253,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def run_pg(ckdir, callback):
             cfg = _config(s_pg, a.pg_iters, autoencode=False, length=go.max_steps,
-                          lr=s["lr_pg"], gamma=s["gamma"])
+                          lr=s["lr_pg"])
             cfg = dataclasses.replace(cfg, checkpoint_dir=ckdir, checkpoint_every=100)
             return train(pg_env, None, symbols=CategoricalSymbols((pg_env.num_actions,)),
                          key=key["pg"], config=cfg, callback=callback)[0]

@@ -49,34 +49,21 @@ SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1,
 POSE = (5, 5, 4)
 JOINT = (5, 5, 4, 5, 5)
 RECON = 100.0  # weight of the per-pixel-mean reconstruction loss (eq. 45 sums over pixels)
-# Entropy bonus on the symbols (0 in the thesis): without it the categorical posteriors
-# collapse early (quick mode, 1500 iterations: x 95%, y 74%, heading at chance); with 0.02,
-# x and y are 100% after 600 iterations. Go to pose with 0.05 and a discount of 0.5 (quick
-# sizes, 128 episodes, two seeds): 98% of the optimum at iterations 453 and 614, heading 79%
-# at 500; with 0.02 and 0.95, 98% is not reached in 1000 iterations and heading is 57%.
-ENTROPY = 0.05
-GAMMA = 0.5
-# Collect wood from pixels (quick sizes, wood perceptor alone with the true pose, 128 episodes,
-# 500 iterations): the wood is grounded only with both a short horizon and a larger entropy
-# bonus (gamma 0.5 + entropy 0.05: optimal from iteration ~250, wood 100% / 98%; either alone,
-# or neither: ~2.0 of 4.87). The A* step a wood sample drives is credited mostly by that
-# step's reward, so a long discount only adds the noise of later samples. A reconstruction
-# weight of 100 competes with the REINFORCE signal on the symbol head (equal gradient norms
-# there at initialisation) and slows grounding (1.3 vs 2.2 at 500 iterations); 10 does not.
-GAMMA_CW = 0.5
-ENTROPY_CW = 0.05
+# Discount and entropy bonus are the library's defaults (`TrainConfig()`): this suite once
+# needed gamma 0.5 and entropy 0.05 (set per task); since issue 23 it runs on the defaults.
+# A reconstruction weight of 100 competes with the REINFORCE signal on the symbol head of
+# collect wood's wood perceptor (equal gradient norms there at initialisation) and slows
+# grounding (1.3 vs 2.2 at 500 iterations); 10 does not.
 RECON_CW = 10.0
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
 
 
 def _settings(quick: bool) -> dict:
     """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
-    `PC_GRID_ENTROPY` and `PC_GRID_RECON` override the entropy bonus and reconstruction weight,
-    `PC_GRID_RECON_CW` and `PC_GRID_ENTROPY_CW` the reconstruction weight and entropy bonus of
-    collect wood,
+    `PC_GRID_RECON` overrides the reconstruction weight, `PC_GRID_RECON_CW` that of collect
+    wood,
     `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
     the pre-trained pose perceptor's learning rate is in stacked training (default 30),
-    `PC_GRID_GAMMA` and `PC_GRID_GAMMA_CW` the discounts of go to pose and collect wood,
     `PC_GRID_REFINE_STEPS` the Adam steps of the decoder refit before re-perception,
     `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
     always runs it)."""
@@ -89,10 +76,8 @@ def _settings(quick: bool) -> dict:
     scale = float(os.environ.get("PC_GRID_ITERS_SCALE", "1"))
     if scale <= 0:
         raise ValueError(f"PC_GRID_ITERS_SCALE must be > 0, got {scale}.")
-    s["entropy"] = float(os.environ.get("PC_GRID_ENTROPY", s["entropy"]))
     s["recon"] = float(os.environ.get("PC_GRID_RECON", s["recon"]))
     s["recon_cw"] = float(os.environ.get("PC_GRID_RECON_CW", s["recon_cw"]))
-    s["entropy_cw"] = float(os.environ.get("PC_GRID_ENTROPY_CW", s["entropy_cw"]))
     episodes = os.environ.get("PC_GRID_EPISODES", str(s["n"]))
     if not episodes.isdigit() or int(episodes) < 1:
         raise ValueError(f"PC_GRID_EPISODES must be a positive int, got {episodes!r}.")
@@ -104,12 +89,7 @@ def _settings(quick: bool) -> dict:
     s["pose_lr_div"] = float(os.environ.get("PC_GRID_POSE_LR_DIV", s["pose_lr_div"]))
     if not s["pose_lr_div"] >= 1:
         raise ValueError(f"PC_GRID_POSE_LR_DIV must be >= 1, got {s['pose_lr_div']}.")
-    for name, k in (("PC_GRID_GAMMA", "gamma"), ("PC_GRID_GAMMA_CW", "gamma_cw")):
-        s[k] = float(os.environ.get(name, s[k]))
-        if not 0 < s[k] <= 1:
-            raise ValueError(f"{name} must be in (0, 1], got {s[k]}.")
-    for name, k in (("PC_GRID_ENTROPY", "entropy"), ("PC_GRID_RECON", "recon"),
-                    ("PC_GRID_ENTROPY_CW", "entropy_cw"), ("PC_GRID_RECON_CW", "recon_cw")):
+    for name, k in (("PC_GRID_RECON", "recon"), ("PC_GRID_RECON_CW", "recon_cw")):
         if not s[k] >= 0:
             raise ValueError(f"{name} must be >= 0, got {s[k]}.")
     for k in [k for k in s if k.startswith("it_")]:
@@ -121,26 +101,23 @@ def _base_settings(quick: bool) -> dict:
     if quick:
         return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
                     it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
-                    lr=3e-3, lr_pg=3e-3, recon=RECON, entropy=ENTROPY, pose_lr_div=30.0,
-                    gamma=GAMMA, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma_cw=GAMMA_CW,
+                    lr=3e-3, lr_pg=3e-3, recon=RECON, pose_lr_div=30.0, recon_cw=RECON_CW,
                     refine_steps=300)
     # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)
     # 128 rather than 32 takes go-to-pose heading from 87% to 99% in 500 iterations and stacked
     # collect wood to the optimum in ~400 iterations instead of ~3000; on a GPU it costs little.
     return dict(spec=GridRenderSpec(), feats=(16, 32, 32), hidden=256, n=128, it_pose=2000,
                 it_pg=2000, it_ff=2000, it_wood=1500, it_wood_ff=1500, it_wood_pg=1500,
-                eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, entropy=ENTROPY,
-                pose_lr_div=30.0, recon_cw=RECON_CW, entropy_cw=ENTROPY_CW, gamma=GAMMA,
-                gamma_cw=GAMMA_CW, refine_steps=2000)
+                eval_episodes=1000, lr=2e-3, lr_pg=2e-3, recon=RECON, pose_lr_div=30.0,
+                recon_cw=RECON_CW, refine_steps=2000)
 
 
 def _config(s: dict, iterations: int, *, autoencode: bool, length: int, lr: float,
-            gamma: float, recon: float | None = None,
-            entropy: float | None = None) -> TrainConfig:
+            recon: float | None = None) -> TrainConfig:
+    """Sizes, learning rate and reconstruction weight; the learning rule is the library's."""
     return TrainConfig(iterations=iterations, num_episodes=s["n"], episode_length=length,
-                       learning_rate=lr, gamma=gamma, autoencode=autoencode,
+                       learning_rate=lr, autoencode=autoencode,
                        recon_coef=s["recon"] if recon is None else recon,
-                       entropy_coef=s["entropy"] if entropy is None else entropy,
                        conv_features=s["feats"], hidden=s["hidden"],
                        chunk_size=25, verbose=False)
 
@@ -368,8 +345,7 @@ def run(ctx):
     # 1. Go to pose: autoencoding perceptor (eq. 44) through the A* program.
     t0 = time.perf_counter()
     ae_go, h = train(go_env, None, symbols=CategoricalSymbols(POSE), key=next(keys),
-                     config=_config(s, s["it_pose"], autoencode=True, length=len_go, lr=s["lr"],
-                                    gamma=s["gamma"]))
+                     config=_config(s, s["it_pose"], autoencode=True, length=len_go, lr=s["lr"]))
     reach_ae = record("go_to_pose", "perceptor grads (autoencoding)", h, time.perf_counter() - t0)
 
     # 2. Go to pose: policy gradients from pixels with the goal drawn as an arrow.
@@ -377,7 +353,7 @@ def run(ctx):
     pg_env = GridWorld("go_to_pose", render_spec=spec, show_goal=True)
     _, h = train(pg_env, None, symbols=CategoricalSymbols((pg_env.num_actions,)),
                  key=next(keys), config=_config(s, s["it_pg"], autoencode=False, length=len_go,
-                                                lr=s["lr_pg"], gamma=s["gamma"]))
+                                                lr=s["lr_pg"]))
     reach_pg = record("go_to_pose", "policy gradients", h, time.perf_counter() - t0)
 
     # 3. Go to pose: feedforward perceptor (ablation, Fig. 35).
@@ -386,14 +362,14 @@ def run(ctx):
         t0 = time.perf_counter()
         ff_go, h = train(go_env, None, symbols=CategoricalSymbols(POSE), key=next(keys),
                          config=_config(s, s["it_ff"], autoencode=False, length=len_go,
-                                        lr=s["lr"], gamma=s["gamma"]))
+                                        lr=s["lr"]))
         record("go_to_pose", "perceptor grads (feedforward)", h, time.perf_counter() - t0)
 
     # 4. Collect wood: stacked perceptors, pose pre-trained on go to pose (low LR).
     def stacked(pose_state, iterations, autoencode):
         cfg = StackedConfig(train=_config(s, iterations, autoencode=autoencode, length=len_cw,
-                                          lr=s["lr"], gamma=s["gamma_cw"],
-                                          recon=s["recon_cw"], entropy=s["entropy_cw"]),
+                                          lr=s["lr"],
+                                          recon=s["recon_cw"]),
                             pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=next(keys), config=cfg, pose_params=pose_state.params)
 
@@ -410,8 +386,7 @@ def run(ctx):
         t0 = time.perf_counter()
         _, h = train(cw, None, symbols=CategoricalSymbols((cw.num_actions,)), key=next(keys),
                      config=_config(s, s["it_wood_pg"], autoencode=False, length=len_cw,
-                                    lr=s["lr_pg"], gamma=s["gamma_cw"],
-                                    entropy=s["entropy_cw"]))
+                                    lr=s["lr_pg"]))
         record("collect_wood", "policy gradients", h, time.perf_counter() - t0)
     _plot_curves(ctx, curves, optimum)
     # The trained perceptors, for reuse (`jaxabs._checkpoint.restore_checkpoint(path, target)`
@@ -496,8 +471,9 @@ def run(ctx):
     metrics["collect_wood_iters_to_98%opt"] = reach_cw[0]
     timings["suite_s"] = time.perf_counter() - t_suite
     notes.append(f"images {spec.shape}, CNN {s['feats']}, hidden {s['hidden']}, "
-                 f"{s['n']} episodes/iteration, gamma {s['gamma']} (go to pose) / {s['gamma_cw']} "
-                 f"(collect wood); training uses the pure-JAX planner "
+                 f"{s['n']} episodes/iteration, the library's default learning rule (discount "
+                 f"{TrainConfig().gamma}, entropy {TrainConfig().entropy_coef}); training uses "
+                 "the pure-JAX planner "
                  f"(host A* gives the same returns: {metrics['host_astar_equals_jax_returns']}).")
     notes.append("98%opt: 20-iteration moving average of the training return (sampled symbols) "
                  "reaching 98% of the optimal mean return.")

@@ -215,7 +215,7 @@ def mixed_task(iterations: int = 300):
                 "pure JAX")
 
 
-def eight_task(iterations: int = 400):
+def eight_task(iterations: int = 1000):
     """Eight real symbols seen through a fixed rotation; the program outputs them as a
     continuous 8-d action; reward per step = fraction of components within 0.25."""
     import jax

@@ -22,7 +22,6 @@ References: Schulman et al. 2017 (PPO); Lu et al. 2022 (PureJaxRL).
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable
 
 import jax
@@ -30,7 +29,6 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxabs._progress import run_chunked
 from jaxabs.perceptor._checks import check_env, check_program
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 from jaxabs.perceptor._train import (
@@ -38,10 +36,11 @@ from jaxabs.perceptor._train import (
     TrainConfig,
     _check_key,
     _key_data,
-    _python_chunk,
     _wrap,
     default_network,
+    gae_advantages,
     rollout,
+    run_iterations,
 )
 from jaxabs.perceptor._train import init as _init
 from jaxabs.perceptor.programs._identity import identity
@@ -51,7 +50,10 @@ __all__ = ["PPOConfig", "train_ppo"]
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
-    """Static PPO settings (PureJaxRL's defaults for discrete control where sensible)."""
+    """Static PPO settings (PureJaxRL's defaults for discrete control where sensible).
+
+    `checkpoint_dir` / `checkpoint_every` resume and checkpoint as in `pc.TrainConfig`.
+    """
 
     iterations: int = 500
     num_episodes: int = 16
@@ -69,6 +71,8 @@ class PPOConfig:
     conv_features: tuple[int, ...] = (16, 32, 32)
     hidden: int = 256
     chunk_size: int = 10
+    checkpoint_dir: str | None = None
+    checkpoint_every: int = 0
     verbose: bool | None = None
 
     def __post_init__(self):
@@ -84,17 +88,7 @@ class PPOConfig:
 
 def _gae(reward, value, mask, gamma, lam):
     """GAE over `[T, N]` arrays; episodes end where `mask` drops to 0 (value 0 after)."""
-    next_value = jnp.concatenate([value[1:] * mask[1:], jnp.zeros_like(value[:1])], 0)
-
-    def body(acc, x):
-        r, v, nv, m, nm = x
-        delta = r + gamma * nv - v
-        acc = (delta + gamma * lam * nm * acc) * m
-        return acc, acc
-
-    next_mask = jnp.concatenate([mask[1:], jnp.zeros_like(mask[:1])], 0)
-    _, adv = jax.lax.scan(body, jnp.zeros_like(reward[0]),
-                          (reward, value, next_value, mask, next_mask), reverse=True)
+    adv = gae_advantages(reward, value, mask, gamma, lam)
     return adv, adv + value
 
 
@@ -138,7 +132,9 @@ def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
     check_program(env, program, symbols, num_episodes=config.num_episodes, where="train_ppo")
     tcfg = TrainConfig(iterations=config.iterations, num_episodes=config.num_episodes,
                        episode_length=config.episode_length, conv_features=config.conv_features,
-                       hidden=config.hidden)
+                       hidden=config.hidden, chunk_size=config.chunk_size,
+                       checkpoint_dir=config.checkpoint_dir,
+                       checkpoint_every=config.checkpoint_every, verbose=config.verbose)
     obs_shape = tuple(env.observation_size) if not isinstance(env.observation_size, int) else (
         env.observation_size,)
     network = default_network(obs_shape, symbols, tcfg)
@@ -197,25 +193,5 @@ def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
         return state.replace(params=params, opt_state=opt_state, step=state.step + 1,
                              key=_key_data(key)), metrics
 
-    t0 = time.perf_counter()
-    rem = config.iterations
-    chunk = _python_chunk(jax.jit(iteration).lower(state).compile() if rem else None)
-    compile_s = time.perf_counter() - t0
-    marks = []
-    t_start = time.perf_counter()
-
-    def on_chunk(step, st, metrics):
-        marks.append((step, time.perf_counter() - t_start))
-        if callback is not None:
-            callback(step, st, metrics)
-
-    state, history = run_chunked(chunk, state, rem,
-                                 chunk_size=config.chunk_size, desc="ppo", verbose=config.verbose,
-                                 callback=on_chunk)
-    iters = np.arange(1, rem + 1)
-    history = dict(history, iteration=iters, compile_s=np.asarray(compile_s))
-    history["env_steps"] = np.cumsum(history.get("mean_length", np.zeros(rem)) * n)
-    if marks:
-        steps, secs = zip(*marks, strict=True)
-        history["wall_s"] = np.interp(iters, [0, *steps], [0.0, *secs])
-    return state, history
+    return run_iterations(iteration, state, tcfg, desc="ppo", caller="train_ppo",
+                          callback=callback)

@@ -6,26 +6,23 @@ from benchmarks.suites import perceptor_gridworld as grid
 
 
 def test_defaults_and_scaling(monkeypatch):
-    for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_ENTROPY", "PC_GRID_RECON", "PC_GRID_ABLATION",
-              "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV", "PC_GRID_GAMMA", "PC_GRID_GAMMA_CW",
-              "PC_GRID_RECON_CW", "PC_GRID_ENTROPY_CW", "PC_GRID_REFINE_STEPS"):
+    for k in ("PC_GRID_ITERS_SCALE", "PC_GRID_RECON", "PC_GRID_ABLATION",
+              "PC_GRID_EPISODES", "PC_GRID_POSE_LR_DIV", "PC_GRID_RECON_CW",
+              "PC_GRID_REFINE_STEPS"):
         monkeypatch.delenv(k, raising=False)
     quick = grid._settings(True)
     assert quick["it_ff"] == 0 and quick["it_wood_ff"] == 0
-    assert quick["entropy"] == grid.ENTROPY and quick["recon"] == grid.RECON
+    assert quick["recon"] == grid.RECON
     assert quick["pose_lr_div"] == 30.0
-    assert (quick["gamma"], quick["gamma_cw"]) == (grid.GAMMA, grid.GAMMA_CW)
-    monkeypatch.setenv("PC_GRID_GAMMA_CW", "0.7")
-    assert grid._settings(True)["gamma_cw"] == 0.7 and grid._settings(True)["gamma"] == grid.GAMMA
-    monkeypatch.delenv("PC_GRID_GAMMA_CW")
+    # The learning rule is the library's: no per-task discount or entropy settings remain.
+    assert not {"gamma", "gamma_cw", "entropy", "entropy_cw"} & set(quick)
+    cfg = grid._config(quick, 5, autoencode=True, length=12, lr=1e-3)
+    assert (cfg.gamma, cfg.entropy_coef) == (grid.TrainConfig().gamma,
+                                             grid.TrainConfig().entropy_coef)
     assert quick["recon_cw"] == grid.RECON_CW
     monkeypatch.setenv("PC_GRID_RECON_CW", "30")
     assert grid._settings(True)["recon_cw"] == 30 and grid._settings(True)["recon"] == grid.RECON
     monkeypatch.delenv("PC_GRID_RECON_CW")
-    monkeypatch.setenv("PC_GRID_ENTROPY_CW", "0.03")
-    assert grid._settings(True)["entropy_cw"] == 0.03
-    assert grid._settings(True)["entropy"] == grid.ENTROPY
-    monkeypatch.delenv("PC_GRID_ENTROPY_CW")
     monkeypatch.setenv("PC_GRID_ITERS_SCALE", "0.5")
     half = grid._settings(False)
     assert half["it_pose"] == grid._base_settings(False)["it_pose"] // 2
@@ -44,14 +41,10 @@ def test_ablation_switch_adds_the_feedforward_runs_to_quick(monkeypatch):
 
 
 @pytest.mark.parametrize("name,value", [("PC_GRID_ITERS_SCALE", "0"),
-                                        ("PC_GRID_ENTROPY", "-1"),
                                         ("PC_GRID_EPISODES", "0"),
                                         ("PC_GRID_POSE_LR_DIV", "0.5"),
                                         ("PC_GRID_ABLATION", "yes"),
-                                        ("PC_GRID_GAMMA", "0"),
-                                        ("PC_GRID_GAMMA_CW", "1.5"),
                                         ("PC_GRID_RECON_CW", "-1"),
-                                        ("PC_GRID_ENTROPY_CW", "-0.1"),
                                         ("PC_GRID_REFINE_STEPS", "0"),
                                         ("PC_GRID_REFINE_STEPS", "1.5")])
 def test_bad_overrides_are_refused(monkeypatch, name, value):

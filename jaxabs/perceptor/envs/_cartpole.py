@@ -145,7 +145,9 @@ class CartPoleTwin(_PixelCartPoleMixin, Env):
     `state.pipeline_state` is `None`; the physical state lives in
     `state.info["symbols"]`. Identical dynamics to `CartPole` (the MJX env), but
     cheaper: the fast path for tests, baselines and quick benchmarks.
-    `observation="state"` observes the true state `[4]` instead of pixels (no rendering).
+    `observation="state"` observes the true state `[4]` instead of pixels (no rendering);
+    `force="continuous"` takes the force itself (newtons, clipped to `+-force_mag`) as the
+    action instead of gym's left/right.
 
     Example:
         >>> env = CartPoleTwin()
@@ -155,13 +157,18 @@ class CartPoleTwin(_PixelCartPoleMixin, Env):
     """
 
     def __init__(self, params: CartPoleParams = GYM_PARAMS,
-                 render_spec: RenderSpec = DEFAULT_SPEC, *, observation: str = "pixels"):
+                 render_spec: RenderSpec = DEFAULT_SPEC, *, observation: str = "pixels",
+                 force: str = "discrete"):
         if observation not in ("pixels", "state"):
             raise ValueError(f"CartPoleTwin: `observation` must be 'pixels' or 'state', got "
                              f"{observation!r}.")
+        if force not in ("discrete", "continuous"):
+            raise ValueError(f"CartPoleTwin: `force` must be 'discrete' or 'continuous', got "
+                             f"{force!r}.")
         self.params = params
         self.render_spec = render_spec
         self.observation = observation
+        self.force = force
 
     def reset(self, rng: jax.Array) -> State:
         """Samples an initial state (uniform in +-0.05). Returns a Brax `State`."""
@@ -170,8 +177,12 @@ class CartPoleTwin(_PixelCartPoleMixin, Env):
     def step(self, state: State, action: jax.Array) -> State:
         """One gym step (explicit Euler, dt 0.02) under action 0 (left) or 1 (right)."""
         s = state.info["symbols"]
-        x_acc, theta_acc = accelerations(s, action_to_force(jnp.reshape(action, ())),
-                                         self.params)
+        a = jnp.reshape(action, ())
+        if self.force == "continuous":
+            f = jnp.clip(a.astype(jnp.float32), -self.params.force_mag, self.params.force_mag)
+        else:
+            f = action_to_force(a)
+        x_acc, theta_acc = accelerations(s, f, self.params)
         return self._next_state(state, None, euler_step(s, x_acc, theta_acc, self.params))
 
     @property

@@ -17,8 +17,9 @@ from jaxabs.perceptor.programs._identity import identity as identity
 from jaxabs.perceptor.programs._lqr import THESIS_K as THESIS_K
 from jaxabs.perceptor.programs._lqr import cartpole_linearisation as cartpole_linearisation
 from jaxabs.perceptor.programs._lqr import lqr as lqr
+from jaxabs.perceptor.programs._lqr import lqr_force_jax as lqr_force_jax
 from jaxabs.perceptor.programs._lqr import lqr_gain as lqr_gain
 from jaxabs.perceptor.programs._lqr import lqr_jax as lqr_jax
 
 __all__ = ["THESIS_K", "astar", "astar_jax", "astar_plan", "cartpole_linearisation",
-           "identity", "lqr", "lqr_gain", "lqr_jax"]
+           "identity", "lqr", "lqr_force_jax", "lqr_gain", "lqr_jax"]

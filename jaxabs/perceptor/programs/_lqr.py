@@ -22,7 +22,7 @@ import scipy.linalg
 from jaxabs._host_program import HostProgram, host_program
 from jaxabs.perceptor.envs._dynamics import GYM_PARAMS, CartPoleParams
 
-__all__ = ["THESIS_K", "cartpole_linearisation", "lqr", "lqr_gain", "lqr_jax"]
+__all__ = ["THESIS_K", "cartpole_linearisation", "lqr", "lqr_force_jax", "lqr_gain", "lqr_jax"]
 
 THESIS_K = np.array([-1.0, -2.25, -30.74, -7.07], np.float32)
 """The thesis's gain (sec. 4.5.1.2; python-control on eq. 47-48 with Q = I_4, R = 1)."""
@@ -134,5 +134,24 @@ def lqr_jax(k=THESIS_K) -> Callable[[jax.Array], jax.Array]:
             raise ValueError(f"lqr_jax: symbols have {symbols.shape[-1]} dims, K has "
                              f"{k.shape[0]}.")
         return (symbols @ -k > 0).astype(jnp.int32)
+
+    return program
+
+
+def lqr_force_jax(k=THESIS_K) -> Callable[[jax.Array], jax.Array]:
+    """The LQR control law itself, `u = -K sigma` (float32 force `[B]`), in pure JAX.
+
+    Unlike eq. 50's `sign(-K sigma)`, the force depends on each symbol's value, so the
+    reward constrains all of them (for `pc.envs.CartPoleTwin(force="continuous")`).
+
+    Example:
+        >>> lqr_force_jax()(jnp.array([[0.0, 0.0, 0.1, 0.0]])).round(3).tolist()
+        [3.074]
+    """
+    k = jnp.asarray(_check_gain(k))
+
+    def program(symbols: jax.Array) -> jax.Array:
+        symbols = jax.lax.stop_gradient(jnp.asarray(symbols, jnp.float32))
+        return symbols @ -k
 
     return program
