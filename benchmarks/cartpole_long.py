@@ -19,8 +19,9 @@ same command resumes where the last one stopped. Every call writes `DIR/summary.
 against the true state, Fig. 26) and `DIR/curves.png` (mean and min-max band over seeds
 against env steps), for however far the runs got.
 
-    python -m benchmarks.cartpole_long DIR [--quick] [--iters N] [--seeds N]
+    python -m benchmarks.cartpole_long DIR [--quick] [--iters N] [--seeds N] [--first-seed S]
         [--methods thesis,default,pg,ppo,force] [--budget-s S] [--episodes N] [--length T]
+        [--summary-only]
 """
 
 from __future__ import annotations
@@ -169,6 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="small sizes (CPU minutes)")
     p.add_argument("--iters", type=int, default=3000)
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="seeds first-seed .. first-seed + seeds - 1 (parallel pieces)")
+    p.add_argument("--summary-only", action="store_true",
+                   help="train nothing: summarise and plot every phase found in DIR")
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--budget-s", type=float, default=float("inf"))
     p.add_argument("--episodes", type=int, default=None)
@@ -178,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         p.error(f"--methods must be a comma list of {', '.join(METHODS)}, got {a.methods!r}")
+    if a.first_seed < 0:
+        p.error(f"--first-seed must be >= 0, got {a.first_seed}")
     for name in ("iters", "seeds", "episodes", "length"):
         v = getattr(a, name)
         if v is not None and v < 1:
@@ -188,11 +195,23 @@ def main(argv: list[str] | None = None) -> int:
     summary, curves = {"sizes": {**s, "feat": list(s["feat"])}, "iterations": a.iters,
                        "device": jax.devices()[0].device_kind, "runs": []}, {}
     # Round-robin over seeds first, so that a budget spreads over every method.
-    for seed in range(a.seeds):
+    if a.summary_only:
+        found = sorted({int(d.name.rsplit("_s", 1)[1]) for d in a.dir.glob("*_s*")
+                        if d.is_dir() and d.name.rsplit("_s", 1)[0] in methods})
+        seeds = found
+    else:
+        seeds = list(range(a.first_seed, a.first_seed + a.seeds))
+    for seed in seeds:
         for method in methods:
             name = f"{method}_s{seed}"
-            state, done = _run_phase(a.dir, name, a.iters, deadline, lambda ck, cb, m=method,
-                                     sd=seed: _train(m, s, a.iters, sd, ck, cb))
+            if a.summary_only:
+                if not (a.dir / name / "curve.csv").exists():
+                    continue
+                state, done = None, len(_read_curve(a.dir / name / "curve.csv")) >= a.iters
+            else:
+                state, done = _run_phase(a.dir, name, a.iters, deadline,
+                                         lambda ck, cb, m=method, sd=seed:
+                                         _train(m, s, a.iters, sd, ck, cb))
             rows = _read_curve(a.dir / name / "curve.csv")
             r = np.array([float(x["mean_return"]) for x in rows])
             steps = np.cumsum([float(x["mean_length"]) * s["episodes"] for x in rows])
@@ -204,11 +223,18 @@ def main(argv: list[str] | None = None) -> int:
                    "env_steps_to_199": _first(r, steps, 199 * s["length"] / 200),
                    "wall_s": float(rows[-1]["wall_s"]) if rows else 0.0}
             ckpts = sorted((a.dir / name).glob("ckpt_*.msgpack"))
+            saved = a.dir / name / "run.json"
+            if a.summary_only and saved.exists():  # R^2 was measured by the training call
+                run.update({k: v for k, v in json.loads(saved.read_text()).items()
+                            if k.startswith("R2_")})
+                ckpts = []
             if state is None and ckpts and method not in ("ppo", "pg"):
                 at = max(int(c.stem.split("_")[1]) for c in ckpts)  # restore, no training
                 state = _train(method, s, at, seed, str(a.dir / name), None)
             if state is not None and method not in ("ppo", "pg"):
                 run.update(_r2(method, state, s))
+            if not a.summary_only:
+                saved.write_text(json.dumps(run))
             summary["runs"].append(run)
             print(json.dumps(run), flush=True)
             (a.dir / "summary.json").write_text(json.dumps(summary, indent=1))

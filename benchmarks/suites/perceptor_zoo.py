@@ -29,7 +29,7 @@ import numpy as np
 
 from benchmarks import register
 
-__all__ = ["Task", "make_tasks", "run_rule", "RULES"]
+__all__ = ["Rule", "Task", "make_tasks", "rules", "run_rule", "run_zoo"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,7 +160,7 @@ def cartpole_task(iterations: int = 150):
                 200, iterations, "vector 4; 4 Gaussian; discrete; 200 steps; dense; pure JAX")
 
 
-def gridworld_task(iterations: int = 600, pixels: bool = False):
+def gridworld_task(iterations: int = 2000, pixels: bool = False):
     """Grid-world go to pose through the (pure-JAX) A* program, seen as the one-hot true pose
     (quick) or as 36x32 images (`pixels`; ~0.8 s per iteration of 3 seeds on 2 CPU cores)."""
     from jaxabs import perceptor as pc
@@ -175,7 +175,7 @@ def gridworld_task(iterations: int = 600, pixels: bool = False):
                 iterations, f"{view}; 3 categorical; discrete; 12 steps; dense; pure-JAX A*")
 
 
-def mixed_task(iterations: int = 300):
+def mixed_task(iterations: int = 600):
     """16x16 image of a square / horizontal bar / vertical bar at a position; mixed symbols
     (2 Gaussian + 1 categorical); multi-discrete action [x > 0, y > 0, shape]; 8 steps."""
     import jax
@@ -215,7 +215,7 @@ def mixed_task(iterations: int = 300):
                 "pure JAX")
 
 
-def eight_task(iterations: int = 1000):
+def eight_task(iterations: int = 3000):
     """Eight real symbols seen through a fixed rotation; the program outputs them as a
     continuous 8-d action; reward per step = fraction of components within 0.25."""
     import jax
@@ -239,7 +239,7 @@ def eight_task(iterations: int = 1000):
                 "vector 8; 8 Gaussian; continuous [8]; 10 steps; dense; pure JAX")
 
 
-def reach_task(iterations: int = 400):
+def reach_task(iterations: int = 1000):
     """A point must reach a target: observation [position, target]; the program moves by
     clip(sigma, +-0.3) (continuous); reward 1 only on arrival (within 0.2, ends the episode)."""
     import jax
@@ -389,20 +389,59 @@ def run_task(task: Task, config, *, seeds: int = 3, seed0: int = 0, evals: int =
     return out
 
 
-def _rules():
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """A learning rule: a `TrainConfig` (sizes come from the task) and the Gaussian std floor
+    to put into every task's `GaussianSymbols` (None: the library default)."""
+
+    config: object
+    std_floor: float | None = None
+
+
+def rules() -> dict[str, Rule]:
+    """The default, the thesis's literal rule, the previous default and the ablations."""
     from jaxabs import perceptor as pc
 
-    default = pc.TrainConfig(verbose=False)
-    thesis = pc.TrainConfig.thesis(verbose=False)
-    return {"default": default, "thesis (eq. 39-41)": thesis}
+    d = pc.TrainConfig(verbose=False)
+    rep = dataclasses.replace
+    return {
+        "default": Rule(d),
+        "thesis (eq. 39-41)": Rule(pc.TrainConfig.thesis(verbose=False), std_floor=0.0),
+        "previous default": Rule(rep(d, entropy_coef=0.0, advantage_floor=0.0,
+                                     lr_end_fraction=1.0, time_baseline=False), std_floor=0.0),
+        "- std floor": Rule(d, std_floor=0.0),
+        "- entropy bonus": Rule(rep(d, entropy_coef=0.0)),
+        "- advantage floor": Rule(rep(d, advantage_floor=0.0)),
+        "- time baseline": Rule(rep(d, time_baseline=False)),
+        "- lr decay": Rule(rep(d, lr_end_fraction=1.0)),
+        "+ GAE(0.95)": Rule(rep(d, gae_lambda=0.95)),
+        "+ 2 clipped epochs": Rule(rep(d, epochs=2)),
+    }
 
 
-RULES = _rules
+QUICK_RULES = ("default", "thesis (eq. 39-41)")
 
 
-def run_rule(tasks: list[Task], config, *, seeds: int = 3, log=print, optima=None) -> list[dict]:
+def _with_floor(task: Task, floor: float | None) -> Task:
+    from jaxabs import perceptor as pc
+
+    if floor is None:
+        return task
+
+    def fix(sym):
+        if isinstance(sym, pc.GaussianSymbols):
+            return dataclasses.replace(sym, std_floor=floor)
+        if isinstance(sym, pc.MixedSymbols):
+            return pc.MixedSymbols(tuple(fix(p) for p in sym.parts))
+        return sym
+
+    return dataclasses.replace(task, symbols=fix(task.symbols))
+
+
+def run_rule(tasks: list[Task], rule: Rule, *, seeds: int = 3, log=print,
+             optima=None) -> list[dict]:
     """Runs one rule on every task; returns the per-task result dicts."""
-    return [run_task(t, config, seeds=seeds, log=log,
+    return [run_task(_with_floor(t, rule.std_floor), rule.config, seeds=seeds, log=log,
                      opt=None if optima is None else optima[t.name]) for t in tasks]
 
 
@@ -421,25 +460,105 @@ def summary_row(rule: str, res: dict) -> dict:
             "ms_per_iteration": round(res["s_per_iteration"] * 1e3, 1)}
 
 
+def iteration_cost(rule_a: Rule, rule_b: Rule, *, iterations: int = 20, quick: bool = True
+                   ) -> dict:
+    """Seconds per `pc.train` iteration of two rules on pixel cart-pole, same run, same sizes
+    (compile excluded), measured alternately to share the machine's load."""
+    import jax
+
+    from jaxabs import perceptor as pc
+
+    t, n, feat, hidden = (100, 16, (8, 16, 16), 64) if quick else (200, 32, (16, 32, 32), 256)
+    env = pc.envs.CartPoleTwin(pc.envs.CartPoleParams(max_steps=t))
+    out = {}
+    for label, rule in (("a", rule_a), ("b", rule_b), ("a2", rule_a), ("b2", rule_b)):
+        sym = pc.GaussianSymbols(4) if rule.std_floor is None else pc.GaussianSymbols(
+            4, std_floor=rule.std_floor)
+        cfg = dataclasses.replace(rule.config, iterations=iterations, num_episodes=n,
+                                  episode_length=t, conv_features=feat, hidden=hidden,
+                                  chunk_size=iterations, verbose=False)
+        _, hist = pc.train(env, pc.programs.lqr_jax(), symbols=sym, key=jax.random.key(0),
+                           config=cfg)
+        out[label] = float(hist["wall_s"][-1]) / iterations
+    a, b = min(out["a"], out["a2"]), min(out["b"], out["b2"])
+    return {"s_per_iteration_a": a, "s_per_iteration_b": b, "ratio_b_over_a": b / a,
+            "sizes": f"{n} episodes x {t} steps, CNN {feat}, hidden {hidden}"}
+
+
+def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: float = 1.0,
+            seeds: int = 3, log=print, timing: bool = True) -> dict:
+    """Runs the named rules on the zoo; writes `out_dir/perceptor-zoo_full.json`; returns the
+    suite's result dict (metrics, tables, notes)."""
+    tasks = make_tasks(task_names, scale=scale)
+    optima = {t.name: optimum(t) for t in tasks}
+    all_rules = rules()
+    unknown = [r for r in rule_names if r not in all_rules]
+    if unknown:
+        raise ValueError(f"run_zoo: unknown rules {unknown}; known: {list(all_rules)}")
+    results, tables, metrics = {}, {"zoo": [], "ablation": []}, {}
+    for name in rule_names:
+        results[name] = run_rule(tasks, all_rules[name], seeds=seeds, log=log, optima=optima)
+        rows = [summary_row(name, r) for r in results[name]]
+        ok = sum(s["success"] for r in results[name] for s in r["seeds"])
+        total = sum(len(r["seeds"]) for r in results[name])
+        metrics[f"{name}_success_fraction"] = ok / total
+        tables["zoo" if name == "default" else "ablation"] += rows
+        tables["ablation"].append({"rule": name, "task": "ALL", "succeeded_seeds":
+                                   f"{ok}/{total}", "final_greedy(mean)": round(float(np.mean(
+                                       [r["final_greedy(mean)"] / max(r["optimum"], 1e-9)
+                                        for r in rows])), 3)})
+    notes = ["success: greedy >= 95% of the optimum (program on the true symbols) after the "
+             "budget, over 512 greedy episodes, and last-10% mean >= 95% of the best 10% window; "
+             "'final_greedy(mean)' on the ALL rows is the mean fraction of the optimum"]
+    if timing:
+        tm = iteration_cost(all_rules["previous default"], all_rules["default"])
+        metrics["default_over_previous_s_per_iteration"] = tm["ratio_b_over_a"]
+        tables["timing"] = [{"rule": "previous default", "s_per_iteration":
+                             tm["s_per_iteration_a"], "sizes": tm["sizes"]},
+                            {"rule": "default", "s_per_iteration": tm["s_per_iteration_b"],
+                             "ratio": tm["ratio_b_over_a"]}]
+    path = Path(out_dir) / "perceptor-zoo_full.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(results))
+    notes.append(f"full per-seed curves and evaluations: {path.name}")
+    return {"metrics": metrics, "tables": tables, "notes": notes}
+
+
 @register("perceptor-zoo", thesis="sec. 4.4 (Alg. 3), issue 23",
           description="Perceptor gradients with the library defaults on 8 env x program pairs "
           "(images/vectors, Gaussian/categorical/mixed symbols, discrete/continuous/multi-"
           "discrete actions, horizons 1-200, dense/sparse rewards, host/JAX, stateful), 3 "
-          "seeds; ablation of the default's pieces and the thesis's literal rule.")
+          "seeds; the thesis's literal rule beside it (full mode: every ablation).")
 def run(ctx):
-    tasks = make_tasks(scale=1.0 if ctx.quick else 3.0)
-    optima = {t.name: optimum(t) for t in tasks}
-    rules = RULES()
-    table, results = [], {}
-    for rule, cfg in rules.items():
-        results[rule] = run_rule(tasks, cfg, log=ctx.log, optima=optima)
-        table += [summary_row(rule, r) for r in results[rule]]
-    metrics = {}
-    for rule, res in results.items():
-        ok = sum(s["success"] for r in res for s in r["seeds"])
-        total = sum(len(r["seeds"]) for r in res)
-        metrics[f"{rule}_success_fraction"] = ok / total
-    path = Path(ctx.out_dir) / f"{ctx.name}_full.json"
-    path.write_text(json.dumps(results))
-    return {"metrics": metrics, "table": table,
-            "notes": [f"full per-seed curves and evaluations: {path.name}"]}
+    names = QUICK_RULES if ctx.quick else tuple(rules())
+    return run_zoo(ctx.out_dir, rule_names=names, scale=1.0 if ctx.quick else 2.0, log=ctx.log)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m benchmarks.suites.perceptor_zoo",
+                                description="Run chosen rules of the perceptor zoo.")
+    p.add_argument("out", type=Path)
+    p.add_argument("--rules", default=",".join(QUICK_RULES),
+                   help=f"comma list of: {', '.join(rules())}")
+    p.add_argument("--tasks", default="", help="comma list of task short names (default all)")
+    p.add_argument("--scale", type=float, default=1.0, help="budget scale")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--no-timing", action="store_true")
+    a = p.parse_args(argv)
+    res = run_zoo(a.out, rule_names=tuple(r for r in a.rules.split(",") if r),
+                  task_names=tuple(t for t in a.tasks.split(",") if t) or None, scale=a.scale,
+                  seeds=a.seeds, timing=not a.no_timing)
+    (a.out / "perceptor-zoo_tables.json").write_text(json.dumps(res, indent=1))
+    for title, rows in res["tables"].items():
+        print(title)
+        for r in rows:
+            print("  ", r)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -30,11 +30,12 @@ class GaussianSymbols:
     """`dim` real symbols with a diagonal Gaussian `N(mu(s), diag(std(s)^2))`.
 
     The head emits `[mu, raw]` (P = 2 dim). With `std_floor == 0` (the thesis's
-    literal parameterisation) `log_std = clip(raw + init_log_std, min_log_std,
+    literal parameterisation, `GaussianSymbols(dim, std_floor=0.0)`) `log_std = clip(raw + init_log_std, min_log_std,
     max_log_std)`; with `std_floor > 0`, `std = std_floor + softplus(raw + c)` (`c`
     chosen so that `raw = 0` gives `exp(init_log_std)`), capped at `exp(max_log_std)`:
     the std can never collapse below the floor, so `1 / std^2` in the score stays
-    bounded, and its gradient never dies at a clip.
+    bounded, and its gradient never dies at a clip (the default, floor 0.1; `min_log_std`
+    then plays no part).
 
     Example:
         >>> sp = GaussianSymbols(4)
@@ -47,7 +48,7 @@ class GaussianSymbols:
     init_log_std: float = 0.0
     min_log_std: float = -5.0
     max_log_std: float = 2.0
-    std_floor: float = 0.0
+    std_floor: float = 0.1
 
     def __post_init__(self):
         if not isinstance(self.dim, int) or self.dim <= 0:

@@ -64,6 +64,13 @@ class TrainConfig:
         gamma: discount of the causal returns.
         baseline_coef: weight of the baseline loss (eq. 41).
         entropy_coef: weight of an entropy bonus (0 in the thesis).
+
+        The defaults are the robust rule chosen on the `perceptor-zoo` suite (issue 23):
+        an entropy bonus of 0.01, standardised advantages with a std floor of 0.1 x the
+        return scale, a per-time-step baseline on top of the learnt one, and a learning
+        rate decaying linearly to 1/10; with `GaussianSymbols`' default std floor of 0.1.
+        `TrainConfig.thesis()` is the literal eq. 39-41.
+
         normalize_advantages: standardise advantages per batch.
         advantage_floor: with `normalize_advantages`, the advantages' std is floored at
             `advantage_floor * rms(baseline target)` before dividing (0: plain
@@ -100,13 +107,13 @@ class TrainConfig:
     learning_rate: float = 1e-3
     gamma: float = 0.99
     baseline_coef: float = 0.5
-    entropy_coef: float = 0.0
+    entropy_coef: float = 0.01
     normalize_advantages: bool = True
-    advantage_floor: float = 0.0
-    lr_end_fraction: float = 1.0
+    advantage_floor: float = 0.1
+    lr_end_fraction: float = 0.1
     epochs: int = 1
     clip_eps: float = 0.2
-    time_baseline: bool = False
+    time_baseline: bool = True
     gae_lambda: float = 1.0
     max_grad_norm: float = 1.0
     autoencode: bool = False

@@ -67,7 +67,7 @@ def train_beta_vae(obs: jax.Array, *, key: jax.Array, config: VAEConfig = VAECon
     obs = jnp.asarray(obs, jnp.float32)
     if obs.ndim < 2:
         raise ValueError(f"train_beta_vae: `obs` must be [D, *O], got shape {obs.shape}.")
-    sym = GaussianSymbols(config.latent_dim)
+    sym = GaussianSymbols(config.latent_dim, std_floor=0.0)
     net = PerceptorNet(obs_shape=tuple(obs.shape[1:]), num_outputs=sym.num_outputs,
                        conv_features=config.conv_features, hidden=config.hidden, decoder=True,
                        latent_size=config.latent_dim, head_scale=1.0)

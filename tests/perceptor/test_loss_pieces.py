@@ -105,7 +105,7 @@ def _tiny_traj(symbols, reward):
 def test_clipped_surrogate_and_entropy_by_hand():
     net, sp = _Free(), pc.GaussianSymbols(1)
     cfg = pc.TrainConfig(num_episodes=2, episode_length=1, normalize_advantages=False,
-                         baseline_coef=0.0, entropy_coef=0.5, clip_eps=0.2)
+                         baseline_coef=0.0, entropy_coef=0.5, clip_eps=0.2, time_baseline=False)
     params = net.init(jax.random.key(0), jnp.zeros((1, 1)))
     traj = _tiny_traj(jnp.array([[[1.0], [-1.0]]]), jnp.array([[2.0, -1.0]]))
     # Advantages = returns (baseline 0, gamma irrelevant for one step, scale 1).

@@ -11,7 +11,7 @@ from jaxabs.testing import check_jit_vmap
 
 
 def test_gaussian_log_prob_and_entropy_vs_scipy(key):
-    sp = pc.GaussianSymbols(3)
+    sp = pc.GaussianSymbols(3, std_floor=0.0)  # the head's second half is log std
     k1, k2 = jax.random.split(key)
     head = jax.random.normal(k1, (5, 6))
     x = jax.random.normal(k2, (5, 3))
@@ -23,7 +23,7 @@ def test_gaussian_log_prob_and_entropy_vs_scipy(key):
 
 
 def test_gaussian_sample_moments_and_relaxed(key):
-    sp = pc.GaussianSymbols(2)
+    sp = pc.GaussianSymbols(2, std_floor=0.0)
     head = jnp.broadcast_to(jnp.array([1.0, -2.0, np.log(0.5), 0.0]), (20000, 4))
     sym, noise = sp.sample(key, head)
     np.testing.assert_allclose(sym.mean(0), [1.0, -2.0], atol=3 * 1.0 / np.sqrt(20000) * 1.5)

@@ -50,10 +50,10 @@ class FreeGaussian(nn.Module):
 
 def test_reinforce_gradient_equals_analytic_on_gaussian_bandit(key):
     c = np.array([1.5, 0.25])
-    env, net, sym = Bandit(c), FreeGaussian(), pc.GaussianSymbols(2)
+    env, net, sym = Bandit(c), FreeGaussian(), pc.GaussianSymbols(2, std_floor=0.0)
     n = 20000
-    cfg = pc.TrainConfig(num_episodes=n, episode_length=1, normalize_advantages=False,
-                         baseline_coef=0.0, max_grad_norm=0.0)
+    # The literal eq. 40 estimator (no entropy bonus, no per-step baseline, no standardising).
+    cfg = pc.TrainConfig.thesis(num_episodes=n, episode_length=1, baseline_coef=0.0)
     state = pc.init(env, sym, key=key, config=cfg, network=net)
     traj = jax.jit(lambda p, k: pc.rollout(env, lambda s: s, net, sym, p, k, num_episodes=n,
                                            episode_length=1))(state.params, jax.random.key(1))
@@ -152,7 +152,8 @@ def test_host_program_trains_like_pure_jax(key):
 
 def test_checkpoint_resume_matches_straight_run(key, tmp_path):
     env, sym = Point(), pc.GaussianSymbols(1)
-    base = dict(SMALL, chunk_size=2)
+    # A constant learning rate: the default decays over `iterations`, which this test changes.
+    base = dict(SMALL, chunk_size=2, lr_end_fraction=1.0)
     straight, h = pc.train(env, _point_program, symbols=sym, key=key,
                            config=pc.TrainConfig(iterations=6, **base))
     cfg4 = pc.TrainConfig(iterations=4, checkpoint_dir=str(tmp_path), checkpoint_every=2, **base)
