@@ -47,7 +47,7 @@ import sympy
 
 from benchmarks import register
 from jaxabs import pimachine as pm
-from jaxabs.pimachine._srbench import (
+from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
     exact_recovery,

@@ -13,32 +13,40 @@ The key is conservative: equal keys are equal families (no false merges of diffe
 families in the fragments the search produces), different keys may still be equal ones
 (e.g. `c1*(x + c2)` vs `c1*x + c2` are both affine in x but keep different keys).
 
-Only sympy constructors are called; nothing is parsed or evaluated from text.
+Only sympy constructors are called; nothing is parsed or evaluated from text. sympy is an
+optional dependency (`pip install "jaxabs[sympy]"`), imported on the first call of `to_sympy` or
+`canonical_key`; `fast_key`, which the search uses, needs only the standard library.
 
 References: thesis sec. 5.4.3 (the A* open list; duplicates waste optimisation steps).
 """
 
 from __future__ import annotations
 
+import functools
 from fractions import Fraction
-
-import sympy
 
 from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Do, Param, Program, Var
 
 __all__ = ["to_sympy", "canonical_key", "fast_key", "CanonicalCache"]
 
-_C = sympy.Symbol("C")
-
-_UNARY = {
-    "sin": sympy.sin, "cos": sympy.cos, "exp": sympy.exp, "log": sympy.log,
-    "sqrt": sympy.sqrt, "square": lambda a: a ** 2, "cube": lambda a: a ** 3,
-}
-_BINARY = {
-    "+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b,
-    "mul": lambda a, b: a * b, "/": lambda a, b: a / b,
-}
-_CONSTANTS = {"pi": sympy.pi}
+@functools.cache
+def _sympy():
+    """The sympy module and its tables, imported on first use (sympy is an optional extra)."""
+    try:
+        import sympy
+    except ModuleNotFoundError as e:
+        raise ModuleNotFoundError(
+            "jaxabs.pimachine.to_sympy / canonical_key need sympy, an optional dependency: "
+            'pip install "jaxabs[sympy]"') from e
+    unary = {
+        "sin": sympy.sin, "cos": sympy.cos, "exp": sympy.exp, "log": sympy.log,
+        "sqrt": sympy.sqrt, "square": lambda a: a ** 2, "cube": lambda a: a ** 3,
+    }
+    binary = {
+        "+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b,
+        "mul": lambda a, b: a * b, "/": lambda a, b: a / b,
+    }
+    return sympy, sympy.Symbol("C"), unary, binary, {"pi": sympy.pi}
 
 
 def to_sympy(node, *, symbols: dict | None = None, params: str = "values",
@@ -57,6 +65,7 @@ def to_sympy(node, *, symbols: dict | None = None, params: str = "values",
     Raises:
       ValueError: for vector parameters or a sequence program.
     """
+    sympy, _, _UNARY, _BINARY, _CONSTANTS = _sympy()
     if isinstance(node, Program):
         node = node.root
     if isinstance(node, Do):
@@ -105,16 +114,18 @@ def _safe(name: str) -> str:
 
 def _is_const(e) -> bool:
     """Free of variables (only numbers, named constants and collapsed parameters)."""
-    return not any(s != _C for s in e.free_symbols)
+    c = _sympy()[1]
+    return not any(s != c for s in e.free_symbols)
 
 
 def _has_c(e) -> bool:
-    return _C in e.free_symbols
+    return _sympy()[1] in e.free_symbols
 
 
 def _collapse(e, param_syms):
     # a group of constants is collapsed to one C only when it holds a free parameter:
     # the numbers of a structure (x - y, x + x = 2x) stay, they are not free
+    _C = _sympy()[1]
     if e.is_Symbol:
         return _C if e in param_syms else e
     if e.is_Atom:
@@ -141,6 +152,7 @@ def canonical_key(node) -> str:
       ...     canonical_key(pm.parse("(y (* (* z -1.0) x))"))
       True
     """
+    sympy, _C = _sympy()[:2]
     prefix, _ = _action_prefix(node)
     if isinstance(node, Program):
         node = node.root

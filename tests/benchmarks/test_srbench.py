@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import sympy
 
-from jaxabs.pimachine._srbench import (
+from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
     exact_recovery,
