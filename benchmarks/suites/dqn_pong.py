@@ -1,9 +1,9 @@
 """Suite `pimachine-dqn`: the pi-machine explains a deep Q-network playing Pong (Fig. 42).
 
 1. The DQN: a small CNN Q-network trained from 32x32 pixel frames on our pure-JAX Pong
-   (`jaxabs.pimachine.pong`) by `python -m jaxabs.pimachine.pong.train_dqn`; its float16
-   parameters (~0.5 MB) and learning curve are committed under
-   `jaxabs/pimachine/pong/pretrained/`, so the suite loads them (no training in the suite).
+   (`jaxabs.perceptor.envs.pong`, the experiment in `benchmarks.pong`) by
+   `python -m benchmarks.pong.train_dqn`; its float16 parameters (~0.5 MB) and learning curve
+   are committed under `benchmarks/pong/pretrained/`, so the suite loads them (no training in the suite).
 2. One game of the DQN is recorded; the detectors read the paddles and the ball from every
    frame (their error against the true state is reported); the actions are `move(theta)`
    with NOOP / RIGHT / LEFT = `move(0)` / `move(1)` / `move(-1)`.
@@ -33,7 +33,7 @@ import jax
 import numpy as np
 
 from benchmarks import register
-from jaxabs.pimachine import pong
+from benchmarks import pong
 
 PRETRAINED = Path(pong.__file__).resolve().parent / "pretrained"
 

@@ -3,6 +3,8 @@
 - `CartPole`: Brax `PipelineEnv` (MJX) of gym's cart-pole with gym's explicit Euler.
 - `CartPoleTwin`: the same dynamics in pure JAX (fast path).
 - `render_frame`: the JAX rasteriser (`[4] state -> [32, 128] frame`).
+- `Pong` (module `pong`): a pure-JAX Atari-style Pong with stacked 32x32 frames and the true
+  state in `info["symbols"]` (the pi-machine's DQN experiment lives in `benchmarks.pong`).
 - `GridWorld`: the 2.5D Minecraft-like 5x5 world (`go_to_pose`, `collect_wood`), rendered
   by `render_grid`.
 """
@@ -17,9 +19,11 @@ from jaxabs.perceptor.envs._gridworld import GridWorld as GridWorld
 from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec as GridRenderSpec
 from jaxabs.perceptor.envs._gridworld_render import render_grid as render_grid
 from jaxabs.perceptor.envs._render import RenderSpec as RenderSpec
+from jaxabs.perceptor.envs.pong import Pong as Pong
+from jaxabs.perceptor.envs.pong import PongConfig as PongConfig
 from jaxabs.perceptor.envs._render import pole_tip_pixel as pole_tip_pixel
 from jaxabs.perceptor.envs._render import render_frame as render_frame
 
 __all__ = ["CartPole", "CartPoleParams", "CartPoleTwin", "GYM_PARAMS", "GridRenderSpec",
-           "GridWorld", "OPTIMAL_RETURN_GO_TO_POSE", "RenderSpec", "cartpole_mjcf",
-           "pole_tip_pixel", "render_frame", "render_grid"]
+           "GridWorld", "OPTIMAL_RETURN_GO_TO_POSE", "Pong", "PongConfig", "RenderSpec",
+           "cartpole_mjcf", "pole_tip_pixel", "render_frame", "render_grid"]

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxabs.pimachine import pong
-from jaxabs.pimachine.pong._dqn import space_to_depth
+from benchmarks import pong
+from benchmarks.pong._dqn import space_to_depth
 
 SMALL = pong.DQNConfig(num_envs=2, buffer_size=5, batch_size=4, learning_starts=2,
                        target_every=3, features=(4, 8), hidden=16)

@@ -1,6 +1,6 @@
 """Command line: train the Pong DQN for a wall-clock budget and save checkpoints.
 
-`python -m jaxabs.pimachine.pong.train_dqn --out DIR --seconds 120` trains R runs at once
+`python -m benchmarks.pong.train_dqn --out DIR --seconds 120` trains R runs at once
 (`train_runs`, one per learning rate), then plays `--eval-games` greedy games with each run
 and writes `DIR/dqn_run<i>.msgpack` (float16 parameters), `DIR/dqn_history.npz` (per-update
 metrics `[U, R]`) and `DIR/dqn_eval.json` (scores, timings, device).
@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine.pong._dqn import DQNConfig, QNetwork, greedy_actions, save_dqn, train_runs
-from jaxabs.pimachine.pong._env import Pong
-from jaxabs.pimachine.pong._play import play, random_policy
+from benchmarks.pong._dqn import DQNConfig, QNetwork, greedy_actions, save_dqn, train_runs
+from jaxabs.perceptor.envs.pong import Pong
+from benchmarks.pong._play import play, random_policy
 
 
 def main(argv=None) -> None:

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxabs.pimachine import pong
-from jaxabs.pimachine.pong._trace import _forward_fill
+from benchmarks import pong
+from benchmarks.pong._trace import _forward_fill
 
 
 def _tracker_theta(pos):

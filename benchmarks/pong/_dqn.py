@@ -38,7 +38,7 @@ import numpy as np
 import optax
 
 import jaxabs
-from jaxabs.pimachine.pong._env import NUM_ACTIONS, Pong
+from jaxabs.perceptor.envs.pong import NUM_ACTIONS, Pong
 
 __all__ = [
     "QNetwork",

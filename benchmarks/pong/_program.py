@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine.pong._detect import SYMBOL_NAMES
+from benchmarks.pong._detect import SYMBOL_NAMES
 
 __all__ = ["program_theta_fn", "enable_saturation", "PONG_FUNCTIONS"]
 

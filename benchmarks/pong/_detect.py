@@ -20,7 +20,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxabs.pimachine.pong._render import AGENT_VALUE, BALL_VALUE, OPPONENT_VALUE
+from jaxabs.perceptor.envs.pong import AGENT_VALUE, BALL_VALUE, OPPONENT_VALUE
 
 __all__ = ["Detection", "detect", "ball_motion", "detect_symbols", "SYMBOL_NAMES",
            "POSITION_NAMES", "MOTION_NAMES", "MAX_BALL_STEP"]

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxabs.pimachine import pong
-from jaxabs.pimachine.pong._env import dynamics
-from jaxabs.pimachine.pong._render import AGENT_VALUE, BALL_VALUE, OPPONENT_VALUE
+from benchmarks import pong
+from jaxabs.perceptor.envs.pong import dynamics
+from jaxabs.perceptor.envs.pong import AGENT_VALUE, BALL_VALUE, OPPONENT_VALUE
 from jaxabs.testing import check_jit_vmap
 
 CFG = pong.PongConfig()

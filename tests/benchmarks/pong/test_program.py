@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxabs import pimachine as pm
-from jaxabs.pimachine import pong
+from benchmarks import pong
 
 if not hasattr(pm, "parse"):
     pytest.skip("the pi-machine core is not in this tree", allow_module_level=True)

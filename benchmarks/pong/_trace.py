@@ -21,8 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine.pong._detect import SYMBOL_NAMES, ball_motion, detect
-from jaxabs.pimachine.pong._env import Pong, action_theta
+from benchmarks.pong._detect import SYMBOL_NAMES, ball_motion, detect
+from jaxabs.perceptor.envs.pong import Pong, action_theta
 
 __all__ = ["GameRecord", "PongTrace", "record_game", "make_trace", "to_pm_trace"]
 

@@ -13,8 +13,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxabs.pimachine.pong._detect import detect_symbols
-from jaxabs.pimachine.pong._env import NUM_ACTIONS, THETAS, Pong
+from benchmarks.pong._detect import detect_symbols
+from jaxabs.perceptor.envs.pong import NUM_ACTIONS, THETAS, Pong
 
 __all__ = ["GameResults", "play", "nearest_action", "random_policy", "detector_policy"]
 
