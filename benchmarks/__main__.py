@@ -2,7 +2,10 @@
 
 python -m benchmarks list                  the registered suites
 python -m benchmarks quick [--out DIR]     every suite in quick mode (the main job)
-python -m benchmarks SUITE [--quick] [--out DIR]
+python -m benchmarks SUITE [--quick] [--out DIR] [--set key=value ...] [--seeds N]
+python -m benchmarks SUITE --help          the suite's settings, their quick and full values
+
+With several suites (quick / all), a setting is named `suite.key`.
 """
 
 from __future__ import annotations
@@ -17,16 +20,46 @@ from pathlib import Path
 def _parser(names: list[str]) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m benchmarks",
+        add_help=False,
         description="jaxabs benchmark harness: reproduces the thesis's results and runs peers "
         "side by side. Each run writes DIR/<suite>.json and PNG plots and prints a "
         "table.",
         epilog="suites: " + ", ".join(names) + ". 'quick' runs all of them in quick mode.",
     )
-    p.add_argument("target", help="'list', 'quick', 'all' or a suite name")
+    p.add_argument("target", nargs="?", help="'list', 'quick', 'all' or a suite name")
     p.add_argument("--quick", action="store_true", help="small sizes (minutes on a 2-core CPU)")
     p.add_argument("--out", default="results", type=Path, help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="assign",
+                   help="a suite setting (repeatable; `suite.key=value` when several suites "
+                   "run); `python -m benchmarks SUITE --help` lists a suite's settings")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="shorthand for --set seeds=N (suites that declare a `seeds` setting)")
+    p.add_argument("-h", "--help", action="store_true", help="this help, or a suite's settings")
     return p
+
+
+def _overrides(args, names: list[str]) -> dict[str, list[tuple[str, str]]]:
+    """`--set` / `--seeds` values per suite; a bare key needs exactly one suite."""
+    from benchmarks._settings import parse_assignments
+
+    items = parse_assignments(args.assign)
+    if args.seeds is not None:
+        items.append(("seeds", str(args.seeds)))
+    per: dict[str, list[tuple[str, str]]] = {n: [] for n in names}
+    for key, value in items:
+        suite, dot, bare = key.partition(".")
+        if dot and suite in per:
+            per[suite].append((bare, value))
+        elif dot:
+            raise ValueError(f"--set {key}=...: no suite {suite!r} in this run "
+                             f"({', '.join(names)}).")
+        elif len(names) == 1:
+            per[names[0]].append((key, value))
+        else:
+            raise ValueError(f"--set {key}=...: several suites run; name the setting as "
+                             f"suite.{key}.")
+    return per
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,7 +68,20 @@ def main(argv: list[str] | None = None) -> int:
 
     all_suites = suites()
     broken = unavailable()
-    args = _parser(list(all_suites)).parse_args(argv)
+    parser = _parser(list(all_suites))
+    args = parser.parse_args(argv)
+    if args.help:
+        if args.target in all_suites:
+            from benchmarks._settings import describe
+
+            print(describe(args.target, all_suites[args.target].settings))
+        else:
+            parser.print_help()
+        return 0
+    if args.target is None:
+        parser.print_usage(sys.stderr)
+        print("error: name a target: list, quick, all or a suite", file=sys.stderr)
+        return 2
     if args.target == "list":
         for s in all_suites.values():
             thesis = f"  [{s.thesis}]" if s.thesis else ""
@@ -54,6 +100,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    try:
+        per_suite = _overrides(args, names)
+        from benchmarks._settings import resolve
+
+        for name in names:  # every setting checked before any suite runs
+            resolve(name, all_suites[name].settings, quick=quick, overrides=per_suite[name])
+    except (ValueError, TypeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     failed, t_start = [], time.perf_counter()
     if args.target in ("quick", "all"):
         failed += [f"{mod} (import failed)" for mod in broken]
@@ -65,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
         try:
-            run_suite(all_suites[name], quick=quick, out_dir=args.out, verbose=not args.quiet)
+            run_suite(all_suites[name], quick=quick, out_dir=args.out, verbose=not args.quiet,
+                      overrides=per_suite[name])
         except Exception:
             traceback.print_exc()
             failed.append(name)

@@ -10,7 +10,8 @@ import platform
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+import types
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -90,9 +91,11 @@ def time_jitted(
 class Context:
     """What a suite gets: the mode, where to write, and helpers."""
 
-    def __init__(self, name: str, *, quick: bool, out_dir: Path, verbose: bool = True):
+    def __init__(self, name: str, *, quick: bool, out_dir: Path, verbose: bool = True,
+                 settings: Mapping[str, Any] | None = None):
         self.name = name
         self.quick = quick
+        self.settings = types.MappingProxyType(dict(settings or {}))  # resolved `--set` values
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.verbose = verbose
@@ -159,9 +162,18 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join([line(cols), sep, *(line(r) for r in cells)])
 
 
-def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True) -> dict[str, Any]:
-    """Runs one suite, writes `out_dir/<suite>.json`, prints its table; returns the record."""
-    ctx = Context(suite.name, quick=quick, out_dir=out_dir, verbose=verbose)
+def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
+              overrides: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
+    """Runs one suite, writes `out_dir/<suite>.json`, prints its table; returns the record.
+
+    `overrides` are `(key, value text)` pairs from `--set`, checked against the suite's
+    declared settings before anything runs.
+    """
+    from benchmarks._settings import resolve
+
+    settings = resolve(suite.name, getattr(suite, "settings", {}), quick=quick,
+                       overrides=overrides)
+    ctx = Context(suite.name, quick=quick, out_dir=out_dir, verbose=verbose, settings=settings)
     t0 = time.perf_counter()
     result = suite.fn(ctx) or {}
     wall = time.perf_counter() - t0
@@ -173,6 +185,7 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True) -> dic
         "description": suite.description,
         "thesis": suite.thesis,
         "quick": quick,
+        "settings": dict(settings),
         "wall_s": wall,
         "metrics": result.get("metrics", {}),
         "table": result.get("table", []),

@@ -6,9 +6,12 @@ import contextlib
 import importlib
 import pkgutil
 import sys
-from collections.abc import Callable
-from dataclasses import dataclass
+import types
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
+
+from benchmarks._settings import Setting
 
 __all__ = ["Suite", "get", "register", "suites", "unavailable"]
 
@@ -19,6 +22,7 @@ class Suite:
     fn: Callable[[Any], dict]
     description: str
     thesis: str = ""  # the thesis figure/table it reproduces
+    settings: Mapping[str, Setting] = field(default_factory=dict)  # `--set key=value`
 
 
 _SUITES: dict[str, Suite] = {}
@@ -26,8 +30,12 @@ _DISCOVERED = False
 _BROKEN: dict[str, str] = {}  # suite module -> import error
 
 
-def register(name: str, *, description: str, thesis: str = ""):
+def register(name: str, *, description: str, thesis: str = "",
+             settings: Mapping[str, Setting] | None = None):
     """Decorator: `@register("bridge", description=...)` on `def run(ctx) -> dict`.
+
+    `settings` declares the suite's settings (name -> `Setting(quick, full, help)`); a run
+    gets them resolved as `ctx.settings` (see `benchmarks._settings`).
 
     The function returns a dict with any of: `metrics` (name -> number),
     `table` (list of row dicts, printed and saved), `tables` (title -> list of
@@ -38,7 +46,12 @@ def register(name: str, *, description: str, thesis: str = ""):
     def deco(fn):
         if name in _SUITES and _SUITES[name].fn is not fn:
             raise ValueError(f"benchmark suite {name!r} is registered twice.")
-        _SUITES[name] = Suite(name, fn, description, thesis)
+        for key, s in (settings or {}).items():
+            if not isinstance(s, Setting) or not key.isidentifier():
+                raise TypeError(f"benchmark suite {name!r}: setting {key!r} must be an "
+                                f"identifier mapped to a Setting, got {s!r}.")
+        _SUITES[name] = Suite(name, fn, description, thesis,
+                              types.MappingProxyType(dict(settings or {})))
         return fn
 
     return deco
