@@ -17,6 +17,10 @@ Import as `from jaxabs import perceptor as pc`.
   `pc.align_similarity`, `pc.linear_probe`, `pc.r2_score`, `pc.dci` (sec. 4.5.1.5).
 """
 
+from jaxabs._quiet import import_quietly as _import_quietly
+
+_import_quietly("brax.envs.base")  # before the envs import it: no MJX Warp-probe chatter
+
 from jaxabs._host_program import HostProgram as HostProgram
 from jaxabs._host_program import host_program as host_program
 from jaxabs.perceptor import envs as envs
