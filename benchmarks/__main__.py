@@ -1,6 +1,7 @@
 """Command line of the benchmark harness.
 
 python -m benchmarks list                  the registered suites
+python -m benchmarks report [--out DIR]    DIR/index.html from the suite records in DIR
 python -m benchmarks quick [--out DIR]     every suite in quick mode (the main job)
 python -m benchmarks SUITE [--quick] [--out DIR] [--set key=value ...] [--seeds N]
 python -m benchmarks SUITE --help          the suite's settings, their quick and full values
@@ -26,7 +27,8 @@ def _parser(names: list[str]) -> argparse.ArgumentParser:
         "table.",
         epilog="suites: " + ", ".join(names) + ". 'quick' runs all of them in quick mode.",
     )
-    p.add_argument("target", nargs="?", help="'list', 'quick', 'all' or a suite name")
+    p.add_argument("target", nargs="?",
+                   help="'list', 'quick', 'all', 'report' or a suite name")
     p.add_argument("--quick", action="store_true", help="small sizes (minutes on a 2-core CPU)")
     p.add_argument("--out", default="results", type=Path, help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -35,8 +37,21 @@ def _parser(names: list[str]) -> argparse.ArgumentParser:
                    "run); `python -m benchmarks SUITE --help` lists a suite's settings")
     p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="shorthand for --set seeds=N (suites that declare a `seeds` setting)")
+    p.add_argument("--compile-cache", default=str(Path.home() / ".cache" / "jaxabs" / "xla"),
+                   metavar="DIR", help="JAX's persistent compilation cache, shared by suites and "
+                   "runs (default: %(default)s; 'off' disables it)")
     p.add_argument("-h", "--help", action="store_true", help="this help, or a suite's settings")
     return p
+
+
+def _enable_compile_cache(path: Path) -> None:
+    """Compiled programs persist in `path`, so a second run (or suite) skips their compiles."""
+    import jax
+
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def _overrides(args, names: list[str]) -> dict[str, list[tuple[str, str]]]:
@@ -89,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
         for mod, err in broken.items():
             print(f"{'(' + mod + ')':24s} unavailable: {err}")
         return 0
+    if args.target == "report":
+        from benchmarks._report import write_report
+
+        print(f"report: {write_report(args.out)}")
+        return 0
     if args.target in ("quick", "all"):
         names, quick = list(all_suites), args.target == "quick" or args.quick
     elif args.target in all_suites:
@@ -109,7 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    failed, t_start = [], time.perf_counter()
+    if args.compile_cache != "off":
+        _enable_compile_cache(Path(args.compile_cache))
+    failed, records, t_start = [], [], time.perf_counter()
     if args.target in ("quick", "all"):
         failed += [f"{mod} (import failed)" for mod in broken]
     for i, name in enumerate(names, 1):
@@ -120,12 +142,16 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
         try:
-            run_suite(all_suites[name], quick=quick, out_dir=args.out, verbose=not args.quiet,
-                      overrides=per_suite[name])
+            records.append(run_suite(all_suites[name], quick=quick, out_dir=args.out,
+                                     verbose=not args.quiet, overrides=per_suite[name]))
         except Exception:
             traceback.print_exc()
             failed.append(name)
     total = time.perf_counter() - t_start
+    if args.target in ("quick", "all"):
+        from benchmarks._report import write_report
+
+        print(f"report: {write_report(args.out, records, failed=failed, total_s=total)}")
     print(
         f"\n{len(names) - len(failed)}/{len(names)} suites done in {total:.1f} s; results in "
         f"{args.out}/" + (f"; FAILED: {', '.join(failed)}" if failed else "")

@@ -93,3 +93,25 @@ def test_cli_suite_help_prints_its_settings(capsys):
     assert "bridge" in capsys.readouterr().out
     assert main(["--help"]) == 0
     assert "--set KEY=VALUE" in capsys.readouterr().out
+
+
+def test_report_embeds_every_suite_table_and_plot(tmp_path):
+    import base64
+
+    from benchmarks._report import write_report
+
+    png = base64.b64decode("iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mP8z8BQ"
+                           "DwAEhQGAhKmMIQAAAABJRU5ErkJggg==")
+    (tmp_path / "toy_curve.png").write_bytes(png)
+    rec = {"suite": "toy", "description": "a <toy> suite", "thesis": "Fig. 26", "quick": True,
+           "wall_s": 1.5, "settings": {"iters": 7}, "table": [{"method": "ours", "return": 195.0}],
+           "tables": {"ablation": [{"piece": "entropy", "gain": 0.25}]},
+           "metrics": {"r2": 0.91}, "notes": ["n1"], "plots": ["toy_curve.png"],
+           "environment": {"device_kind": "cpu", "device_count": 1, "git_commit": "abc"}}
+    (tmp_path / "toy.json").write_text(json.dumps(rec))
+    (tmp_path / "other.json").write_text(json.dumps({"not": "a suite record"}))
+    text = write_report(tmp_path).read_text()
+    assert "a &lt;toy&gt; suite" in text and "Fig. 26" in text and "iters=7" in text
+    assert "<td>ours</td><td>195</td>" in text and "<h3>ablation</h3>" in text
+    assert text.count("data:image/png;base64,") == 1 and "other" not in text
+    assert "src=\"http" not in text  # self-contained: nothing fetched
