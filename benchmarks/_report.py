@@ -11,10 +11,11 @@ from __future__ import annotations
 import base64
 import html
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from benchmarks._harness import _cell
 
 __all__ = ["write_report", "load_records"]
 
@@ -26,16 +27,6 @@ td,th{border:1px solid #ddd;padding:.2em .5em;text-align:right} th{background:#f
 td:first-child,th:first-child{text-align:left} .meta{color:#555;font-size:.9em}
 img{max-width:100%;border:1px solid #eee;margin:.4em 0} .fail{color:#b00}
 """
-
-
-def _cell(v: Any) -> str:
-    if isinstance(v, bool) or v is None:
-        return str(v)
-    if isinstance(v, float):
-        if v == 0 or not math.isfinite(v):
-            return str(v)
-        return f"{v:.3e}" if abs(v) >= 1e5 or abs(v) < 1e-3 else f"{v:.4g}"
-    return str(v)
 
 
 def _table(rows: Sequence[dict]) -> str:
