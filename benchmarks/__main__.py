@@ -2,6 +2,7 @@
 
 python -m benchmarks list                  the registered suites
 python -m benchmarks report [--out DIR]    DIR/index.html from the suite records in DIR
+python -m benchmarks readme [--out DIR]    README.md's results tables from the records in DIR
 python -m benchmarks quick [--out DIR]     every suite in quick mode (the main job)
 python -m benchmarks SUITE [--quick] [--out DIR] [--set key=value ...] [--seeds N]
 python -m benchmarks SUITE --help          the suite's settings, their quick and full values
@@ -28,7 +29,7 @@ def _parser(names: list[str]) -> argparse.ArgumentParser:
         epilog="suites: " + ", ".join(names) + ". 'quick' runs all of them in quick mode.",
     )
     p.add_argument("target", nargs="?",
-                   help="'list', 'quick', 'all', 'report' or a suite name")
+                   help="'list', 'quick', 'all', 'report', 'readme' or a suite name")
     p.add_argument("--quick", action="store_true", help="small sizes (minutes on a 2-core CPU)")
     p.add_argument("--out", default="results", type=Path, help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -108,6 +109,13 @@ def main(argv: list[str] | None = None) -> int:
         from benchmarks._report import write_report
 
         print(f"report: {write_report(args.out)}")
+        return 0
+    if args.target == "readme":
+        from benchmarks._readme import update_readme
+
+        readme = Path(__file__).resolve().parents[1] / "README.md"
+        update_readme(readme, args.out)
+        print(f"readme: results tables in {readme} rewritten from {args.out}/")
         return 0
     if args.target in ("quick", "all"):
         names, quick = list(all_suites), args.target == "quick" or args.quick

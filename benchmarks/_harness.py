@@ -177,7 +177,7 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
     t0 = time.perf_counter()
     result = suite.fn(ctx) or {}
     wall = time.perf_counter() - t0
-    unknown = set(result) - {"metrics", "table", "tables", "timings", "notes"}
+    unknown = set(result) - {"metrics", "table", "tables", "timings", "notes", "headline"}
     if unknown:
         raise ValueError(f"suite {suite.name!r} returned unknown keys {sorted(unknown)}.")
     record = {
@@ -192,6 +192,7 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
         "tables": result.get("tables", {}),
         "timings": result.get("timings", {}),
         "notes": result.get("notes", []),
+        "headline": result.get("headline", []),
         "plots": ctx.plots,
         "environment": environment(),
     }

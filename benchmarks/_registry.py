@@ -40,7 +40,9 @@ def register(name: str, *, description: str, thesis: str = "",
     The function returns a dict with any of: `metrics` (name -> number),
     `table` (list of row dicts, printed and saved), `tables` (title -> list of
     row dicts, for suites with several tables), `timings` (name ->
-    {"compile_s", "run_s", ...}), `notes` (list of strings).
+    {"compile_s", "run_s", ...}), `notes` (list of strings), `headline` (a few rows
+    `{"result", "jaxabs", "baseline", "thesis"}` for the README's results table; see
+    `benchmarks._readme`).
     """
 
     def deco(fn):
