@@ -18,6 +18,7 @@ from jaxabs._checkpoint import save_checkpoint as save_checkpoint
 from jaxabs._host_program import HostProgram as HostProgram
 from jaxabs._host_program import HostProgramError as HostProgramError
 from jaxabs._host_program import host_program as host_program
+from jaxabs._host_program import host_program_errors as host_program_errors
 from jaxabs._progress import Progress as Progress
 from jaxabs._progress import run_chunked as run_chunked
 from jaxabs._sharding import batch_mesh as batch_mesh
@@ -32,6 +33,7 @@ __all__ = [
     "__version__",
     "batch_mesh",
     "host_program",
+    "host_program_errors",
     "latest_checkpoint",
     "pad_batch",
     "read_checkpoint_meta",

@@ -17,6 +17,9 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
+from jaxabs import _validate as _v
+from jaxabs._host_program import host_program_errors
+
 __all__ = ["Progress", "run_chunked"]
 
 State = TypeVar("State")
@@ -48,8 +51,11 @@ class Progress:
     ):
         if verbose is None:
             verbose = sys.stderr.isatty()
-        self.total = int(total)
-        self.verbose = bool(verbose)
+        self.total = _v.check_int("Progress", "total", total, min=0)
+        self.verbose = _v.check_bool("Progress", "verbose", verbose)
+        initial = _v.check_int("Progress", "initial", initial, min=0)
+        if not isinstance(desc, str) or not isinstance(unit, str):
+            _v.fail("Progress", "desc` and `unit", "str", (desc, unit), exc=TypeError)
         self._bar = tqdm(
             total=self.total,
             desc=desc,
@@ -113,18 +119,31 @@ def run_chunked(
     Returns:
       `(state, history)` where `history[name]` is `[num_steps, ...]`: the per-step
       metrics of all chunks concatenated (extra axes, e.g. one value per run, are kept).
+
+    Raises:
+      TypeError / ValueError: a bad argument (named in the message).
+      HostProgramError: a host program called inside `chunk_fn` failed (re-raised by
+        type after the compiled chunk, see `host_program_errors`).
     """
-    if chunk_size <= 0:
-        raise ValueError(f"run_chunked: `chunk_size` must be positive, got {chunk_size}.")
-    if num_steps < 0:
-        raise ValueError(f"run_chunked: `num_steps` must be >= 0, got {num_steps}.")
+    w = "run_chunked"
+    if not callable(chunk_fn):
+        _v.fail(w, "chunk_fn", "callable", chunk_fn, exc=TypeError)
+    chunk_size = _v.check_int(w, "chunk_size", chunk_size, min=1)
+    num_steps = _v.check_int(w, "num_steps", num_steps, min=0)
+    start_step = _v.check_int(w, "start_step", start_step, min=0)
+    if callback is not None and not callable(callback):
+        _v.fail(w, "callback", "callable or None", callback, exc=TypeError)
     history: dict[str, list[np.ndarray]] = {}
     done = 0
     with Progress(start_step + num_steps, desc=desc, verbose=verbose, initial=start_step) as bar:
         for _ in range(math.ceil(num_steps / chunk_size)):
             n = min(chunk_size, num_steps - done)
-            state, metrics = chunk_fn(state, n)
-            metrics = jax.device_get(metrics)
+            with host_program_errors():
+                state, metrics = chunk_fn(state, n)
+                metrics = jax.device_get(metrics)
+            if not isinstance(metrics, Mapping):
+                _v.fail(w, "chunk_fn", "a function returning (state, metrics dict)",
+                        exc=TypeError, got=f"metrics of type {type(metrics).__name__}")
             for k, v in metrics.items():
                 v = np.asarray(v)
                 if v.ndim == 0:  # one value for the whole chunk: repeat it per step

@@ -158,3 +158,103 @@ def test_call_counter_counts_host_calls():
     f = jax.jit(lambda x: jax.lax.scan(lambda c, _: (c + 1, prog(c)), x, None, length=7)[1])
     f(jnp.ones((4, 2)))
     assert prog.calls == 7
+
+
+def test_errors_reach_the_caller_as_host_program_error_eager_and_under_jit():
+    def broken(s):
+        raise KeyError("no such symbol")
+
+    prog = jaxabs.host_program(broken, (1,), jnp.float32)
+    with pytest.raises(jaxabs.HostProgramError, match=r"'broken' raised KeyError.*call 1"):
+        prog(jnp.zeros((2, 2)))  # a direct call re-raises the program's own error type
+    with pytest.raises(jaxabs.HostProgramError, match=r"'broken' raised KeyError.*call 2"):
+        with jaxabs.host_program_errors():
+            jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
+
+    @jaxabs.host_program_errors()
+    def rollout(x):
+        return jax.jit(jax.vmap(prog))(x).block_until_ready()
+
+    with pytest.raises(jaxabs.HostProgramError, match="call 3"):
+        rollout(jnp.zeros((3, 2, 2)))
+    with pytest.raises(ZeroDivisionError):  # other errors pass through unchanged
+        with jaxabs.host_program_errors():
+            raise ZeroDivisionError("not a host program's")
+
+
+def test_int64_actions_that_overflow_int32_are_refused_not_wrapped():
+    prog = jaxabs.host_program(lambda s: np.full(s.shape[0], 2**31, np.int64), (), np.int64)
+    assert prog.action_dtype == jnp.int32  # what JAX computes with (x64 off)
+    with pytest.raises(jaxabs.HostProgramError, match=r"int64 actions in \[2147483648, "
+                       r"2147483648\], outside int32's range.*would wrap"):
+        prog(jnp.zeros((2, 1)))
+    ok = jaxabs.host_program(lambda s: np.arange(s.shape[0], dtype=np.int64), (), np.int64)
+    np.testing.assert_array_equal(ok(jnp.zeros((3, 1))), [0, 1, 2])
+    lenient = jaxabs.host_program(lambda s: np.full(s.shape[0], -(2**40)), (), jnp.int32,
+                                  strict_dtype=False)
+    with pytest.raises(jaxabs.HostProgramError, match="would wrap"):
+        lenient(jnp.zeros((1, 1)))
+
+
+def test_strict_constructor_arguments():
+    f = lambda s: s  # noqa: E731
+    for shape, exc, msg in [("3", TypeError, r"`action_shape` must be a shape tuple.*'3'"),
+                            ((1.7,), TypeError, r"`action_shape\[0\]` must be an int \(a float"),
+                            ((-1,), ValueError, r"`action_shape\[0\]` must be an int >= 0"),
+                            ((True,), TypeError, r"`action_shape\[0\]` must be an int, not a")]:
+        with pytest.raises(exc, match=r"host_program: " + msg):
+            jaxabs.host_program(f, shape, jnp.float32)
+    with pytest.raises(TypeError, match="`action_dtype` must be a real or bool dtype"):
+        jaxabs.host_program(f, (), jnp.complex64)
+    with pytest.raises(TypeError, match="`action_dtype` must be a numpy/jax dtype"):
+        jaxabs.host_program(f, (), "float33")
+    with pytest.raises(TypeError, match="`timeout` must be a real number, got str"):
+        jaxabs.host_program(f, (), jnp.float32, timeout="1")
+    with pytest.raises(TypeError, match="`strict_dtype` must be a bool"):
+        jaxabs.host_program(f, (), jnp.float32, strict_dtype=1)
+    prog = jaxabs.host_program(f, (2,), jnp.float32)
+    with pytest.raises(TypeError, match=r"`symbols` must be a real array \(complex"):
+        prog(jnp.ones((2, 2), jnp.complex64))
+    with pytest.raises(ValueError, match="zero-width"):
+        prog(jnp.ones((0, 2)))
+
+
+def test_bad_return_values_are_host_program_errors():
+    ragged = jaxabs.host_program(lambda s: [[1.0], [1.0, 2.0]], (1,), jnp.float32, name="rag")
+    with pytest.raises(jaxabs.HostProgramError, match="'rag' returned list"):
+        ragged(jnp.zeros((2, 1)))
+    cplx = jaxabs.host_program(lambda s: s.astype(np.complex64), (1,), jnp.float32, name="c")
+    with pytest.raises(jaxabs.HostProgramError, match="'c' returned dtype complex64"):
+        cplx(jnp.zeros((2, 1)))
+
+
+def test_calls_from_threads_are_serialised():
+    import threading
+    import time
+
+    active, overlaps = [0], [0]
+
+    def slow(s):
+        active[0] += 1
+        overlaps[0] = max(overlaps[0], active[0])
+        time.sleep(0.01)
+        active[0] -= 1
+        return s[:, :1].astype(np.float32)
+
+    prog = jaxabs.host_program(slow, (1,), jnp.float32)
+    threads = [threading.Thread(target=lambda: prog(jnp.ones((2, 1)))) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert prog.calls == 6 and overlaps[0] == 1
+
+
+def test_host_program_fingerprint_is_its_content():
+    from jaxabs._validate import fingerprint
+
+    a = jaxabs.host_program(lambda s: s * 1.0, (1,), jnp.float32)
+    b = jaxabs.host_program(lambda s: s * 2.0, (1,), jnp.float32)
+    before = fingerprint(a)
+    a(jnp.ones((2, 1)))  # the call counter is not part of it
+    assert fingerprint(a) == before != fingerprint(b)
