@@ -24,7 +24,14 @@ import numpy as np
 from jax.scipy.special import logsumexp
 from numpyro import handlers
 
-from jaxabs.infer._importance import Importance, ImportanceResult, _as_key_array
+from jaxabs import _validate as _v
+from jaxabs.infer._importance import (
+    Importance,
+    ImportanceResult,
+    _as_key_array,
+    _check_model_args,
+    _check_nonfinite,
+)
 
 __all__ = ["EnumeratedResult", "enumerate_site"]
 
@@ -44,7 +51,7 @@ class EnumeratedResult(NamedTuple):
 def enumerate_site(key: jax.Array, model: Callable, site: str, values: Sequence, *args,
                    guide: Callable | None = None, num_samples: int,
                    batch_size: int | None = None, vectorized: bool = False,
-                   **kwargs) -> EnumeratedResult:
+                   nonfinite: str = "raise", **kwargs) -> EnumeratedResult:
     """Enumerates `site` over `values`, importance sampling the other latents per value.
 
     Args:
@@ -58,25 +65,39 @@ def enumerate_site(key: jax.Array, model: Callable, site: str, values: Sequence,
       num_samples, batch_size: as for `Importance`, per value.
       vectorized: run all values in one jitted vmap with the value traced
         (fixed-structure models only; see the module docstring).
+      nonfinite: NaN/+inf log-weights: "raise" (default) or "mask", as for `Importance`.
 
     Returns:
       `EnumeratedResult`; `exp(log_probs)` is the posterior over the site.
     """
+    w = "enumerate_site"
+    key = _as_key_array(key, w)
+    if not isinstance(site, str) or not site:
+        _v.fail(w, "site", "a non-empty str (a sample site's name)", site, exc=TypeError)
+    if isinstance(values, (str, bytes)):
+        _v.fail(w, "values", "a 1D sequence of numbers", values, exc=TypeError)
+    values = _v.check_array(w, "values", values, kind="any", allow_empty=True)
     values = np.asarray(values)
     if values.ndim != 1 or values.shape[0] < 1:
         raise ValueError(f"enumerate_site: `values` must be a non-empty 1D sequence; got shape "
                          f"{values.shape}.")
-    keys = jax.random.split(_as_key_array(key), values.shape[0])
+    vectorized = _v.check_bool(w, "vectorized", vectorized)
+    _check_model_args(w, args, kwargs)
+    keys = jax.random.split(key, values.shape[0])
     if vectorized:
         results = _run_vectorized(keys, model, guide, site, values, args, kwargs,
-                                  num_samples=num_samples, batch_size=batch_size)
+                                  num_samples=num_samples, batch_size=batch_size,
+                                  nonfinite=nonfinite)
+        for r in results:
+            _check_nonfinite(w, r, nonfinite)
     else:
         results = []
         for i, v in enumerate(values):
             data = {site: v}
             cond_guide = None if guide is None else handlers.condition(guide, data=data)
             imp = Importance(handlers.condition(model, data=data), cond_guide,
-                             num_samples=num_samples, batch_size=batch_size)
+                             num_samples=num_samples, batch_size=batch_size,
+                             nonfinite=nonfinite)
             results.append(imp.run(keys[i], *args, **kwargs))
     if site in results[0].samples:
         raise ValueError(f"enumerate_site: site {site!r} is still latent after conditioning.")
@@ -104,10 +125,10 @@ def _conditioned_on_first_arg(fn: Callable, site: str) -> Callable:
 
 
 def _run_vectorized(keys, model, guide, site, values, args, kwargs, *, num_samples,
-                    batch_size) -> list[ImportanceResult]:
+                    batch_size, nonfinite) -> list[ImportanceResult]:
     cond_guide = None if guide is None else _conditioned_on_first_arg(guide, site)
     imp = Importance(_conditioned_on_first_arg(model, site), cond_guide,
-                     num_samples=num_samples, batch_size=batch_size)
+                     num_samples=num_samples, batch_size=batch_size, nonfinite=nonfinite)
     draw = jax.jit(jax.vmap(lambda k, v: imp.draw(k, v, *args, **kwargs)))
     stacked = draw(keys, jnp.asarray(values))
     return [jax.tree_util.tree_map(lambda x, i=i: x[i], stacked) for i in range(values.shape[0])]

@@ -35,10 +35,11 @@ from flax import struct
 from jax.sharding import NamedSharding, PartitionSpec
 from numpyro import handlers
 
+from jaxabs import _validate as _v
 from jaxabs._sharding import batch_mesh, shard_batch
 from jaxabs.infer._weights import (
+    _weight_stats,
     resample_indices,
-    weight_stats,
     weighted_mean,
     weighted_quantile,
 )
@@ -61,6 +62,7 @@ class ImportanceResult:
     ess: jax.Array  # [] effective sample size 1 / sum_i p_i^2
     log_evidence: jax.Array  # [] log Z_hat = log mean_i w_i, Z = p(x)
     log_evidence_stderr: jax.Array  # [] Monte Carlo standard error of log Z_hat
+    num_masked: jax.Array  # [] int32 NaN/+inf log-weights set to -inf (nonfinite="mask")
 
     @property
     def num_samples(self) -> int:
@@ -117,16 +119,46 @@ def _site_log_prob(site: dict) -> jax.Array:
     return jnp.sum(log_prob)
 
 
-def _as_key_array(key: jax.Array) -> jax.Array:
-    key = jnp.asarray(key) if not isinstance(key, jax.Array) else key
-    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        if key.shape != ():
-            raise ValueError(f"`key` must be a single PRNG key; got shape {key.shape}.")
-        return key
-    if key.shape == (2,) and key.dtype == jnp.uint32:
+def _as_key_array(key: jax.Array, where: str = "Importance.run") -> jax.Array:
+    key = _v.check_key(where, "key", key)
+    if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         return jax.random.wrap_key_data(key)
-    raise TypeError(f"`key` must be a PRNG key (jax.random.key or PRNGKey); got dtype "
-                    f"{key.dtype} and shape {key.shape}.")
+    return key
+
+
+def _check_model_args(where: str, args: tuple, kwargs: dict) -> None:
+    """Model arguments are traced: numbers, bools, None and real arrays only."""
+    named = [(f"args[{i}]", a) for i, a in enumerate(args)] + [
+        (f"{k}", a) for k, a in kwargs.items()]
+    for name, value in named:
+        for path, leaf in jax.tree_util.tree_flatten_with_path(value)[0]:
+            arg = name + jax.tree_util.keystr(path)
+            if isinstance(leaf, (str, bytes)) or not (
+                    isinstance(leaf, (bool, int, float, np.generic, np.ndarray, jax.Array))):
+                _v.fail(where, arg, "an array, a number or None (every model argument is "
+                        "traced; close over other settings with functools.partial)", leaf,
+                        exc=TypeError)
+            kind = np.dtype(jnp.result_type(leaf)).kind if not isinstance(
+                leaf, jax.Array) else np.dtype(leaf.dtype).kind
+            if kind == "c" or isinstance(leaf, complex):
+                _v.fail(where, arg, "real (complex data is never truncated to its real part)",
+                        leaf, exc=TypeError)
+            if kind not in "biuf" and not jnp.issubdtype(jnp.result_type(leaf),
+                                                          jax.dtypes.prng_key):
+                _v.fail(where, arg, "a real or bool array", exc=TypeError,
+                        got=f"dtype {np.asarray(leaf).dtype}")
+
+
+def _check_nonfinite(where: str, result: ImportanceResult, mode: str) -> None:
+    if mode == "raise" and not isinstance(result.log_weights, jax.core.Tracer):
+        lw = np.asarray(result.log_weights)
+        bad = np.isnan(lw) | (lw == np.inf)
+        if bad.any():
+            raise ValueError(
+                f"{where}: {int(bad.sum())} of {lw.size} log-weights are NaN or +inf (first: "
+                f"sample {int(np.flatnonzero(bad)[0])}), so the weights, ESS and evidence "
+                "would be NaN; fix the model/guide densities, or pass nonfinite='mask' to "
+                "drop those samples (counted in `result.num_masked`).")
 
 
 class Importance:
@@ -151,6 +183,12 @@ class Importance:
       shard: split every chunk's B samples over all devices (`jaxabs.shard_batch`
         on the per-sample keys plus a sharding constraint inside the chunk
         loop). B must be divisible by the device count.
+      nonfinite: what a NaN or `+inf` log-weight (a broken density, e.g. a guide
+        with zero density where it samples) does. `"raise"` (default): `run` raises
+        a `ValueError` counting them. `"mask"`: they are set to `-inf` (the sample
+        gets weight 0) and counted in `result.num_masked`. `-inf` log-weights (an
+        impossible sample) are always allowed. Under `jit`/`vmap` of `draw`, where
+        nothing can be raised, `"raise"` leaves them in place (NaN statistics).
 
     Compiles once per `Importance` object and argument shapes/dtypes; `run`
     with new data of the same shapes does not recompile. Non-array settings
@@ -179,31 +217,34 @@ class Importance:
 
     def __init__(self, model: Callable, guide: Callable | None = None, *, num_samples: int,
                  batch_size: int | None = None, params: dict | None = None,
-                 shard: bool = False):
+                 shard: bool = False, nonfinite: str = "raise"):
+        w = "Importance"
         if not callable(model):
             raise TypeError(f"Importance: `model` must be callable; got {type(model).__name__}.")
         if guide is not None and not callable(guide):
             raise TypeError(f"Importance: `guide` must be callable or None; got "
                             f"{type(guide).__name__}.")
-        if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)) \
-                or num_samples < 1:
-            raise ValueError(f"Importance: `num_samples` must be a positive int; got "
-                             f"{num_samples!r}.")
-        num_samples = int(num_samples)
+        num_samples = _v.check_int(w, "num_samples", num_samples, min=1)
+        batch_size = _v.check_int(w, "batch_size", batch_size, min=1, allow_none=True)
         if batch_size is None:
             batch_size = num_samples
-        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) \
-                or batch_size < 1:
-            raise ValueError(f"Importance: `batch_size` must be a positive int or None; got "
-                             f"{batch_size!r}.")
-        batch_size = min(int(batch_size), num_samples)
+        batch_size = min(batch_size, num_samples)
+        if params is not None and not isinstance(params, dict):
+            _v.fail(w, "params", "a dict {name: array} or None", params, exc=TypeError)
+        if params:
+            for k in params:
+                if not isinstance(k, str):
+                    _v.fail(w, "params", "a dict with str keys", exc=TypeError,
+                            got=f"key {_v.describe(k)}")
+            _check_model_args(w, (), {f"params[{k!r}]": x for k, x in params.items()})
         self.model = model
         self.guide = guide
         self.num_samples = num_samples
         self.batch_size = batch_size
         self.num_chunks = math.ceil(num_samples / batch_size)
         self.params = {} if params is None else dict(params)
-        self.shard = bool(shard)
+        self.shard = _v.check_bool(w, "shard", shard)
+        self.nonfinite = _v.check_choice(w, "nonfinite", nonfinite, ("raise", "mask"))
         self._sharding = None
         if self.shard:
             mesh = batch_mesh()
@@ -277,7 +318,12 @@ class Importance:
             out = jax.lax.map(chunk, keys_cb)  # [C, B, ...]
         out = jax.tree_util.tree_map(lambda x: x.reshape((c * b,) + x.shape[2:])[:n], out)
         sites, ret, log_w = out
-        stats = weight_stats(log_w)
+        bad = jnp.isnan(log_w) | (log_w == jnp.inf)
+        num_masked = jnp.zeros((), jnp.int32)
+        if self.nonfinite == "mask":
+            log_w = jnp.where(bad, -jnp.inf, log_w)
+            num_masked = jnp.sum(bad).astype(jnp.int32)
+        stats = _weight_stats(log_w)  # NaN/+inf are counted or raised by the caller
         return ImportanceResult(
             samples=sites,
             returns=ret,
@@ -286,6 +332,7 @@ class Importance:
             ess=stats.ess,
             log_evidence=stats.log_evidence,
             log_evidence_stderr=stats.log_evidence_stderr,
+            num_masked=num_masked,
         )
 
     def draw(self, key: jax.Array, *args, **kwargs) -> ImportanceResult:
@@ -298,8 +345,11 @@ class Importance:
         Returns:
           `ImportanceResult` with N samples.
         """
-        keys = self._sample_keys(_as_key_array(key))
-        return self._impl(keys, self.params, args, kwargs)
+        _check_model_args("Importance.draw", args, kwargs)
+        keys = self._sample_keys(_as_key_array(key, "Importance.draw"))
+        result = self._impl(keys, self.params, args, kwargs)
+        _check_nonfinite("Importance.draw", result, self.nonfinite)
+        return result
 
     def run(self, key: jax.Array, *args, **kwargs) -> ImportanceResult:
         """Draws and weights N samples in one jitted call (sharded when `shard=True`).
@@ -312,8 +362,16 @@ class Importance:
         Returns:
           `ImportanceResult` (samples `[N, ...]`, log-weights `[N]`, ESS,
           log-evidence and its standard error).
+
+        Raises:
+          TypeError: `key` is not one PRNG key, or an argument is not a real array,
+            number or None.
+          ValueError: a batch of keys, or (nonfinite="raise") NaN/+inf log-weights.
         """
+        _check_model_args("Importance.run", args, kwargs)
         keys = self._jit_keys(_as_key_array(key))
         if self.shard:
             keys = shard_batch(keys)
-        return self._jit_impl(keys, self.params, args, kwargs)
+        result = self._jit_impl(keys, self.params, args, kwargs)
+        _check_nonfinite("Importance.run", result, self.nonfinite)
+        return result

@@ -17,7 +17,10 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.special import logsumexp
+
+from jaxabs import _validate as _v
 
 __all__ = [
     "WeightStats",
@@ -37,14 +40,36 @@ class WeightStats(NamedTuple):
     log_evidence_stderr: jax.Array  # [] Monte Carlo standard error of log Z_hat (delta method)
 
 
-def _check_log_weights(log_weights: jax.Array, name: str = "log_weights") -> jax.Array:
-    log_weights = jnp.asarray(log_weights)
+def _check_log_weights(log_weights: jax.Array, name: str = "log_weights",
+                       where: str = "weight_stats") -> jax.Array:
+    """`[N]` real floating log-weights, N >= 1; concrete ones must not be NaN or +inf.
+
+    `-inf` (a zero weight) is allowed. NaN and `+inf` make every statistic NaN, so
+    concrete arrays holding them are refused; traced ones cannot be inspected (see
+    `Importance(nonfinite=...)`, which counts and optionally masks them under jit).
+    """
+    if isinstance(log_weights, (str, bytes)) or log_weights is None:
+        _v.fail(where, name, "a float array [N]", log_weights, exc=TypeError)
+    log_weights = jnp.asarray(log_weights) if not isinstance(
+        log_weights, jax.Array) else log_weights
+    if jnp.issubdtype(log_weights.dtype, jnp.complexfloating):
+        _v.fail(where, name, "real floating point (complex is never truncated)",
+                exc=TypeError, got=f"dtype {log_weights.dtype}")
     if log_weights.ndim != 1:
-        raise ValueError(f"`{name}` must have shape [N]; got shape {log_weights.shape}.")
+        raise ValueError(f"{where}: `{name}` must have shape [N]; got shape "
+                         f"{log_weights.shape}.")
     if log_weights.shape[0] < 1:
-        raise ValueError(f"`{name}` must hold at least one weight.")
+        raise ValueError(f"{where}: `{name}` must hold at least one weight.")
     if not jnp.issubdtype(log_weights.dtype, jnp.floating):
-        raise TypeError(f"`{name}` must be floating point; got {log_weights.dtype}.")
+        raise TypeError(f"{where}: `{name}` must be floating point; got {log_weights.dtype}.")
+    if not isinstance(log_weights, jax.core.Tracer):
+        a = np.asarray(log_weights)
+        bad = np.isnan(a) | (a == np.inf)
+        if bad.any():
+            raise ValueError(
+                f"{where}: `{name}` must not hold NaN or +inf (they make every weight, the ESS "
+                f"and the evidence NaN), got {int(bad.sum())} of {a.size} (first at index "
+                f"{int(np.flatnonzero(bad)[0])}); -inf (a zero weight) is allowed.")
     return log_weights
 
 
@@ -59,12 +84,17 @@ def weight_stats(log_weights: jax.Array) -> WeightStats:
     Args:
       log_weights: `[N]` unnormalised log-weights (may contain `-inf`; if all are `-inf`
         the result has ESS 0, log-evidence `-inf`, zero weights and an infinite stderr).
+        NaN and `+inf` are refused with a `ValueError` (when concrete).
 
     Returns:
       `WeightStats(log_normalized_weights [N], ess [], log_evidence [],
       log_evidence_stderr [])`. With N == 1 the standard error is 0.
     """
-    log_weights = _check_log_weights(log_weights)
+    return _weight_stats(_check_log_weights(log_weights))
+
+
+def _weight_stats(log_weights: jax.Array) -> WeightStats:
+    """`weight_stats` without the argument checks (for callers that checked or count them)."""
     n = log_weights.shape[0]
     log_total = logsumexp(log_weights)
     # Every weight zero (all -inf, e.g. an impossible observation): report it as ESS 0,
@@ -97,11 +127,16 @@ def weighted_mean(values: Any, log_normalized_weights: jax.Array, *,
     Returns:
       A pytree of `[...]` estimates, or `(estimates, stderrs)` with `with_stderr`.
     """
-    log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights")
+    log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights",
+                               "weighted_mean")
+    with_stderr = _v.check_bool("weighted_mean", "with_stderr", with_stderr)
     p = jnp.exp(log_p)
 
     def _mean(v):
         v = jnp.asarray(v)
+        if jnp.issubdtype(v.dtype, jnp.complexfloating):
+            _v.fail("weighted_mean", "values", "real arrays (complex is never truncated)",
+                    exc=TypeError, got=f"dtype {v.dtype}")
         if v.ndim < 1 or v.shape[0] != p.shape[0]:
             raise ValueError(f"weighted_mean: every leaf of `values` needs a leading axis of "
                              f"size N={p.shape[0]}; got shape {v.shape}.")
@@ -136,14 +171,19 @@ def weighted_quantile(values: jax.Array, log_normalized_weights: jax.Array,
     Returns:
       `[...]` (scalar q) or `[K, ...]` quantiles, dtype of `values`.
     """
-    log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights")
+    w = "weighted_quantile"
+    log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights", w)
+    values = _v.check_array(w, "values", values, kind="any", finite=False)
     values = jnp.asarray(values)
     if values.ndim < 1 or values.shape[0] != log_p.shape[0]:
         raise ValueError(f"weighted_quantile: `values` needs a leading axis of size "
                          f"N={log_p.shape[0]}; got shape {values.shape}.")
+    if isinstance(q, (bool, np.bool_)):
+        _v.fail(w, "q", "a level in [0, 1] or an array of them, not a bool", q, exc=TypeError)
+    q = _v.check_array(w, "q", q, kind="number", ndim=(0, 1))
+    if not isinstance(q, jax.core.Tracer) and np.any((np.asarray(q) < 0) | (np.asarray(q) > 1)):
+        _v.fail(w, "q", "levels in [0, 1]", got=f"{np.asarray(q).tolist()}"[:80])
     q = jnp.asarray(q, jnp.result_type(float))
-    if q.ndim > 1:
-        raise ValueError(f"weighted_quantile: `q` must be a scalar or [K]; got shape {q.shape}.")
     n = values.shape[0]
     flat = values.reshape(n, -1)  # [N, E]
     p = jnp.exp(log_p)
@@ -173,10 +213,10 @@ def resample_indices(key: jax.Array, log_normalized_weights: jax.Array, num_draw
     Returns:
       `[M]` int32 indices into the N samples.
     """
-    log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights")
-    if not isinstance(num_draws, int) or num_draws < 1:
-        raise ValueError(f"resample_indices: `num_draws` must be a positive int; got "
-                         f"{num_draws!r}.")
+    w = "resample_indices"
+    key = _v.check_key(w, "key", key)
+    log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights", w)
+    num_draws = _v.check_int(w, "num_draws", num_draws, min=1)
     if method == "multinomial":
         return jax.random.categorical(key, log_p, shape=(num_draws,)).astype(jnp.int32)
     if method != "systematic":
