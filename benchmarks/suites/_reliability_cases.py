@@ -31,6 +31,8 @@ class Case:
       run: the call.
       check: for `expected=None`: `check(result) -> bool`.
       show: for `expected=None`: `show(result) -> str`, the observed column.
+      cls: the failure class the case guards against (issue 24's classes, `CLASSES`);
+        empty: derived from the area (`case_class`).
     """
 
     area: str
@@ -40,6 +42,33 @@ class Case:
     run: Callable[[], object]
     check: Callable[[object], bool] | None = None
     show: Callable[[object], str] | None = None
+    cls: str = ""
+
+
+# Issue 24's failure classes, in the order the suite's table lists them.
+SILENT = "silent wrong result"
+DEEP = "crash deep inside"
+LATE = "late error"
+RAW = "raw error naming nothing"
+LENIENT = "lenient conversion"
+BAD_INPUT = "bad input (named error)"
+FAULT = "program / file fault"
+NUMERICAL = "numerical fault"
+REPRO = "determinism & resume"
+CLASSES = (SILENT, DEEP, LATE, RAW, LENIENT, BAD_INPUT, FAULT, NUMERICAL, REPRO)
+
+
+def case_class(case: Case) -> str:
+    """The case's failure class: its own `cls`, or one derived from its area."""
+    if case.cls:
+        return case.cls
+    if case.area in ("determinism", "resume", "sharding") and case.expected is None:
+        return REPRO
+    if case.area == "numerical" or case.expected is None:
+        return NUMERICAL
+    if case.area in ("host_program", "checkpoint"):
+        return FAULT
+    return BAD_INPUT
 
 
 T = 10
@@ -225,9 +254,9 @@ def perceptor_cases() -> list[Case]:
              train(symbols=4)),
         Case("pc.train", "program not callable", TypeError, r"`program` must be callable, got int",
              train(program=3)),
-        Case("pc.TrainConfig", "iterations given as a str", ValueError,
-             r"`iterations` must be an int >= 0, got '2'",
-             lambda: pc.TrainConfig(iterations="2")),
+        Case("pc.TrainConfig", "iterations given as a str", TypeError,
+             r"`iterations` must be an int, got str '2'",
+             lambda: pc.TrainConfig(iterations="2"), cls=RAW),
         Case("pc.TrainConfig", "num_episodes 0", ValueError, r"`num_episodes` must be an int >= 1",
              lambda: pc.TrainConfig(num_episodes=0)),
         Case("pc.TrainConfig", "gamma 1.5", ValueError, r"`gamma` must be in \[0, 1\], got 1.5",
@@ -361,20 +390,20 @@ def infer_cases() -> list[Case]:
 
     return [
         Case("infer.Importance", "num_samples 0", ValueError,
-             r"`num_samples` must be a positive int; got 0",
+             r"`num_samples` must be an int >= 1, got int 0",
              lambda: infer.Importance(infer.coin_flip_model, num_samples=0)),
         Case("infer.Importance", "model not callable", TypeError,
              r"`model` must be callable; got int", lambda: infer.Importance(3, num_samples=10)),
         Case("infer.Importance", "int key", TypeError, r"`key` must be a PRNG key",
              lambda: infer.Importance(infer.coin_flip_model, num_samples=10).run(0, 1.0)),
-        Case("infer.Importance", "batch_size 0", ValueError, r"`batch_size` must be a positive",
+        Case("infer.Importance", "batch_size 0", ValueError, r"`batch_size` must be an int >= 1",
              lambda: infer.Importance(infer.coin_flip_model, num_samples=10, batch_size=0)),
         Case("infer.weight_stats", "log-weights [2, 2]", ValueError,
              r"`log_weights` must have shape \[N\]; got shape \(2, 2\)",
              lambda: infer.weight_stats(jnp.zeros((2, 2)))),
         Case("infer.weight_stats", "integer log-weights", TypeError, r"must be floating point",
              lambda: infer.weight_stats(jnp.zeros(3, jnp.int32))),
-        Case("infer.resample_indices", "0 draws", ValueError, r"`num_draws` must be a positive",
+        Case("infer.resample_indices", "0 draws", ValueError, r"`num_draws` must be an int >= 1",
              lambda: infer.resample_indices(jax.random.key(0), jnp.zeros(3), 0)),
         Case("numerical", "all importance weights zero (impossible data)", None,
              "ESS 0, log Z -inf, weights 0, no NaN", underflow,
@@ -452,7 +481,180 @@ def numerical_cases() -> list[Case]:
     ]
 
 
+# ----------------------------------------------------------------------------- issue 24
+# The hostile classes of issue 24 in the perceptor, infer and host-program entry points
+# (this module's scope). The pimachine and GLIDE cases of the same classes are added with
+# their fixes by the helpers of those subpackages; they are listed in `PENDING_ELSEWHERE`.
+PENDING_ELSEWHERE = (
+    "pm: program parser/printer/==/depth/complexity at 500 levels of nesting (crash deep)",
+    "pm: formula parser exponent bomb 9**9**9**9 and unbounded nesting (crash deep)",
+    "pm.Spec: e_max=inf/nan, loss_weight=nan, complexity_weights with nan (silent)",
+    "pm.Spec: e_max='0.1' (raw error), action names 'a b', '', 'do' (lenient)",
+    "pm.induce: resuming a checkpoint of a search with another lambda (silent; fingerprint)",
+    "pm.Trace: complex data, zero-width [T, 0] variables (silent)",
+    "pm.regress: 2-D input (crash deep)",
+    "pm.induce: checkpoint_dir a file, validated before the search (late)",
+    "glide.infer_segments(method='dp', plan_log_prior=[-inf]) NaN probabilities (silent)",
+    "glide: fixations scaled by 1e30 non-monotone cuts (silent)",
+    "glide.localise: fixations and segmentation of different lengths (silent)",
+)
+
+
+class _Bandit:
+    """A one-step Brax-protocol env with a constant observation; reward `bad` if given."""
+
+    observation_size = 2
+    action_size = 1
+    backend = "jax"
+
+    def __init__(self, bad=None):
+        self.bad = bad
+
+    def reset(self, rng):
+        from brax.envs.base import State
+        z = jnp.zeros((), jnp.float32)
+        return State(None, jnp.ones((2,), jnp.float32), z, z, {}, {})
+
+    def step(self, state, action):
+        reward = -jnp.sum((action - 1.0) ** 2)
+        if self.bad is not None:
+            reward = reward * 0 + self.bad
+        return state.replace(reward=reward, done=jnp.ones((), jnp.float32))
+
+
+def _nan_model(bad):
+    def model():
+        import numpyro
+        import numpyro.distributions as dist
+        theta = numpyro.sample("theta", dist.Uniform(0.0, 1.0))
+        numpyro.factor("f", jnp.where(theta > 0.75, bad, 0.0))
+
+    return model
+
+
+def _diverging_train():
+    from jaxabs import perceptor as pc
+    cfg = pc.TrainConfig(iterations=2, num_episodes=4, episode_length=1, hidden=8,
+                         chunk_size=1, verbose=False)
+    return pc.train(_Bandit(bad=jnp.nan), None, symbols=pc.GaussianSymbols(1),
+                    key=jax.random.key(0), config=cfg)
+
+
+def _host_jit(fn, shape=(1,), dtype=jnp.float32):
+    import jaxabs
+    prog = jaxabs.host_program(fn, shape, dtype)
+    with jaxabs.host_program_errors():
+        return jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 1))))
+
+
+def hostile_cases() -> list[Case]:
+    """Issue 24's classes (silent, deep, late, raw, lenient) in this scope's entry points."""
+    import jaxabs
+    from jaxabs import infer
+    from jaxabs import perceptor as pc
+
+    imp = lambda **kw: infer.Importance(infer.coin_flip_model, **kw)  # noqa: E731
+    key = jax.random.key(0)
+    keys = jax.random.split(key, 3)
+    hp = lambda shape: (lambda: jaxabs.host_program(lambda s: s, shape))  # noqa: E731
+
+    def masked():
+        return infer.Importance(_nan_model(jnp.nan), num_samples=256, nonfinite="mask").run(key)
+
+    return [
+        # silent wrong results -> a clear error or a documented, reported meaning
+        Case("infer.Importance", "one NaN log-weight", ValueError,
+             r"Importance\.run: \d+ of 64 log-weights are NaN or \+inf",
+             lambda: infer.Importance(_nan_model(jnp.nan), num_samples=64).run(key), cls=SILENT),
+        Case("infer.Importance", "+inf log-weights", ValueError, r"NaN or \+inf",
+             lambda: infer.Importance(_nan_model(jnp.inf), num_samples=64).run(key), cls=SILENT),
+        Case("infer.Importance", "NaN log-weights, nonfinite='mask'", None,
+             "masked samples counted, finite ESS and log Z", masked, cls=SILENT,
+             check=lambda r: int(r.num_masked) > 0 and np.isfinite(float(r.ess))
+             and np.isfinite(float(r.log_evidence)),
+             show=lambda r: f"{int(r.num_masked)} masked, ESS {float(r.ess):.4g}"),
+        Case("infer.weight_stats", "a NaN log-weight", ValueError,
+             r"must not hold NaN or \+inf .*got 1 of 2",
+             lambda: infer.weight_stats(jnp.array([0.0, jnp.nan])), cls=SILENT),
+        Case("infer.Importance", "a batch of keys", ValueError,
+             r"`key` must be one PRNG key, not a batch", lambda: imp(num_samples=8).run(keys, 1.0),
+             cls=SILENT),
+        Case("infer.Importance", "complex data", TypeError,
+             r"`args\[0\]` must be real \(complex data is never truncated",
+             lambda: imp(num_samples=8).run(key, np.complex64(1.0)), cls=SILENT),
+        Case("pc.train", "loss turns NaN", ValueError,
+             r"train: training diverged: the loss became nan in iteration 1", _diverging_train,
+             cls=SILENT),
+        Case("pc.train", "a batch of keys", ValueError, r"`key` must be one PRNG key, not a batch",
+             lambda: pc.train(_Bandit(), None, symbols=pc.GaussianSymbols(1), key=keys),
+             cls=SILENT),
+        Case("host_program", "int64 actions beyond int32", jaxabs.HostProgramError,
+             r"outside int32's range .*would wrap",
+             lambda: _host_jit(lambda s: np.full(s.shape[0], 2**31, np.int64), (), np.int64),
+             cls=SILENT),
+        Case("host_program", "complex symbols", TypeError, r"`symbols` must be a real array",
+             lambda: jaxabs.host_program(lambda s: s, (1,))(jnp.ones((2, 1), jnp.complex64)),
+             cls=SILENT),
+        Case("host_program", "zero-width symbols [0, 1]", ValueError, r"zero-width axes",
+             lambda: jaxabs.host_program(lambda s: s, (1,))(jnp.ones((0, 1))), cls=SILENT),
+        # crashes deep inside -> an error at the boundary
+        Case("infer.Importance", "a str model argument", TypeError,
+             r"`args\[0\]` must be an array, a number or None",
+             lambda: imp(num_samples=8).run(key, "1.0"), cls=DEEP),
+        Case("host_program", "program returns a ragged list", jaxabs.HostProgramError,
+             r"returned list, which is not an array",
+             lambda: _host_jit(lambda s: [[1.0], [1.0, 2.0]]), cls=DEEP),
+        Case("pc.envs.Pong", "config.ball_speed NaN", ValueError,
+             r"`config.ball_speed` must be a finite real number",
+             lambda: pc.envs.Pong(pc.envs.PongConfig(ball_speed=float("nan"))), cls=DEEP),
+        # raw errors naming nothing -> the function, the argument, what was expected
+        Case("infer.Importance", "num_samples '100'", TypeError,
+             r"Importance: `num_samples` must be an int, got str '100'",
+             lambda: imp(num_samples="100"), cls=RAW),
+        Case("host_program", "HostProgramError under jit", jaxabs.HostProgramError,
+             r"'_boom' raised KeyError",
+             lambda: _host_jit(_boom), cls=RAW),
+        Case("pc.TrainConfig", "learning_rate '1e-3'", TypeError,
+             r"`learning_rate` must be a real number, got str",
+             lambda: pc.TrainConfig(learning_rate="1e-3"), cls=RAW),
+        Case("pc.PPOConfig", "learning_rate 'x'", TypeError,
+             r"PPOConfig: `learning_rate` must be a real number",
+             lambda: pc.PPOConfig(learning_rate="x"), cls=RAW),
+        Case("host_program", "timeout '1'", TypeError, r"`timeout` must be a real number",
+             lambda: jaxabs.host_program(lambda s: s, (1,), timeout="1"), cls=RAW),
+        Case("pc.envs.GridWorld", "pick_prob '0.5'", TypeError,
+             r"`pick_prob` must be a real number, got str",
+             lambda: pc.envs.GridWorld(pick_prob="0.5"), cls=RAW),
+        # lenient conversions -> refused
+        Case("host_program", "action_shape '3'", TypeError,
+             r"`action_shape` must be a shape tuple of ints", hp("3"), cls=LENIENT),
+        Case("host_program", "action_shape (1.7,)", TypeError,
+             r"`action_shape\[0\]` must be an int \(a float is never truncated", hp((1.7,)),
+             cls=LENIENT),
+        Case("host_program", "action_shape (-1,)", ValueError,
+             r"`action_shape\[0\]` must be an int >= 0", hp((-1,)), cls=LENIENT),
+        Case("infer.Importance", "num_samples 2.7", TypeError,
+             r"`num_samples` must be an int \(a float is never truncated",
+             lambda: imp(num_samples=2.7), cls=LENIENT),
+        Case("infer.Importance", "num_samples True", TypeError,
+             r"`num_samples` must be an int, not a bool", lambda: imp(num_samples=True),
+             cls=LENIENT),
+        Case("pc.TrainConfig", "iterations 2.0", TypeError,
+             r"`iterations` must be an int \(a float", lambda: pc.TrainConfig(iterations=2.0),
+             cls=LENIENT),
+        Case("pc.GaussianSymbols", "dim True", ValueError, r"`dim` must be a positive int",
+             lambda: pc.GaussianSymbols(True), cls=LENIENT),
+        Case("pc.CategoricalSymbols", "sizes '3'", TypeError,
+             r"`sizes` must be an int or a tuple of ints", lambda: pc.CategoricalSymbols("3"),
+             cls=LENIENT),
+    ]
+
+
+def _boom(s):
+    raise KeyError("no such symbol")
+
+
 def subpackage_cases() -> list[Case]:
     """All bad-input and numerical cases of pimachine, perceptor, glide and infer."""
     return (pimachine_cases() + perceptor_cases() + glide_cases() + infer_cases()
-            + numerical_cases())
+            + numerical_cases() + hostile_cases())

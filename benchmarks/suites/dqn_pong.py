@@ -32,8 +32,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from benchmarks import register
-from benchmarks import pong
+from benchmarks import pong, register
 
 PRETRAINED = Path(pong.__file__).resolve().parent / "pretrained"
 

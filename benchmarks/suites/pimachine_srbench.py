@@ -46,7 +46,6 @@ import numpy as np
 import sympy
 
 from benchmarks import register
-from jaxabs import pimachine as pm
 from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
@@ -59,6 +58,7 @@ from benchmarks.suites._srbench import (
     strogatz_data,
     sympy_numeric,
 )
+from jaxabs import pimachine as pm
 
 CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "FeynmanEquations.csv"
 METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn", "kozax")

@@ -19,7 +19,18 @@ import numpy as np
 
 import jaxabs
 from benchmarks import register
-from benchmarks.suites._reliability_cases import Case, subpackage_cases
+from benchmarks.suites._reliability_cases import (
+    CLASSES,
+    FAULT,
+    LATE,
+    PENDING_ELSEWHERE,
+    RAW,
+    SILENT,
+    Case,
+    _Bandit,
+    case_class,
+    subpackage_cases,
+)
 
 
 def _host(fn, shape=(1,), dtype=jnp.float32, **kw):
@@ -62,7 +73,53 @@ def _ckpt_cases(workdir: Path | None = None) -> list[Case]:
     data[len(data) // 3] ^= 0xFF
     flipped.write_bytes(bytes(data))
     other = {"w": jnp.ones((3, 3)), "step": jnp.zeros([], jnp.int32)}
-    return [
+    ints = {"w": jnp.ones((2, 3), jnp.int32), "step": jnp.zeros([], jnp.int32)}
+    edited = _forge(tmp / "ckpt_5.msgpack", {"step": -5, "tree": {}, "meta": {}})
+    stray = tmp / "stray"
+    stray.mkdir(exist_ok=True)
+    jaxabs.save_checkpoint(stray / "ckpt_2.msgpack", tree, step=2)
+    for name in ("ckpt_²³.msgpack", "ckpt_9.msgpack.bak", "notes.txt"):
+        (stray / name).write_text("x")
+    orphans = tmp / "orphans"
+    orphans.mkdir(exist_ok=True)
+    (orphans / "ckpt_1.msgpack.x1y2.tmp").write_bytes(b"partial")
+    file = tmp / "a_file"
+    file.write_text("x")
+
+    def save_after_orphan():
+        jaxabs.save_checkpoint(orphans / "ckpt_1.msgpack", tree, step=1)
+        return sorted(p.name for p in orphans.iterdir())
+
+    def train_into_file():
+        from jaxabs import perceptor as pc  # noqa: PLC0415
+
+        cfg = pc.TrainConfig(iterations=1, num_episodes=2, episode_length=1, hidden=8,
+                             checkpoint_dir=str(file), verbose=False)
+        return pc.train(_Bandit(), None, symbols=pc.GaussianSymbols(1), key=jax.random.key(0),
+                        config=cfg)
+
+    cases = [
+        Case("checkpoint", "float leaf into an int target", ValueError,
+             r"field `tree\['w'\]` has dtype float32, the target expects int32",
+             lambda: jaxabs.restore_checkpoint(good, ints), cls=SILENT),
+        Case("checkpoint", "hand-edited negative step", ValueError,
+             r"ckpt_5\.msgpack: field `step` must be an int >= 0, got int -5",
+             lambda: jaxabs.read_checkpoint_meta(edited), cls=RAW),
+        Case("checkpoint", "stray files in the folder", None, "ckpt_2.msgpack (the rest ignored)",
+             lambda: jaxabs.latest_checkpoint(stray), cls=RAW,
+             check=lambda p: p is not None and p.name == "ckpt_2.msgpack",
+             show=lambda p: f"latest: {getattr(p, 'name', p)}"),
+        Case("checkpoint", "orphan temporary file of an interrupted save", None,
+             "removed by the next save", save_after_orphan, cls=FAULT,
+             check=lambda names: names == ["ckpt_1.msgpack"],
+             show=lambda names: f"folder holds {names}"),
+        Case("checkpoint", "save under a file", ValueError, r"which is an existing file",
+             lambda: jaxabs.save_checkpoint(file / "c.msgpack", tree), cls=LATE),
+        Case("pc.train", "checkpoint_dir is a file", ValueError,
+             r"train: `config.checkpoint_dir` must be a directory, got .*an existing file",
+             train_into_file, cls=LATE),
+    ]
+    return cases + [
         Case(
             "checkpoint",
             "truncated file",
@@ -99,6 +156,18 @@ def _ckpt_cases(workdir: Path | None = None) -> list[Case]:
             lambda: jaxabs.restore_checkpoint(flipped, tree),
         ),
     ]
+
+
+def _forge(path: Path, body: dict) -> Path:
+    """A hand-edited checkpoint: valid format and checksum around an edited body."""
+    import hashlib  # noqa: PLC0415
+
+    from flax import serialization  # noqa: PLC0415
+
+    raw = serialization.msgpack_serialize(body)
+    path.write_bytes(serialization.msgpack_serialize(
+        {"format": "jaxabs-checkpoint-1", "sha256": hashlib.sha256(raw).hexdigest(), "body": raw}))
+    return path
 
 
 def foundation_cases(workdir: Path | None = None) -> list[Case]:
@@ -165,7 +234,7 @@ def foundation_cases(workdir: Path | None = None) -> list[Case]:
             "progress",
             "chunk_size 0",
             ValueError,
-            r"`chunk_size` must be positive",
+            r"`chunk_size` must be an int >= 1",
             lambda: jaxabs.run_chunked(lambda s, n: (s, {}), 0, 3, chunk_size=0),
         ),
     ]
@@ -193,6 +262,7 @@ def run_case(case: Case) -> dict:
             and re.search(case.pattern, str(e), re.S) is not None
         observed = f"{type(e).__name__}: {msg[:110]}"
     return {
+        "class": case_class(case),
         "area": case.area,
         "case": case.name,
         "expected": case.pattern if case.expected is None
@@ -327,6 +397,7 @@ def all_cases(quick: bool = True, workdir: Path | None = None) -> list[Case]:
 def run(ctx):
     scratch = Path(ctx.out_dir) / "reliability_scratch"  # nothing is written elsewhere
     rows = [run_case(c) for c in all_cases(quick=ctx.quick, workdir=scratch)]
+    rows.sort(key=lambda r: CLASSES.index(r["class"]))  # grouped by failure class (stable)
     shutil.rmtree(scratch, ignore_errors=True)
     failed = [r for r in rows if r["pass"] != "PASS"]
     for r in failed:
@@ -336,7 +407,13 @@ def run(ctx):
         by_area.setdefault(r["area"].split(".")[0].split(" ")[0], []).append(r)
     summary = [{"area": a, "cases": len(rs), "passed": sum(r["pass"] == "PASS" for r in rs),
                 "ms": sum(r["ms"] for r in rs)} for a, rs in by_area.items()]
-    notes = ["pm.induce resumes from a copied mid-run checkpoint (atomic writes make that "
+    by_class = [{"class": c, "cases": sum(r["class"] == c for r in rows),
+                 "passed": sum(r["class"] == c and r["pass"] == "PASS" for r in rows)}
+                for c in CLASSES if any(r["class"] == c for r in rows)]
+    notes = ["Rows are grouped by issue 24's failure classes (column `class`). Cases of "
+             "these classes for pimachine and GLIDE come with those subpackages' fixes: "
+             + "; ".join(PENDING_ELSEWHERE) + ".",
+             "pm.induce resumes from a copied mid-run checkpoint (atomic writes make that "
              "the state a SIGKILL leaves); pc.train is SIGKILLed in a subprocess (full mode)."]
     if ctx.quick:
         notes.append("quick mode: pc.train determinism, SIGKILL/resume, host fault in "
@@ -344,7 +421,7 @@ def run(ctx):
                      "tests/reliability).")
     return {
         "table": rows,
-        "tables": {"summary by area": summary},
+        "tables": {"summary by class": by_class, "summary by area": summary},
         "metrics": {"cases": len(rows), "passed": len(rows) - len(failed)},
         "notes": notes,
     }

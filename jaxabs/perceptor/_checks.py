@@ -1,4 +1,5 @@
-"""Argument checks for perceptor drivers: the Brax env protocol and the program's actions.
+"""Checks for perceptor drivers: the Brax env protocol, the program's actions, and the
+non-finite stop of the training loops (`stop_if_nonfinite`).
 
 Both checks only trace (`jax.eval_shape`): nothing is computed and a host program is not
 called, so they cost a trace of `reset`, `step` and the program, and give a message naming
@@ -14,8 +15,11 @@ from collections.abc import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["check_env", "check_program"]
+from jaxabs import _validate as _v
+
+__all__ = ["check_env", "check_program", "stop_if_nonfinite"]
 
 _STATE_FIELDS = ("obs", "reward", "done", "info")
 
@@ -137,3 +141,47 @@ def check_program(env, program: Callable, symbols, *, num_episodes: int,
                              f"from {a.dtype}{list(a.shape[1:])} (reset) to "
                              f"{b.dtype}{list(b.shape[1:])}; a scan carry must keep its "
                              "shapes and dtypes.")
+
+
+_WATCHED = ("loss", "grad_norm")
+
+
+def stop_if_nonfinite(caller: str, step: int, state, metrics, *, kept=None) -> None:
+    """Stops training with a `ValueError` when it has diverged.
+
+    Called after every chunk, *before* it is checkpointed, so the last checkpoint on
+    disk is the last good one. Checks the per-iteration `loss` and `grad_norm` metrics
+    (`[n]`, the chunk's iterations) and every floating leaf of `state.params`.
+
+    Args:
+      caller: the public function's name, for the message.
+      step: iterations done after this chunk.
+      state: the state after the chunk (with `params`).
+      metrics: the chunk's metrics `{name: [n]}`.
+      kept: the last good checkpoint's path (or None), named in the message.
+
+    Raises:
+      ValueError: loss, gradients or parameters are NaN/inf (as for non-finite actions).
+    """
+    first, what = None, None
+    for name in _WATCHED:
+        if name in metrics:
+            v = np.atleast_1d(np.asarray(metrics[name]))
+            bad = ~np.isfinite(v.reshape(v.shape[0], -1)).all(axis=1) if v.size else v
+            if bad.any():
+                i = step - len(v) + 1 + int(np.argmax(bad))
+                if first is None or i < first:
+                    value = v.reshape(v.shape[0], -1)[int(np.argmax(bad))][0]
+                    first, what = i, f"the {name.replace('_', ' ')} became {value}"
+    params_ok = bool(_v.all_finite(getattr(state, "params", None)))
+    if first is None and params_ok:
+        return
+    if first is None:
+        what, where = "the parameters became non-finite", f"by iteration {step}"
+    else:
+        where = f"in iteration {first}"
+    raise ValueError(
+        f"{caller}: training diverged: {what} {where}; training stopped"
+        + (f", last good checkpoint kept: {kept}" if kept else " (no checkpoint written)")
+        + ". Lower `learning_rate`, keep `max_grad_norm` > 0, or check the rewards and the "
+        "program's actions for extreme values.")

@@ -39,6 +39,7 @@ import numpy as np
 import optax
 from brax.envs.base import Env, State
 
+from jaxabs import _validate as _v
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import (
@@ -164,6 +165,7 @@ class StackedConfig:
     def __post_init__(self):
         if not isinstance(self.train, TrainConfig):
             raise TypeError("StackedConfig: `train` must be a TrainConfig.")
+        _v.check_float("StackedConfig", "pretrained_learning_rate", self.pretrained_learning_rate)
         if not self.pretrained_learning_rate >= 0:
             raise ValueError(f"StackedConfig: `pretrained_learning_rate` must be >= 0, got "
                              f"{self.pretrained_learning_rate}.")

@@ -30,8 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxabs import _validate as _v
 from jaxabs._progress import run_chunked
-from jaxabs.perceptor._checks import check_env, check_program
+from jaxabs.perceptor._checks import check_env, check_program, stop_if_nonfinite
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
@@ -74,9 +75,24 @@ class PPOConfig:
     def __post_init__(self):
         for name in ("iterations", "num_episodes", "episode_length", "epochs", "minibatches",
                      "chunk_size"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < (0 if name == "iterations" else 1):
-                raise ValueError(f"PPOConfig: `{name}` must be a positive int, got {v!r}.")
+            _v.check_int("PPOConfig", name, getattr(self, name),
+                         min=0 if name == "iterations" else 1)
+        _v.check_int("PPOConfig", "num_actions", self.num_actions, min=1)
+        _v.check_int("PPOConfig", "hidden", self.hidden, min=1)
+        for name, lo, hi, lo_open in (("learning_rate", 0, None, True), ("gamma", 0, 1, False),
+                                      ("gae_lambda", 0, 1, False), ("clip_eps", 0, None, True),
+                                      ("vf_coef", None, None, False),
+                                      ("ent_coef", None, None, False),
+                                      ("max_grad_norm", 0, None, True)):
+            _v.check_float("PPOConfig", name, getattr(self, name), min=lo, max=hi,
+                           min_open=lo_open)
+        if self.verbose is not None:
+            _v.check_bool("PPOConfig", "verbose", self.verbose)
+        if isinstance(self.conv_features, (str, bytes)):
+            _v.fail("PPOConfig", "conv_features", "a tuple of positive ints", self.conv_features,
+                    exc=TypeError)
+        for i, f in enumerate(self.conv_features):
+            _v.check_int("PPOConfig", f"conv_features[{i}]", f, min=1)
         if (self.num_episodes * self.episode_length) % self.minibatches:
             raise ValueError("PPOConfig: `minibatches` must divide num_episodes * episode_length.")
         object.__setattr__(self, "conv_features", tuple(self.conv_features))
@@ -206,6 +222,7 @@ def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
 
     def on_chunk(step, st, metrics):
         marks.append((step, time.perf_counter() - t_start))
+        stop_if_nonfinite("train_ppo", step, st, metrics)
         if callback is not None:
             callback(step, st, metrics)
 

@@ -20,6 +20,8 @@ import math
 import jax
 import jax.numpy as jnp
 
+from jaxabs import _validate as _v
+
 __all__ = ["CategoricalSymbols", "GaussianSymbols"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -45,8 +47,14 @@ class GaussianSymbols:
     max_log_std: float = 2.0
 
     def __post_init__(self):
-        if not isinstance(self.dim, int) or self.dim <= 0:
+        if isinstance(self.dim, bool) or not isinstance(self.dim, int) or self.dim <= 0:
             raise ValueError(f"GaussianSymbols: `dim` must be a positive int, got {self.dim!r}.")
+        for name in ("init_log_std", "min_log_std", "max_log_std"):
+            _v.check_float("GaussianSymbols", name, getattr(self, name))
+        if not self.min_log_std <= self.init_log_std <= self.max_log_std:
+            raise ValueError("GaussianSymbols: need `min_log_std` <= `init_log_std` <= "
+                             f"`max_log_std`, got {self.min_log_std}, {self.init_log_std}, "
+                             f"{self.max_log_std}.")
 
     @property
     def num_outputs(self) -> int:
@@ -128,8 +136,12 @@ class CategoricalSymbols:
     sizes: tuple[int, ...]
 
     def __post_init__(self):
+        if isinstance(self.sizes, (str, bytes)):
+            _v.fail("CategoricalSymbols", "sizes", "an int or a tuple of ints >= 2", self.sizes,
+                    exc=TypeError)
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
-        if not sizes or any((not isinstance(s, int)) or s < 2 for s in sizes):
+        if not sizes or any(isinstance(s, bool) or (not isinstance(s, int)) or s < 2
+                            for s in sizes):
             raise ValueError(f"CategoricalSymbols: `sizes` must be ints >= 2, got {self.sizes!r}.")
         object.__setattr__(self, "sizes", sizes)
 

@@ -27,9 +27,9 @@ References: thesis sec. 4.4 (Thm 4.1, eq. 39-45, Alg. 2-3).
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import flax.linen as nn
@@ -39,9 +39,10 @@ import numpy as np
 import optax
 from flax import struct
 
+from jaxabs import _validate as _v
 from jaxabs._checkpoint import latest_checkpoint, restore_checkpoint, save_checkpoint
 from jaxabs._progress import run_chunked
-from jaxabs.perceptor._checks import check_env, check_program
+from jaxabs.perceptor._checks import check_env, check_program, stop_if_nonfinite
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 
@@ -100,13 +101,18 @@ class TrainConfig:
                      "checkpoint_every"):
             v = getattr(self, name)
             low = 0 if name in ("iterations", "checkpoint_every") else 1
-            if not isinstance(v, int) or isinstance(v, bool) or v < low:
-                raise ValueError(f"TrainConfig: `{name}` must be an int >= {low}, got {v!r}.")
+            _v.check_int("TrainConfig", name, v, min=low)
         for name in ("learning_rate", "gamma", "baseline_coef", "entropy_coef", "max_grad_norm",
                      "recon_coef", "temperature"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
-                raise TypeError(f"TrainConfig: `{name}` must be a finite number, got {v!r}.")
+            _v.check_float("TrainConfig", name, getattr(self, name))
+        for name in ("normalize_advantages", "autoencode"):
+            _v.check_bool("TrainConfig", name, getattr(self, name))
+        if self.verbose is not None:
+            _v.check_bool("TrainConfig", "verbose", self.verbose)
+        if self.checkpoint_dir is not None and (
+                not isinstance(self.checkpoint_dir, (str, os.PathLike)) or not self.checkpoint_dir):
+            _v.fail("TrainConfig", "checkpoint_dir", "a directory path (str) or None",
+                    self.checkpoint_dir, exc=TypeError)
         if isinstance(self.conv_features, (str, bytes)) or not all(
                 isinstance(f, int) and f > 0 for f in self.conv_features):
             raise ValueError("TrainConfig: `conv_features` must be a sequence of positive ints, "
@@ -161,12 +167,7 @@ def _obs_shape(env) -> tuple[int, ...]:
 
 
 def _check_key(key, where: str) -> None:
-    typed = hasattr(key, "dtype") and jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
-    raw = hasattr(key, "dtype") and key.dtype == jnp.uint32 and tuple(key.shape) == (2,)
-    if not (typed and key.shape == ()) and not raw:
-        raise TypeError(f"{where}: `key` must be a PRNG key (jax.random.key(seed)), got "
-                        f"{type(key).__name__} {getattr(key, 'dtype', '')}"
-                        f"{list(getattr(key, 'shape', []))}.")
+    _v.check_key(where, "key", key)  # one key, typed or raw uint32[2]; a batch is refused
 
 
 def _check_symbols(symbols) -> None:
@@ -468,7 +469,7 @@ def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, d
         `(state, history)` as documented in `train`.
     """
     start = 0
-    ckpt_dir = Path(config.checkpoint_dir) if config.checkpoint_dir else None
+    ckpt_dir = _v.check_checkpoint_dir(caller, "config.checkpoint_dir", config.checkpoint_dir)
     if ckpt_dir is not None:
         latest = latest_checkpoint(ckpt_dir)
         if latest is not None:
@@ -493,6 +494,8 @@ def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, d
                 f"{caller}: `program` {program_name!r} returned {int(bad.max())} non-finite action "
                 f"entries in iteration {first}; training stopped"
                 + (f", last good checkpoint kept: {kept}" if kept else "") + ".")
+        stop_if_nonfinite(caller, step, st, metrics,
+                          kept=latest_checkpoint(ckpt_dir) if ckpt_dir is not None else None)
         if ckpt_dir is not None and ((every and step % every < config.chunk_size)
                                      or step == config.iterations):
             save_checkpoint(ckpt_dir / f"ckpt_{step}.msgpack", st, step=step)

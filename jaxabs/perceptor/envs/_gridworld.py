@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
+from jaxabs import _validate as _v
 from jaxabs.perceptor.envs._gridworld_render import (
     DEFAULT_SPEC,
     GRID_SIZE,
@@ -80,12 +81,14 @@ class GridWorld(Env):
     def __init__(self, task: str = "go_to_pose", *, max_steps: int | None = None,
                  show_goal: bool = False, pick_prob: float = 0.5,
                  render_spec: GridRenderSpec = DEFAULT_SPEC, observation: str = "pixels"):
-        if task not in _TASKS:
+        if not isinstance(task, str) or task not in _TASKS:
             raise ValueError(f"GridWorld: `task` must be one of {_TASKS}, got {task!r}.")
         if max_steps is None:
             max_steps = 12 if task == "go_to_pose" else 16
-        if not isinstance(max_steps, int) or max_steps < 1:
+        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
             raise ValueError(f"GridWorld: `max_steps` must be a positive int, got {max_steps!r}.")
+        _v.check_float("GridWorld", "pick_prob", pick_prob)
+        _v.check_bool("GridWorld", "show_goal", show_goal)
         if not 0.0 <= pick_prob <= 1.0:
             raise ValueError(f"GridWorld: `pick_prob` must be in [0, 1], got {pick_prob}.")
         if show_goal and task != "go_to_pose":

@@ -35,6 +35,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from jaxabs import _validate as _v
+
 try:  # Brax's protocol classes when Brax is installed (it is a jaxabs dependency) ...
     from brax.envs.base import Env, State
 except ImportError:  # ... and the same protocol where it is not (e.g. a bare GPU image).
@@ -286,6 +288,12 @@ class Pong(Env):
     def __init__(self, config: PongConfig = PongConfig()):
         if not isinstance(config, PongConfig):
             raise TypeError(f"Pong: `config` must be a PongConfig, got {type(config).__name__}.")
+        for f in dataclasses.fields(config):  # every field typed, finite and positive
+            value = getattr(config, f.name)
+            if f.type == "int":
+                _v.check_int("Pong", f"config.{f.name}", value, min=1)
+            elif f.type == "float":
+                _v.check_float("Pong", f"config.{f.name}", value, min=0, min_open=True)
         if config.size < 12:
             raise ValueError(f"Pong: `config.size` must be >= 12, got {config.size}.")
         self.config = config

@@ -1,0 +1,136 @@
+"""Perceptor entry points (issue 24): strict configs, one key, checkpoint_dir checked before
+work, and the non-finite stop of the training loops keeping the last good checkpoint."""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxabs
+from benchmarks.suites._reliability_cases import _Bandit as Bandit
+from jaxabs import perceptor as pc
+from jaxabs.perceptor._checks import stop_if_nonfinite
+
+SMALL = dict(num_episodes=4, episode_length=1, hidden=8, chunk_size=1)
+
+
+class Free(nn.Module):
+    """Head `[mu, log_std]` and baseline as free parameters (fast to compile)."""
+
+    @nn.compact
+    def __call__(self, obs):
+        head = self.param("head", lambda k: jnp.zeros((2,), jnp.float32))
+        b = self.param("b", lambda k: jnp.zeros((), jnp.float32))
+        n = obs.shape[0]
+        return jnp.broadcast_to(head, (n, 2)), jnp.broadcast_to(b, (n,))
+
+
+def test_nonfinite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path):
+    sym = pc.GaussianSymbols(1)
+    good = pc.TrainConfig(iterations=2, checkpoint_dir=str(tmp_path), checkpoint_every=1,
+                          **SMALL)
+    pc.train(Bandit(), None, symbols=sym, key=jax.random.key(0), config=good, network=Free())
+    assert jaxabs.latest_checkpoint(tmp_path).name == "ckpt_2.msgpack"
+    more = pc.TrainConfig(iterations=4, checkpoint_dir=str(tmp_path), checkpoint_every=1,
+                          **SMALL)
+    with pytest.raises(ValueError, match=r"train: training diverged: the loss became nan in "
+                       r"iteration 3; training stopped, last good checkpoint kept: "
+                       r".*ckpt_2\.msgpack"):
+        pc.train(Bandit(bad=jnp.nan), None, symbols=sym, key=jax.random.key(0), config=more,
+                 network=Free())
+    assert sorted(p.name for p in tmp_path.glob("ckpt_*")) == ["ckpt_1.msgpack",
+                                                              "ckpt_2.msgpack"]
+
+
+def test_ppo_stops_on_nonfinite_loss():
+    cfg = pc.PPOConfig(iterations=2, num_episodes=4, episode_length=1, minibatches=1, epochs=1,
+                       hidden=8, chunk_size=1)
+    with pytest.raises(ValueError, match=r"train_ppo: training diverged: the loss became "
+                       r"(nan|inf) in iteration 1; training stopped \(no checkpoint written\)"):
+        pc.train_ppo(Bandit(bad=jnp.inf), None, key=jax.random.key(0), config=cfg)
+
+
+def test_stop_if_nonfinite_checks_grad_norm_and_parameters():
+    class S:
+        params = {"w": np.ones(2, np.float32)}
+
+    stop_if_nonfinite("f", 10, S(), {"loss": np.ones(5), "grad_norm": np.ones(5)})
+    with pytest.raises(ValueError, match=r"f: training diverged: the grad norm became inf in "
+                       r"iteration 8"):
+        stop_if_nonfinite("f", 10, S(), {"loss": np.ones(5),
+                                         "grad_norm": np.array([1, 1, np.inf, 1, np.nan])})
+    S.params = {"w": np.array([1.0, np.nan], np.float32)}
+    with pytest.raises(ValueError, match=r"the parameters became non-finite by iteration 10; "
+                       r"training stopped, last good checkpoint kept: c"):
+        stop_if_nonfinite("f", 10, S(), {"loss": np.ones(5)}, kept="c")
+
+
+def test_unusable_checkpoint_dir_fails_before_any_work(tmp_path):
+    (tmp_path / "file").write_text("x")
+    calls = []
+
+    def program(s):
+        calls.append(1)
+        return s
+
+    cfg = pc.TrainConfig(iterations=1, checkpoint_dir=str(tmp_path / "file"), **SMALL)
+    with pytest.raises(ValueError, match=r"train: `config.checkpoint_dir` must be a directory, "
+                       r"got .*which is an existing file"):
+        pc.train(Bandit(), program, symbols=pc.GaussianSymbols(1), key=jax.random.key(0),
+                 config=cfg)
+    with pytest.raises(TypeError, match=r"TrainConfig: `checkpoint_dir` must be a directory"):
+        pc.TrainConfig(checkpoint_dir=3)
+
+
+@pytest.mark.parametrize("kw,exc,msg", [
+    ({"iterations": "2"}, TypeError, r"`iterations` must be an int, got str '2'"),
+    ({"iterations": 2.0}, TypeError, r"`iterations` must be an int \(a float is never"),
+    ({"num_episodes": True}, TypeError, r"`num_episodes` must be an int, not a bool"),
+    ({"learning_rate": "1e-3"}, TypeError, r"`learning_rate` must be a real number, got str"),
+    ({"gamma": float("nan")}, ValueError, r"`gamma` must be a finite real number"),
+    ({"autoencode": 1}, TypeError, r"`autoencode` must be a bool"),
+    ({"verbose": "yes"}, TypeError, r"`verbose` must be a bool"),
+])
+def test_train_config_is_strict(kw, exc, msg):
+    with pytest.raises(exc, match=r"TrainConfig: " + msg):
+        pc.TrainConfig(**kw)
+
+
+@pytest.mark.parametrize("kw,exc,msg", [
+    ({"learning_rate": "x"}, TypeError, r"`learning_rate` must be a real number"),
+    ({"gae_lambda": 1.5}, ValueError, r"`gae_lambda` must be a real number >= 0 and <= 1"),
+    ({"clip_eps": 0.0}, ValueError, r"`clip_eps` must be a real number > 0"),
+    ({"ent_coef": float("inf")}, ValueError, r"`ent_coef` must be a finite"),
+    ({"epochs": True}, TypeError, r"`epochs` must be an int, not a bool"),
+    ({"num_actions": 0}, ValueError, r"`num_actions` must be an int >= 1"),
+])
+def test_ppo_config_is_strict(kw, exc, msg):
+    with pytest.raises(exc, match=r"PPOConfig: " + msg):
+        pc.PPOConfig(**kw)
+
+
+def test_symbol_spaces_envs_and_keys_are_strict():
+    with pytest.raises(ValueError, match="GaussianSymbols: `dim` must be a positive int"):
+        pc.GaussianSymbols(True)
+    with pytest.raises(ValueError, match="`init_log_std` must be a finite"):
+        pc.GaussianSymbols(2, init_log_std=float("nan"))
+    with pytest.raises(TypeError, match="CategoricalSymbols: `sizes` must be an int or a tuple"):
+        pc.CategoricalSymbols("3")
+    with pytest.raises(ValueError, match="CategoricalSymbols: `sizes` must be ints >= 2"):
+        pc.CategoricalSymbols((True, 3))
+    with pytest.raises(TypeError, match=r"GridWorld: `pick_prob` must be a real number, got str"):
+        pc.envs.GridWorld(pick_prob="0.5")
+    with pytest.raises(ValueError, match="GridWorld: `max_steps` must be a positive int"):
+        pc.envs.GridWorld(max_steps=True)
+    with pytest.raises(TypeError, match=r"Pong: `config.size` must be an int \(a float"):
+        pc.envs.Pong(pc.envs.PongConfig(size=32.0))
+    with pytest.raises(ValueError, match=r"Pong: `config.ball_speed` must be a finite"):
+        pc.envs.Pong(pc.envs.PongConfig(ball_speed=float("nan")))
+    with pytest.raises(ValueError, match=r"train: `key` must be one PRNG key, not a batch"):
+        pc.train(Bandit(), None, symbols=pc.GaussianSymbols(1),
+                 key=jax.random.split(jax.random.key(0), 2), config=pc.TrainConfig(**SMALL))
+    with pytest.raises(ValueError, match=r"train_ppo: `key` must be one PRNG key, not a batch"):
+        pc.train_ppo(Bandit(), None, key=jax.random.split(jax.random.PRNGKey(0), 2))
