@@ -268,7 +268,7 @@ def perceptor_cases() -> list[Case]:
         Case("pc.CategoricalSymbols", "no sizes", ValueError, r"`sizes` must be ints >= 2",
              lambda: pc.CategoricalSymbols(())),
         Case("pc.perceive", "observation of another shape", ValueError,
-             r"`obs` must end in \(32, 128, 4\), got \(3, 3\)",
+             r"`obs` must be \[\*O\] or \[B, \*O\] with O = \(32, 128, 4\), got \(3, 3\)",
              lambda: pc.perceive(_untrained_state(env, g4), jnp.zeros((3, 3)))),
         Case("env protocol", "env class instead of instance", TypeError,
              r"must be an env instance, got the class CartPoleTwin",

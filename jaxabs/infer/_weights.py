@@ -217,6 +217,8 @@ def resample_indices(key: jax.Array, log_normalized_weights: jax.Array, num_draw
     key = _v.check_key(w, "key", key)
     log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights", w)
     num_draws = _v.check_int(w, "num_draws", num_draws, min=1)
+    if not isinstance(method, str):
+        _v.fail(w, "method", "'systematic' or 'multinomial'", method, exc=TypeError)
     if method == "multinomial":
         return jax.random.categorical(key, log_p, shape=(num_draws,)).astype(jnp.int32)
     if method != "systematic":

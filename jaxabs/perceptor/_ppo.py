@@ -75,10 +75,11 @@ class PPOConfig:
     def __post_init__(self):
         for name in ("iterations", "num_episodes", "episode_length", "epochs", "minibatches",
                      "chunk_size"):
-            _v.check_int("PPOConfig", name, getattr(self, name),
-                         min=0 if name == "iterations" else 1)
-        _v.check_int("PPOConfig", "num_actions", self.num_actions, min=1)
-        _v.check_int("PPOConfig", "hidden", self.hidden, min=1)
+            object.__setattr__(self, name, _v.check_int(
+                "PPOConfig", name, getattr(self, name), min=0 if name == "iterations" else 1))
+        for name in ("num_actions", "hidden"):
+            object.__setattr__(self, name, _v.check_int("PPOConfig", name, getattr(self, name),
+                                                        min=1))
         for name, lo, hi, lo_open in (("learning_rate", 0, None, True), ("gamma", 0, 1, False),
                                       ("gae_lambda", 0, 1, False), ("clip_eps", 0, None, True),
                                       ("vf_coef", None, None, False),

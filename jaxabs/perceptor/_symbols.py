@@ -136,7 +136,7 @@ class CategoricalSymbols:
     sizes: tuple[int, ...]
 
     def __post_init__(self):
-        if isinstance(self.sizes, (str, bytes)):
+        if not isinstance(self.sizes, (int, tuple, list)):
             _v.fail("CategoricalSymbols", "sizes", "an int or a tuple of ints >= 2", self.sizes,
                     exc=TypeError)
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)

@@ -101,10 +101,11 @@ class TrainConfig:
                      "checkpoint_every"):
             v = getattr(self, name)
             low = 0 if name in ("iterations", "checkpoint_every") else 1
-            _v.check_int("TrainConfig", name, v, min=low)
+            object.__setattr__(self, name, _v.check_int("TrainConfig", name, v, min=low))
         for name in ("learning_rate", "gamma", "baseline_coef", "entropy_coef", "max_grad_norm",
                      "recon_coef", "temperature"):
-            _v.check_float("TrainConfig", name, getattr(self, name))
+            object.__setattr__(self, name, _v.check_float("TrainConfig", name,
+                                                          getattr(self, name)))
         for name in ("normalize_advantages", "autoencode"):
             _v.check_bool("TrainConfig", name, getattr(self, name))
         if self.verbose is not None:
@@ -113,7 +114,10 @@ class TrainConfig:
                 not isinstance(self.checkpoint_dir, (str, os.PathLike)) or not self.checkpoint_dir):
             _v.fail("TrainConfig", "checkpoint_dir", "a directory path (str) or None",
                     self.checkpoint_dir, exc=TypeError)
-        if isinstance(self.conv_features, (str, bytes)) or not all(
+        if not isinstance(self.conv_features, (tuple, list)):
+            _v.fail("TrainConfig", "conv_features", "a tuple of positive ints",
+                    self.conv_features, exc=TypeError)
+        if not all(
                 isinstance(f, int) and f > 0 for f in self.conv_features):
             raise ValueError("TrainConfig: `conv_features` must be a sequence of positive ints, "
                              f"got {self.conv_features!r}.")
@@ -381,11 +385,14 @@ def perceive(state: PerceptorState, obs: jax.Array, *, return_std: bool = False)
     Returns:
         `symbols [B, *S]` (or `[*S]` for one observation); with `return_std`, `(mean, std)`.
     """
-    obs = jnp.asarray(obs)
+    obs = jnp.asarray(_v.check_array("perceive", "obs", obs, kind="any"))
     obs_shape = getattr(state.network, "obs_shape", None)
     single = obs_shape is not None and obs.ndim == len(obs_shape)
-    if obs_shape is not None and tuple(obs.shape[obs.ndim - len(obs_shape):]) != tuple(obs_shape):
-        raise ValueError(f"perceive: `obs` must end in {tuple(obs_shape)}, got {obs.shape}.")
+    if obs_shape is not None and (
+            tuple(obs.shape[obs.ndim - len(obs_shape):]) != tuple(obs_shape)
+            or obs.ndim > len(obs_shape) + 1):
+        raise ValueError(f"perceive: `obs` must be [*O] or [B, *O] with O = "
+                         f"{tuple(obs_shape)}, got {obs.shape}.")
     batch = obs[None] if single else obs
     head, _ = state.network.apply(state.params, batch)
     mode = state.symbols.mode(head)

@@ -19,10 +19,10 @@ from jaxabs.perceptor.envs._gridworld import GridWorld as GridWorld
 from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec as GridRenderSpec
 from jaxabs.perceptor.envs._gridworld_render import render_grid as render_grid
 from jaxabs.perceptor.envs._render import RenderSpec as RenderSpec
-from jaxabs.perceptor.envs.pong import Pong as Pong
-from jaxabs.perceptor.envs.pong import PongConfig as PongConfig
 from jaxabs.perceptor.envs._render import pole_tip_pixel as pole_tip_pixel
 from jaxabs.perceptor.envs._render import render_frame as render_frame
+from jaxabs.perceptor.envs.pong import Pong as Pong
+from jaxabs.perceptor.envs.pong import PongConfig as PongConfig
 
 __all__ = ["CartPole", "CartPoleParams", "CartPoleTwin", "GYM_PARAMS", "GridRenderSpec",
            "GridWorld", "OPTIMAL_RETURN_GO_TO_POSE", "Pong", "PongConfig", "RenderSpec",
