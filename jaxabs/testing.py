@@ -14,6 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs import _validate as _v
+
 __all__ = ["check_jit_vmap", "TraceCounter", "assert_trees_close"]
 
 
@@ -21,6 +23,8 @@ def assert_trees_close(
     a: Any, b: Any, *, rtol: float = 1e-5, atol: float = 1e-6, what: str = ""
 ) -> None:
     """Asserts two pytrees have the same structure and allclose leaves."""
+    rtol = _v.check_float("assert_trees_close", "rtol", rtol, min=0)
+    atol = _v.check_float("assert_trees_close", "atol", atol, min=0)
     la, da = jax.tree_util.tree_flatten(a)
     lb, db = jax.tree_util.tree_flatten(b)
     assert da == db, f"{what}: tree structures differ: {da} vs {db}"
@@ -45,6 +49,8 @@ class TraceCounter:
     """
 
     def __init__(self, fn: Callable):
+        if not callable(fn):
+            _v.fail("TraceCounter", "fn", "callable", fn, exc=TypeError)
         self.fn = fn
         self.count = 0
 
@@ -73,8 +79,20 @@ def check_jit_vmap(
       in_axes: `in_axes` for the vmap check (`None` entries are not stacked and
         must be equal across `args_list`).
     """
+    w = "check_jit_vmap"
+    if not callable(fn):
+        _v.fail(w, "fn", "callable", fn, exc=TypeError)
+    if isinstance(args_list, (str, bytes)) or not isinstance(args_list, Sequence) or not all(
+            isinstance(a, tuple) for a in args_list):
+        _v.fail(w, "args_list", "a sequence of argument tuples", args_list, exc=TypeError)
     if len(args_list) < 2:
         raise ValueError("check_jit_vmap: `args_list` needs at least two argument tuples.")
+    if len({len(a) for a in args_list}) != 1:
+        _v.fail(w, "args_list", "tuples of the same length",
+                got=f"lengths {[len(a) for a in args_list]}")
+    rtol = _v.check_float(w, "rtol", rtol, min=0)
+    atol = _v.check_float(w, "atol", atol, min=0)
+    check_vmap = _v.check_bool(w, "check_vmap", check_vmap)
     counter = TraceCounter(fn)
     jitted = jax.jit(counter)
     eager = [fn(*args) for args in args_list]

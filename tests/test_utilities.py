@@ -264,3 +264,20 @@ def test_run_chunked_keeps_extra_metric_axes():
         jaxabs.run_chunked(
             lambda s, n: (s, {"x": jnp.zeros(n + 1)}), 0, 2, chunk_size=2, verbose=False
         )
+
+
+def test_testing_helpers_check_their_arguments():
+    from jaxabs import testing
+
+    with pytest.raises(TypeError, match=r"check_jit_vmap: `fn` must be callable"):
+        testing.check_jit_vmap(3, [(1,), (2,)])
+    with pytest.raises(TypeError, match=r"check_jit_vmap: `args_list` must be a sequence of "
+                       r"argument tuples"):
+        testing.check_jit_vmap(lambda x: x, [1, 2])
+    with pytest.raises(ValueError, match=r"`args_list` must be tuples of the same length, got "
+                       r"lengths \[1, 2\]"):
+        testing.check_jit_vmap(lambda x: x, [(1.0,), (1.0, 2.0)])
+    with pytest.raises(TypeError, match=r"check_jit_vmap: `rtol` must be a real number"):
+        testing.check_jit_vmap(lambda x: x, [(1.0,), (2.0,)], rtol="1e-5")
+    with pytest.raises(TypeError, match=r"TraceCounter: `fn` must be callable"):
+        testing.TraceCounter(None)

@@ -40,11 +40,13 @@ import optax
 from brax.envs.base import Env, State
 
 from jaxabs import _validate as _v
+from jaxabs.perceptor._checks import check_env
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols
 from jaxabs.perceptor._train import (
     PerceptorState,
     TrainConfig,
+    _check_key,
     _key_data,
     make_iteration,
     rollout,
@@ -263,6 +265,10 @@ def train_stacked(env, program: Callable | None = None, *, key: jax.Array,
     if not isinstance(config, StackedConfig):
         raise TypeError(f"train_stacked: `config` must be a StackedConfig, got "
                         f"{type(config).__name__}.")
+    if not callable(program):
+        _v.fail("train_stacked", "program", "callable or None", program, exc=TypeError)
+    _check_key(key, "train_stacked")
+    check_env(env, where="train_stacked")
     state = init_stacked(env, key=key, config=config, pose_params=pose_params)
     iteration = make_stacked_iteration(env, program, config, state.network)
     return run_iterations(iteration, state, config.train, desc="stacked perceptors",

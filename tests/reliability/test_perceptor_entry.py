@@ -134,3 +134,16 @@ def test_symbol_spaces_envs_and_keys_are_strict():
                  key=jax.random.split(jax.random.key(0), 2), config=pc.TrainConfig(**SMALL))
     with pytest.raises(ValueError, match=r"train_ppo: `key` must be one PRNG key, not a batch"):
         pc.train_ppo(Bandit(), None, key=jax.random.split(jax.random.PRNGKey(0), 2))
+
+
+def test_train_stacked_checks_program_key_and_env_first():
+    cfg = pc.StackedConfig()
+    with pytest.raises(TypeError, match=r"train_stacked: `program` must be callable or None"):
+        pc.train_stacked(Bandit(), 3, key=jax.random.key(0), config=cfg)
+    with pytest.raises(ValueError, match=r"train_stacked: `key` must be one PRNG key"):
+        pc.train_stacked(Bandit(), None, key=jax.random.split(jax.random.key(0), 2), config=cfg)
+    with pytest.raises(TypeError, match=r"train_stacked: `env` must follow Brax's Env protocol"):
+        pc.train_stacked(object(), None, key=jax.random.key(0), config=cfg)
+    with pytest.raises(TypeError, match=r"StackedConfig: `pretrained_learning_rate` must be a "
+                       r"real number, got str"):
+        pc.StackedConfig(pretrained_learning_rate="1e-5")
