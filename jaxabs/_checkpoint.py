@@ -119,6 +119,12 @@ def save_checkpoint(
     _check_meta(w, meta)
     if path.is_dir():
         _v.fail(w, "path", "a file path", got=f"{str(path)!r}, an existing directory")
+    for parent in path.parents:  # a file where a folder of `path` should be
+        if parent.exists():
+            if not parent.is_dir():
+                _v.fail(w, "path", "a path inside a directory",
+                        got=f"{str(path)!r}, whose parent {str(parent)!r} is a file")
+            break
     _v.check_checkpoint_dir(w, "path", path.parent)  # its folder: usable before writing
     _clean_orphans(path)
     state = serialization.to_state_dict(jax.device_get(tree))

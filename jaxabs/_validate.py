@@ -602,11 +602,14 @@ class _Hasher:
                     "content")
 
     def _add_function(self, fn: types.FunctionType, path: str, d: int) -> None:
-        if _is_library(fn):  # installed code: fixed by its name (and installed version)
+        library = _is_library(fn)  # installed code: its code is fixed by its name
+        if library:
             self.tag(f"library:{fn.__module__}.{fn.__qualname__}")
-            return
-        self.tag("function:" + fn.__qualname__)
-        self._add_code(fn.__code__, f"{path}.__code__", d)
+        else:
+            self.tag("function:" + fn.__qualname__)
+            self._add_code(fn.__code__, f"{path}.__code__", d)
+        # Defaults and closure cells carry values (a library factory's settings, the
+        # user's callables it closed over), so they are hashed for library code too.
         self.add(fn.__defaults__, f"{path}.__defaults__", d)
         self.add(fn.__kwdefaults__, f"{path}.__kwdefaults__", d)
         for i, cell in enumerate(fn.__closure__ or ()):
@@ -617,6 +620,8 @@ class _Hasher:
                 continue
             name = fn.__code__.co_freevars[i]
             self.add(content, f"{path} closure `{name}`", d)
+        if library:
+            return
         glb = fn.__globals__
         for name in _global_names(fn.__code__):
             if name in glb:
@@ -666,8 +671,9 @@ def fingerprint(value: Any, *, where: str = "fingerprint") -> str:
     NamedTuples, dataclasses and plain objects are hashed by their values. A Python
     function is hashed by its code object (bytecode, constants, names, nested code),
     its default values, its closure cells' values and the values of the globals it
-    reads, recursively (functions of jaxabs, its dependencies and installed packages by
-    their qualified names); `functools.partial`, bound methods and wrappers (`jax.jit`,
+    reads, recursively (the code and globals of functions of jaxabs, its dependencies and
+    installed packages by their qualified names; their defaults and closure cells by
+    value); `functools.partial`, bound methods and wrappers (`jax.jit`,
     `functools.wraps`) by what they wrap; an object with a `__fingerprint__()` method
     (`HostProgram`) by the value that method returns. Modules, classes and C
     functions (`np.sin`) are hashed by their qualified names.

@@ -98,7 +98,24 @@ def _ckpt_cases(workdir: Path | None = None) -> list[Case]:
         return pc.train(_Bandit(), None, symbols=pc.GaussianSymbols(1), key=jax.random.key(0),
                         config=cfg)
 
+    def resume_other_program():
+        from jaxabs import perceptor as pc  # noqa: PLC0415
+
+        run_dir = tmp / "resume_other"
+
+        def run(program, n):
+            cfg = pc.TrainConfig(iterations=n, num_episodes=2, episode_length=1, hidden=8,
+                                 checkpoint_dir=str(run_dir), verbose=False)
+            return pc.train(_Bandit(), program, symbols=pc.GaussianSymbols(1),
+                            key=jax.random.key(0), config=cfg)
+
+        run(lambda s: s + 1.0, 1)
+        return run(lambda s: s + 2.0, 2)  # the same code shape and name, another constant
+
     cases = [
+        Case("pc.train", "resume a checkpoint of another program", ValueError,
+             r"ckpt_1\.msgpack was written by a different training .*refusing to resume",
+             resume_other_program, cls=SILENT),
         Case("checkpoint", "float leaf into an int target", ValueError,
              r"field `tree\['w'\]` has dtype float32, the target expects int32",
              lambda: jaxabs.restore_checkpoint(good, ints), cls=SILENT),
@@ -113,7 +130,7 @@ def _ckpt_cases(workdir: Path | None = None) -> list[Case]:
              "removed by the next save", save_after_orphan, cls=FAULT,
              check=lambda names: names == ["ckpt_1.msgpack"],
              show=lambda names: f"folder holds {names}"),
-        Case("checkpoint", "save under a file", ValueError, r"which is an existing file",
+        Case("checkpoint", "save under a file", ValueError, r"whose parent .* is a file",
              lambda: jaxabs.save_checkpoint(file / "c.msgpack", tree), cls=LATE),
         Case("pc.train", "checkpoint_dir is a file", ValueError,
              r"train: `config.checkpoint_dir` must be a directory, got .*an existing file",

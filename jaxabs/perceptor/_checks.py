@@ -11,6 +11,7 @@ Letters: N episodes, O observation shape, S symbol shape, A action shape.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 
 import jax
@@ -19,7 +20,8 @@ import numpy as np
 
 from jaxabs import _validate as _v
 
-__all__ = ["check_env", "check_program", "stop_if_nonfinite"]
+__all__ = ["check_env", "check_program", "check_resume", "stop_if_nonfinite",
+           "training_fingerprint"]
 
 _STATE_FIELDS = ("obs", "reward", "done", "info")
 
@@ -185,3 +187,32 @@ def stop_if_nonfinite(caller: str, step: int, state, metrics, *, kept=None) -> N
         + (f", last good checkpoint kept: {kept}" if kept else " (no checkpoint written)")
         + ". Lower `learning_rate`, keep `max_grad_norm` > 0, or check the rewards and the "
         "program's actions for extreme values.")
+
+
+def training_fingerprint(caller: str, iteration: Callable, state) -> str:
+    """A content fingerprint of one training: the update function with everything it
+    closes over (env, program, symbols, network, optimiser and `TrainConfig` settings
+    except the run length and checkpointing), plus the initial key.
+
+    Raises:
+      FingerprintError: (a `TypeError`) something in it cannot be fingerprinted; a run
+        with `checkpoint_dir` then refuses to start rather than risk resuming another
+        training's checkpoint.
+    """
+    return _v.fingerprint((iteration, state.network, state.symbols, np.asarray(state.key)),
+                          where=f"{caller} (checkpoint fingerprint)")
+
+
+def check_resume(caller: str, path, meta: Mapping, fingerprint: str) -> None:
+    """Refuses to resume from a checkpoint written by a different training."""
+    saved = meta.get("fingerprint")
+    if saved is None:
+        warnings.warn(f"{caller}: {path} has no training fingerprint (written by an older "
+                      "jaxabs); resuming from it without checking that it is the same "
+                      "training.", UserWarning, stacklevel=3)
+    elif saved != fingerprint:
+        raise ValueError(
+            f"{caller}: {path} was written by a different training (its env, program, "
+            f"symbols, network, key or settings differ: fingerprint {str(saved)[:12]} vs "
+            f"{fingerprint[:12]}); refusing to resume from it. Use another "
+            "`checkpoint_dir` or remove that folder's checkpoints.")

@@ -42,7 +42,13 @@ from flax import struct
 from jaxabs import _validate as _v
 from jaxabs._checkpoint import latest_checkpoint, restore_checkpoint, save_checkpoint
 from jaxabs._progress import run_chunked
-from jaxabs.perceptor._checks import check_env, check_program, stop_if_nonfinite
+from jaxabs.perceptor._checks import (
+    check_env,
+    check_program,
+    check_resume,
+    stop_if_nonfinite,
+    training_fingerprint,
+)
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols
 
@@ -130,6 +136,12 @@ class TrainConfig:
             raise ValueError(f"TrainConfig: `learning_rate` must be > 0, got "
                              f"{self.learning_rate}.")
         object.__setattr__(self, "conv_features", tuple(self.conv_features))
+
+    def __fingerprint__(self):
+        """The settings that change what training computes (not its length or logging)."""
+        run = ("iterations", "chunk_size", "checkpoint_dir", "checkpoint_every", "verbose")
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name not in run}
 
 
 class PerceptorState(struct.PyTreeNode):
@@ -477,10 +489,13 @@ def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, d
     """
     start = 0
     ckpt_dir = _v.check_checkpoint_dir(caller, "config.checkpoint_dir", config.checkpoint_dir)
+    fp = None
     if ckpt_dir is not None:
+        fp = training_fingerprint(caller, iteration, state)
         latest = latest_checkpoint(ckpt_dir)
         if latest is not None:
-            state, start, _ = restore_checkpoint(latest, state)
+            state, start, meta = restore_checkpoint(latest, state)
+            check_resume(caller, latest, meta, fp)
             state = jax.tree_util.tree_map(jnp.asarray, state)
     remaining = max(config.iterations - start, 0)
     t0 = time.perf_counter()
@@ -505,7 +520,8 @@ def run_iterations(iteration: Callable[[PerceptorState], tuple[PerceptorState, d
                           kept=latest_checkpoint(ckpt_dir) if ckpt_dir is not None else None)
         if ckpt_dir is not None and ((every and step % every < config.chunk_size)
                                      or step == config.iterations):
-            save_checkpoint(ckpt_dir / f"ckpt_{step}.msgpack", st, step=step)
+            save_checkpoint(ckpt_dir / f"ckpt_{step}.msgpack", st, step=step,
+                            meta={"fingerprint": fp})
         if callback is not None:
             callback(step, st, metrics)
 

@@ -70,8 +70,9 @@ def test_save_refuses_bad_step_meta_and_paths(tmp_path):
     with pytest.raises(ValueError, match="an existing directory"):
         jaxabs.save_checkpoint(tmp_path, TREE)
     (tmp_path / "file").write_text("x")
-    with pytest.raises(ValueError, match="which is an existing file"):
-        jaxabs.save_checkpoint(tmp_path / "file" / "c.msgpack", TREE)
+    with pytest.raises(ValueError, match=r"`path` must be a path inside a directory, got .*"
+                       r"whose parent .*file' is a file"):
+        jaxabs.save_checkpoint(tmp_path / "file" / "sub" / "c.msgpack", TREE)
     with pytest.raises(TypeError, match="`path` must be a file path"):
         jaxabs.save_checkpoint(3, TREE)
     with pytest.raises(ValueError, match="is a directory, not a checkpoint"):

@@ -3,13 +3,14 @@ work, and the non-finite stop of the training loops keeping the last good checkp
 
 from __future__ import annotations
 
+import re
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxabs
 from benchmarks.suites._reliability_cases import _Bandit as Bandit
 from jaxabs import perceptor as pc
 from jaxabs.perceptor._checks import stop_if_nonfinite
@@ -29,20 +30,19 @@ class Free(nn.Module):
 
 
 def test_nonfinite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path):
-    sym = pc.GaussianSymbols(1)
-    good = pc.TrainConfig(iterations=2, checkpoint_dir=str(tmp_path), checkpoint_every=1,
-                          **SMALL)
-    pc.train(Bandit(), None, symbols=sym, key=jax.random.key(0), config=good, network=Free())
-    assert jaxabs.latest_checkpoint(tmp_path).name == "ckpt_2.msgpack"
-    more = pc.TrainConfig(iterations=4, checkpoint_dir=str(tmp_path), checkpoint_every=1,
-                          **SMALL)
-    with pytest.raises(ValueError, match=r"train: training diverged: the loss became nan in "
-                       r"iteration 3; training stopped, last good checkpoint kept: "
-                       r".*ckpt_2\.msgpack"):
-        pc.train(Bandit(bad=jnp.nan), None, symbols=sym, key=jax.random.key(0), config=more,
-                 network=Free())
-    assert sorted(p.name for p in tmp_path.glob("ckpt_*")) == ["ckpt_1.msgpack",
-                                                              "ckpt_2.msgpack"]
+    # A step size of 1e37 throws the action to ~1e37 after one update: the next reward
+    # -(a - 1)^2 overflows, so the loss turns non-finite mid-run.
+    cfg = pc.TrainConfig(iterations=5, checkpoint_dir=str(tmp_path), checkpoint_every=1,
+                         learning_rate=1e37, **SMALL)
+    with pytest.raises(ValueError, match=r"train: training diverged: the (loss|grad norm) "
+                       r"became (nan|inf|-inf) in iteration (\d); training stopped, last good "
+                       r"checkpoint kept: .*ckpt_(\d)\.msgpack") as e:
+        pc.train(Bandit(), None, symbols=pc.GaussianSymbols(1), key=jax.random.key(0),
+                 config=cfg, network=Free())
+    bad = int(re.search(r"in iteration (\d)", str(e.value)).group(1))
+    kept = sorted(int(p.stem[5:]) for p in tmp_path.glob("ckpt_*.msgpack"))
+    assert bad >= 2 and kept == list(range(1, bad))  # nothing written from the bad chunk on
+    assert f"ckpt_{bad - 1}.msgpack" in str(e.value)
 
 
 def test_ppo_stops_on_nonfinite_loss():
@@ -147,3 +147,21 @@ def test_train_stacked_checks_program_key_and_env_first():
     with pytest.raises(TypeError, match=r"StackedConfig: `pretrained_learning_rate` must be a "
                        r"real number, got str"):
         pc.StackedConfig(pretrained_learning_rate="1e-5")
+
+
+def test_resuming_another_trainings_checkpoint_is_refused(tmp_path):
+    sym = pc.GaussianSymbols(1)
+
+    def run(program, n, **kw):
+        cfg = pc.TrainConfig(iterations=n, checkpoint_dir=str(tmp_path), **SMALL, **kw)
+        return pc.train(Bandit(), program, symbols=sym, key=jax.random.key(0), config=cfg,
+                        network=Free())
+
+    run(lambda s: s + 1.0, 1)
+    for program, kw in [(lambda s: s + 2.0, {}),  # same name and code shape, other constant
+                        (lambda s: s + 1.0, {"learning_rate": 2e-3})]:
+        with pytest.raises(ValueError, match=r"train: .*ckpt_1\.msgpack was written by a "
+                           r"different training .*refusing to resume"):
+            run(program, 2, **kw)
+    state, hist = run(lambda s: s + 1.0, 2)  # the same training resumes (1 more iteration)
+    assert int(state.step) == 2 and hist["iteration"].tolist() == [2]

@@ -198,6 +198,10 @@ class CartPole(_PixelCartPoleMixin, PipelineEnv):
         self.params = params
         self.render_spec = render_spec
 
+    def __fingerprint__(self):
+        """What determines this env (its MJX system is built from `params`)."""
+        return (self.params, self.render_spec, self.backend)
+
     @staticmethod
     def _symbols(pipeline_state) -> jax.Array:
         q, qd = pipeline_state.qpos, pipeline_state.qvel
