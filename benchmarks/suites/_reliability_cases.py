@@ -326,7 +326,7 @@ def glide_cases() -> list[Case]:
              seg(bucket=0)),
         Case("glide.infer_segments", "unknown method", V, r"`method` must be 'is'.* or 'mixture'",
              seg(method="hmm")),
-        Case("glide.infer_segments", "num_samples 0", V, r"`num_samples` must be >= 1",
+        Case("glide.infer_segments", "num_samples 0", V, r"`num_samples` must be an int >= 1",
              seg(method="is", num_samples=0)),
         Case("glide.localise", "fixations [T, 1]", V, r"`fixations` must be \[T, 2\]",
              lambda: glide.localise(_fix()[:, :1], None)),

@@ -114,7 +114,7 @@ def segments_run(seed: int = 0, method: str = "is", num_samples: int = 200,
            f"seg_{method}_plan_probs": np.asarray(seg.plan_probs),
            f"seg_{method}_log_evidence": np.asarray(seg.log_evidence)}
     if method == "is":
-        out["seg_is_log_weights"] = np.asarray(seg.log_weights)
+        out["seg_is_log_weights"] = np.asarray(seg.extras.log_weights)
         out["seg_is_ess"] = np.asarray(seg.ess)
     return out
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import register
@@ -115,8 +114,7 @@ def _cube_errors(glide, f, seg, demo, *, robust=False):
 
 
 def _appearance_correct(glide, demo, f, heights, seg):
-    from jaxabs.glide._render import project_np
-
+    project_np = glide.engine.project_np
     f3 = np.concatenate([f, np.asarray(heights, np.float64)[:, None]], 1)
     fpx = project_np(f3, demo.ceiling_intrinsics, demo.ceiling_pose)
     inst = glide.learn_instances(demo.ceiling_image, fpx, seg)
@@ -168,7 +166,7 @@ def _segment_all(glide, f, demo, rates, key, samples, *, peers=True, mixture_cfg
         first_call.setdefault(name, times[name])
         out[name] = seg
     if peers:
-        from jaxabs.glide._baselines import dwell_segmentation
+        from benchmarks.suites._glide_baselines import dwell_segmentation
 
         k = 2 * len(demo.plan) - 1
         peer_fns = (("ruptures Dynp", lambda: _ruptures(f, k)),
@@ -389,37 +387,22 @@ def run(ctx):
 
     # timing: IS samples/s (one vmapped call), DP and mixture, compile separately
     demo, f, f_corr, seg, inst = first
-    from jaxabs.glide import _infer
-    from jaxabs.glide._model import pair_prefix
-
-    n_pad = _infer._bucket(len(f), 256)
-    fp = _infer._pad(jnp.asarray(f, jnp.float32), n_pad)
-    prefix = pair_prefix(fp)
-    n_act = tuple(len(p) for p in demo.plans)
+    problem = glide.engine.prepare(f, demo.plans, lambda_m=rates["lambda_m"],
+                                   lambda_s=rates["lambda_s"], d_max=D_MAX)
+    n_pad = problem.prefix.shape[0] - 1
     S = size["samples"]
 
-    def is_call(k, pre):
-        return _infer._is_run(k, pre, jnp.int32(len(f)), jnp.zeros((len(demo.plans),)),
-                              jnp.float32(rates["lambda_m"]), jnp.float32(rates["lambda_s"]),
-                              jnp.float32(D_MAX), num_samples=S, num_actions=n_act)
+    def is_call(k, prob):
+        return glide.engine.segment_alg1(k, prob, num_samples=S)
 
-    t_is = _time_cached(is_call, jax.random.key(0), prefix, first=first_call["thesis IS"])
-    k_seg = 2 * len(demo.plan) - 1
-
-    def dp_call(pre):
-        return _infer._dp_run(pre, jnp.int32(len(f)), jnp.float32(rates["lambda_m"]),
-                              jnp.float32(rates["lambda_s"]), jnp.float32(D_MAX),
-                              num_segments=k_seg)
-
-    t_dp = _time_cached(dp_call, prefix, first=first_call["exact DP"])
+    t_is = _time_cached(is_call, jax.random.key(0), problem, first=first_call["thesis IS"])
+    t_dp = _time_cached(glide.engine.segment_dp, problem, first=first_call["exact DP"])
     S_dp = size["dp_samples"]
 
-    def is_dp_call(k, pre):
-        return _infer._is_dp_run(k, pre, jnp.int32(len(f)), jnp.zeros((len(demo.plans),)),
-                                 jnp.float32(rates["lambda_m"]), jnp.float32(rates["lambda_s"]),
-                                 jnp.float32(D_MAX), num_samples=S_dp, num_actions=n_act)
+    def is_dp_call(k, prob):
+        return glide.engine.segment_is_dp(k, prob, num_samples=S_dp)
 
-    t_isdp = _time_cached(is_dp_call, jax.random.key(0), prefix,
+    t_isdp = _time_cached(is_dp_call, jax.random.key(0), problem,
                           first=first_call["IS, DP proposal"])
     timings = {"device": jax.devices()[0].device_kind, "T": len(f), "T_padded": n_pad,
                "is_samples": S, "is_compile_s": t_is["compile_s"], "is_run_s": t_is["run_s"],
@@ -430,10 +413,13 @@ def run(ctx):
     if not ctx.quick:
         # memory/time at T = 5000, 20 actions (K = 39): tables are rebuilt per segment
         big = np.cumsum(np.random.default_rng(0).normal(0, 0.01, (5000, 2)), axis=0)
-        pb = pair_prefix(jnp.asarray(big, jnp.float32))
-        _, t_big = ctx.time_jitted(lambda pre: _infer._dp_run(
-            pre, jnp.int32(5000), jnp.float32(90.0), jnp.float32(0.9), jnp.float32(D_MAX),
-            num_segments=39), pb, repeats=1, min_time=0.0)
+        plan20 = [tuple(("pick", f"c{i}", f"c{i}-location") for i in range(20))]
+        big_problem = glide.engine.prepare(big, plan20, lambda_m=90.0, lambda_s=0.9,
+                                           d_max=D_MAX, bucket=5000)
+        t0 = time.perf_counter()
+        jax.block_until_ready(glide.engine.segment_dp(big_problem).cuts)
+        first_big = time.perf_counter() - t0
+        t_big = _time_cached(glide.engine.segment_dp, big_problem, first=first_big, repeats=1)
         timings.update(dp_T5000_L20_compile_s=t_big["compile_s"], dp_T5000_L20_run_s=t_big["run_s"])
 
     _plot_program(ctx, glide, demo, f_corr, seg)

@@ -3,9 +3,13 @@
 Pipeline: gaze pixels + head poses -> 3D fixations by ray casting (`ray_to_plane`, AprilTag
 calibration of an up-to-scale SLAM trajectory) -> plans (`enumerate_plans`) -> segmentation of
 the fixation program (`infer_segments`: the thesis's importance sampling, the same sampler with
-the exact DP posterior as proposal, the exact DP, or the better-specified mixture model) ->
+the exact DP posterior as proposal, the exact DP, or the better-specified mixture model; one
+file per method, `_infer_alg1.py` is the thesis's Alg. 1) ->
 parallax correction (`correct_parallax`) -> item locations (`localise`) -> appearances and a
 detector (`learn_instances`). `simulate` is a synthetic demonstrator with ground truth.
+`glide.engine` is the low-level namespace: a prepared problem and each method on its own.
+Every public function checks its arguments and raises `TypeError`/`ValueError` naming itself,
+the argument and what was expected.
 
 Example:
   >>> import jax
@@ -16,6 +20,7 @@ Example:
   >>> locations = glide.localise(demo.fixations, seg)
 """
 
+from jaxabs.glide import engine as engine  # the low-level namespace (see its docstring)
 from jaxabs.glide._dp import ChainResult as ChainResult
 from jaxabs.glide._dp import SegmentScores as SegmentScores
 from jaxabs.glide._dp import chain_forward_backward as chain_forward_backward
@@ -34,14 +39,10 @@ from jaxabs.glide._geometry import project_points as project_points
 from jaxabs.glide._geometry import ray_to_plane as ray_to_plane
 from jaxabs.glide._geometry import tag_object_points as tag_object_points
 from jaxabs.glide._geometry import umeyama as umeyama
-from jaxabs.glide._infer import DPCellProposal as DPCellProposal
-from jaxabs.glide._infer import MixtureConfig as MixtureConfig
-from jaxabs.glide._infer import Rates as Rates
-from jaxabs.glide._infer import Segmentation as Segmentation
-from jaxabs.glide._infer import density_peaks as density_peaks
-from jaxabs.glide._infer import fit_rates as fit_rates
 from jaxabs.glide._infer import infer_segments as infer_segments
-from jaxabs.glide._infer import labels_from_cuts as labels_from_cuts
+from jaxabs.glide._infer_is_dp import DPCellProposal as DPCellProposal
+from jaxabs.glide._infer_mixture import MixtureConfig as MixtureConfig
+from jaxabs.glide._infer_mixture import density_peaks as density_peaks
 from jaxabs.glide._instances import Appearance as Appearance
 from jaxabs.glide._instances import InstanceModels as InstanceModels
 from jaxabs.glide._instances import learn_instances as learn_instances
@@ -63,20 +64,27 @@ from jaxabs.glide._planner import cube_location as cube_location
 from jaxabs.glide._planner import enumerate_plans as enumerate_plans
 from jaxabs.glide._planner import location_group as location_group
 from jaxabs.glide._planner import plan_log_prior as plan_log_prior
+from jaxabs.glide._rates import Rates as Rates
+from jaxabs.glide._rates import fit_rates as fit_rates
+from jaxabs.glide._segmentation import CutMarginals as CutMarginals
+from jaxabs.glide._segmentation import ImportanceSamples as ImportanceSamples
+from jaxabs.glide._segmentation import MixtureFit as MixtureFit
+from jaxabs.glide._segmentation import Segmentation as Segmentation
+from jaxabs.glide._segmentation import labels_from_cuts as labels_from_cuts
 from jaxabs.glide._simulate import Demo as Demo
 from jaxabs.glide._simulate import DemoConfig as DemoConfig
 from jaxabs.glide._simulate import SceneConfig as SceneConfig
 from jaxabs.glide._simulate import simulate as simulate
 
 __all__ = [
-    "Appearance", "BUILDING_AREA", "ChainResult", "DPCellProposal", "Demo", "DemoConfig",
-    "InstanceModels",
+    "Appearance", "BUILDING_AREA", "ChainResult", "CutMarginals", "DPCellProposal", "Demo",
+    "DemoConfig", "ImportanceSamples", "InstanceModels", "MixtureFit",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
     "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
     "calibrate_slam", "camera_pose_from_tags", "correct_parallax", "chain_forward_backward",
     "chain_log_z", "chain_sample", "chain_score",
     "chain_viterbi", "cube_location", "cuts_from_proportions", "density_peaks",
-    "detect_tag_poses", "enumerate_plans", "fit_diagonal_normal", "fit_rates",
+    "detect_tag_poses", "engine", "enumerate_plans", "fit_diagonal_normal", "fit_rates",
     "fixation_model", "fixations_from_gaze", "infer_segments", "labels_from_cuts",
     "learn_instances", "localise", "location_group", "look_at", "pair_prefix",
     "plan_log_prior", "project_points", "ray_to_plane", "segmentation_loglik", "simulate",

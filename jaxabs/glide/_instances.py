@@ -17,6 +17,9 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from jaxabs.glide import _checks
+from jaxabs.glide._segmentation import check_covers
+
 __all__ = ["Appearance", "InstanceModels", "learn_instances"]
 
 
@@ -129,6 +132,12 @@ def learn_instances(image, fixations_px, segmentation, *, actions=("pick",),
     fpx = np.asarray(fixations_px, np.float64)
     if fpx.ndim != 2 or fpx.shape[1] != 2:
         raise ValueError(f"learn_instances: `fixations_px` must be [T, 2], got {fpx.shape}.")
+    check_covers("learn_instances", segmentation, fpx.shape[0], "fixations_px")
+    for name, v in (("max_crops", max_crops), ("min_crop", min_crop), ("max_crop", max_crop)):
+        _checks.integer("learn_instances", name, v, lo=1)
+    _checks.integer("learn_instances", "rng_seed", rng_seed, lo=0)
+    for name, v in (("crop_sigmas", crop_sigmas), ("fg_threshold", fg_threshold)):
+        _checks.real("learn_instances", name, v, positive=True)
     per_symbol: dict[str, list[np.ndarray]] = {}
     for (act, obj, _), a, b in segmentation.action_segments():
         if act not in actions or b <= a:

@@ -9,7 +9,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from jaxabs.glide import _checks
 from jaxabs.glide._planner import location_group
+from jaxabs.glide._segmentation import check_covers
 
 __all__ = ["localise", "fit_diagonal_normal"]
 
@@ -20,9 +22,11 @@ def fit_diagonal_normal(points, *, robust: bool = False, min_var: float = 1e-8):
     With `robust`, the mean is the coordinate-wise median and the variances come from the
     median absolute deviation (resistant to glances and tracker jumps).
     """
-    p = np.asarray(points, np.float64)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] == 0:
-        raise ValueError(f"fit_diagonal_normal: `points` must be [n>0, 2], got {p.shape}.")
+    fn = "fit_diagonal_normal"
+    p = _checks.array(fn, "points", points, shape="[n>0, 2]", last=2)
+    if not isinstance(robust, (bool, np.bool_)):
+        raise TypeError(f"{fn}: `robust` must be a bool, got {type(robust).__name__}.")
+    min_var = _checks.real(fn, "min_var", min_var, positive=True)
     if robust:
         mu = np.median(p, axis=0)
         var = (1.4826 * np.median(np.abs(p - mu), axis=0)) ** 2
@@ -37,8 +41,9 @@ def localise(fixations, segmentation, *, group: Callable[[str], str] | None = lo
     """Fits a diagonal Gaussian per location symbol from its action segments.
 
     Args:
-      fixations: `[T, 2]` the fixations that were segmented.
-      segmentation: a `Segmentation` (its chosen plan and cuts).
+      fixations: `[T, 2]` the fixations that were segmented (finite).
+      segmentation: a `Segmentation` of these T fixations (its chosen plan and cuts; its
+        last cut must be T, else `ValueError`).
       group: maps a location symbol to the physical item it names; segments of symbols with the
         same item are combined (the 5 `place` steps give the building area, thesis Fig. 18).
         Both the symbol itself and its group get an entry. `None` keeps symbols separate.
@@ -49,9 +54,13 @@ def localise(fixations, segmentation, *, group: Callable[[str], str] | None = lo
 
     References: thesis 3.4.3.4, Alg. 1 lines 26-29.
     """
-    f = np.asarray(fixations, np.float64)
-    if f.ndim != 2 or f.shape[1] != 2:
-        raise ValueError(f"localise: `fixations` must be [T, 2], got {f.shape}.")
+    f = _checks.array("localise", "fixations", fixations, shape="[T, 2]", last=2)
+    check_covers("localise", segmentation, f.shape[0])
+    if group is not None and not callable(group):
+        raise TypeError(f"localise: `group` must be callable or None, got "
+                        f"{type(group).__name__}.")
+    if not isinstance(robust, (bool, np.bool_)):
+        raise TypeError(f"localise: `robust` must be a bool, got {type(robust).__name__}.")
     by_symbol: dict[str, list[np.ndarray]] = {}
     by_group: dict[str, list[np.ndarray]] = {}
     for (_, _, loc), a, b in segmentation.action_segments():

@@ -25,9 +25,15 @@ __all__ = ["gamma_mt", "FastDirichlet", "pair_prefix", "segment_loglik", "segmen
 
 def pair_prefix(fixations):
     """`[T + 1]` prefix sums of consecutive distances: `Q[i] = sum_{j < i} ||F_{j+1} - F_j||`
-    for `i <= T - 1`, and `Q[T] = Q[T - 1]` (so any cut in `0..T` indexes it)."""
+    for `i <= T - 1`, and `Q[T] = Q[T - 1]` (so any cut in `0..T` indexes it). Distances are
+    computed without overflow or underflow for any finite float32 coordinates."""
     f = jnp.asarray(fixations)
-    d = jnp.linalg.norm(f[1:] - f[:-1], axis=-1)
+    diff = f[1:] - f[:-1]
+    # scaled by a power of two near the largest step (exact), so squares neither overflow
+    # nor underflow at extreme magnitudes; bit-identical to the plain norm otherwise
+    _, e = jnp.frexp(jnp.max(jnp.abs(diff), initial=0.0))
+    s = jnp.ldexp(jnp.ones((), diff.dtype), e)
+    d = jnp.linalg.norm(diff / s, axis=-1) * s
     q = jnp.concatenate([jnp.zeros((1,), f.dtype), jnp.cumsum(d)])
     return jnp.concatenate([q, q[-1:]])
 

@@ -8,8 +8,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from jaxabs.glide import _checks
 from jaxabs.glide._geometry import SlamCalibration, calibrate_slam, ray_to_plane
-from jaxabs.glide._infer import labels_from_cuts
+from jaxabs.glide._segmentation import check_covers, labels_from_cuts
 
 __all__ = ["camera_pose_from_tags", "calibrate_from_tags", "fixations_from_gaze",
            "surface_heights", "correct_parallax"]
@@ -159,7 +160,15 @@ def correct_parallax(gaze_px, intrinsics, camera_to_world, segmentation, *, cube
     if gaze.ndim != 2 or gaze.shape[1] != 2 or poses.shape != (t, 4, 4):
         raise ValueError(f"correct_parallax: `gaze_px` must be [T, 2] and `camera_to_world` "
                          f"[T, 4, 4], got {gaze.shape} and {poses.shape}.")
+    check_covers("correct_parallax", segmentation, t, "gaze_px")
+    cube_size = _checks.real("correct_parallax", "cube_size", cube_size, positive=True)
+    base_height = _checks.real("correct_parallax", "base_height", base_height)
     plan = segmentation.plan
+    if heights is not None:
+        heights = _checks.array("correct_parallax", "heights", heights, shape="[L]")
+        if heights.shape != (len(plan),):
+            raise ValueError(f"correct_parallax: `heights` must be [L] = [{len(plan)}] (one "
+                             f"per action), got {heights.shape}.")
     h_act = (surface_heights(plan, cube_size) if heights is None
              else np.asarray(heights, np.float64).reshape(len(plan)))
     seg = labels_from_cuts(segmentation.cuts, t)

@@ -100,9 +100,9 @@ def test_importance_sampling_posterior_equals_dp(key):
     seg_dp = glide.infer_segments(fix, plans, key=key, method="dp", **kw)
     ess = float(seg_is.ess)
     assert 1000 < ess <= 100_000
-    w = np.exp(np.asarray(seg_is.log_weights, np.float64))
+    w = np.exp(np.asarray(seg_is.extras.log_weights, np.float64))
     np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-4)
-    c = np.asarray(seg_is.sample_cuts, np.float64)
+    c = np.asarray(seg_is.extras.sample_cuts, np.float64)
     mean = w @ c
     sd = np.sqrt(np.maximum(w @ c ** 2 - mean ** 2, 1e-12))
     err = np.abs(mean - np.asarray(seg_dp.mean_cuts))[1:-1]
@@ -117,8 +117,8 @@ def test_importance_sampling_posterior_equals_dp(key):
     # with a far higher ESS per sample
     seg_q = glide.infer_segments(fix, plans, key=key, num_samples=4000, method="is-dp", **kw)
     assert float(seg_q.ess) > 0.8 * 4000 and ess / 100_000 < 0.1
-    wq = np.exp(np.asarray(seg_q.log_weights, np.float64))
-    cq = np.asarray(seg_q.sample_cuts, np.float64)
+    wq = np.exp(np.asarray(seg_q.extras.log_weights, np.float64))
+    cq = np.asarray(seg_q.extras.sample_cuts, np.float64)
     mq = wq @ cq
     sdq = np.sqrt(np.maximum(wq @ cq ** 2 - mq ** 2, 1e-12))
     tol = 3 * np.sqrt(sd ** 2 / ess + sdq ** 2 / float(seg_q.ess))
@@ -141,8 +141,9 @@ def test_thesis_is_is_the_general_importance_engine(key):
     prefix = glide.pair_prefix(jnp.asarray(fix, jnp.float32))
     res = infer.Importance(model, num_samples=100_000).run(
         jax.random.fold_in(key, 1), prefix, jnp.zeros(1), lambda_m=4.0, lambda_s=1.0, d_max=0.4)
-    np.testing.assert_array_equal(np.asarray(seg.sample_cuts), np.asarray(res.samples["cuts"]))
-    np.testing.assert_allclose(np.asarray(seg.log_weights),
+    np.testing.assert_array_equal(np.asarray(seg.extras.sample_cuts),
+                                  np.asarray(res.samples["cuts"]))
+    np.testing.assert_allclose(np.asarray(seg.extras.log_weights),
                                np.asarray(res.log_normalized_weights), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(float(seg.ess), float(res.ess), rtol=1e-4)
     np.testing.assert_allclose(float(seg.log_evidence[0]), float(res.log_evidence), rtol=1e-5)

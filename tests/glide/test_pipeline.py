@@ -107,8 +107,8 @@ def test_methods_share_result_type(demo, fixations):
         assert c.shape == (2 * len(demo.plan),) and c[0] == 0 and c[-1] == len(f)
         assert np.all(np.diff(c) >= 0)
     assert float(s_is.ess) >= 1.0 and float(s_is.ess) <= 2000
-    np.testing.assert_allclose(np.exp(np.asarray(s_is.log_weights)).sum(), 1.0, rtol=1e-3)
-    marg = np.exp(np.asarray(s_dp.log_marginals))
+    np.testing.assert_allclose(np.exp(np.asarray(s_is.extras.log_weights)).sum(), 1.0, rtol=1e-3)
+    marg = np.exp(np.asarray(s_dp.extras.log_marginals))
     np.testing.assert_allclose(marg.sum(1), 1.0, rtol=1e-3)
     with pytest.raises(ValueError, match="method"):
         glide.infer_segments(f, demo.plans, key=jax.random.key(1), method="mcmc", **kw)
@@ -137,22 +137,6 @@ def test_instance_learning_finds_colours(demo, fixations, segmentation):
                           demo.ceiling_intrinsics, demo.ceiling_pose)[0]
         hits += np.linalg.norm(px - true) < 25
     assert hits >= 4
-
-
-def test_idt_and_dwell_segmentation():
-    from jaxabs.glide._baselines import dwell_segmentation, idt_fixations
-
-    rng = np.random.default_rng(0)
-    a = rng.normal(0, 0.002, (20, 2))
-    jump = np.array([[0.3, 0.0], [0.6, 0.0]])
-    b = np.array([1.0, 0.0]) + rng.normal(0, 0.002, (30, 2))
-    pts = np.concatenate([a, jump, b])
-    # brute-force I-DT definition: maximal windows of dispersion <= 0.02 and >= 5 samples
-    assert idt_fixations(pts, max_dispersion=0.02, min_samples=5) == [(0, 20), (22, 52)]
-    cuts = dwell_segmentation(pts, 2, max_dispersion=0.02, min_samples=5)
-    np.testing.assert_array_equal(cuts, [0, 20, 22, 52])
-    with pytest.raises(ValueError, match="points"):
-        idt_fixations(np.zeros((3, 3)), max_dispersion=1.0, min_samples=2)
 
 
 def test_parallax_correction_puts_noise_free_fixations_on_the_cubes():

@@ -1,4 +1,4 @@
-"""Classical eye-tracking baselines: I-DT fixation detection and dwell grouping.
+"""Classical eye-tracking baselines of the glide suite: I-DT fixation detection and dwell grouping.
 
 I-DT (dispersion threshold identification, Salvucci & Goldberg 2000) groups consecutive gaze
 samples whose dispersion `(max x - min x) + (max y - min y)` stays under a threshold for at
