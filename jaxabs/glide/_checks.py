@@ -75,11 +75,11 @@ def array(fn: str, name: str, v, *, shape: str, last: int | None = None,
         a = np.asarray(v)
     except (TypeError, ValueError) as e:  # ragged nested lists
         raise ValueError(f"{fn}: `{name}` must be a rectangular array ({e}).") from None
-    want = "integer" if integral else "real"
+    want = "an integer" if integral else "a real"
     ok = (np.issubdtype(a.dtype, np.integer) if integral
           else np.issubdtype(a.dtype, np.number) and not np.issubdtype(a.dtype, np.complexfloating))
     if not ok or a.dtype == np.bool_:
-        raise TypeError(f"{fn}: `{name}` must be a {want} array, got dtype {a.dtype}.")
+        raise TypeError(f"{fn}: `{name}` must be {want} array, got dtype {a.dtype}.")
     if a.ndim != ndim or (last is not None and a.shape[-1] != last):
         raise ValueError(f"{fn}: `{name}` must be {shape}, got {a.shape}.")
     if 0 in a.shape:
@@ -92,6 +92,35 @@ def array(fn: str, name: str, v, *, shape: str, last: int | None = None,
         raise ValueError(f"{fn}: `{name}` has magnitudes up to {np.max(np.abs(a)):.3g}, above "
                          f"{max_abs:g} (float32 would overflow; use other units).")
     return a.astype(dtype, copy=False)
+
+
+def real_dtype(fn: str, name: str, v):
+    """`jnp.asarray(v)` of a real (integer or floating, not bool/complex) dtype; traced values
+    pass (only the dtype is checked)."""
+    import jax.numpy as jnp
+
+    if isinstance(v, (str, bytes)) or v is None:
+        raise TypeError(f"{fn}: `{name}` must be a real array, got {_kind(v)}.")
+    try:
+        a = jnp.asarray(v)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{fn}: `{name}` must be a real array ({e}).") from None
+    if a.dtype == bool or not (jnp.issubdtype(a.dtype, jnp.integer)
+                               or jnp.issubdtype(a.dtype, jnp.floating)):
+        raise TypeError(f"{fn}: `{name}` must be a real array, got dtype {a.dtype}.")
+    if 0 in a.shape:
+        raise ValueError(f"{fn}: `{name}` must have no zero-width axis, got {a.shape}.")
+    return a
+
+
+def finite_if_concrete(fn: str, name: str, a) -> None:
+    """Refuses NaN/inf in `a` where it is concrete (outside `jit`); traced values pass."""
+    try:
+        bad = not np.all(np.isfinite(np.asarray(a)))
+    except jax.errors.TracerArrayConversionError:
+        return
+    if bad:
+        raise ValueError(f"{fn}: `{name}` contains NaN/inf.")
 
 
 def prng_key(fn: str, name: str, key):

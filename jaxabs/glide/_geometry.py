@@ -14,6 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs.glide import _checks
+
 __all__ = [
     "ray_to_plane",
     "project_points",
@@ -41,8 +43,8 @@ def ray_to_plane(gaze_px, intrinsics, camera_to_world, plane_point, plane_normal
       return_valid: also return the `[N]` boolean mask of rays that hit the plane.
 
     Returns:
-      `[N, 3]` world points; rays parallel to the plane or hitting it behind the camera give
-      NaN rows (and `False` in the mask when `return_valid`).
+      `[N, 3]` world points; rays parallel to the plane or hitting it behind the camera, and
+      NaN gaze rows (missing samples), give NaN rows (and `False` in the mask when `return_valid`).
 
     Example:
       >>> K = jnp.array([[500., 0, 320], [0, 500, 240], [0, 0, 1]])
@@ -51,9 +53,17 @@ def ray_to_plane(gaze_px, intrinsics, camera_to_world, plane_point, plane_normal
 
     References: thesis 3.4.1, Fig. 13.
     """
-    gaze_px = jnp.asarray(gaze_px)
-    intrinsics = jnp.asarray(intrinsics)
-    pose = jnp.asarray(camera_to_world)
+    fn = "ray_to_plane"
+    gaze_px = _checks.real_dtype(fn, "gaze_px", gaze_px)
+    intrinsics = _checks.real_dtype(fn, "intrinsics", intrinsics)
+    pose = _checks.real_dtype(fn, "camera_to_world", camera_to_world)
+    plane_point = _checks.real_dtype(fn, "plane_point", plane_point)
+    plane_normal = _checks.real_dtype(fn, "plane_normal", plane_normal)
+    if not jnp.issubdtype(gaze_px.dtype, jnp.floating):
+        gaze_px = gaze_px.astype(jnp.float32)
+    for name, v in (("intrinsics", intrinsics), ("camera_to_world", pose),
+                    ("plane_point", plane_point), ("plane_normal", plane_normal)):
+        _checks.finite_if_concrete(fn, name, v)
     if gaze_px.ndim != 2 or gaze_px.shape[-1] != 2:
         raise ValueError(f"ray_to_plane: `gaze_px` must be [N, 2], got {gaze_px.shape}.")
     if intrinsics.shape != (3, 3):
@@ -102,7 +112,11 @@ def project_points(points, intrinsics, camera_to_world):
     Points behind the camera give NaN. Used to put 3D fixations into any other camera (e.g. the
     ceiling camera, thesis Fig. 17).
     """
-    points = jnp.asarray(points)
+    points = _checks.real_dtype("project_points", "points", points)
+    camera_to_world = _checks.real_dtype("project_points", "camera_to_world", camera_to_world)
+    intrinsics = _checks.real_dtype("project_points", "intrinsics", intrinsics)
+    if intrinsics.shape != (3, 3):
+        raise ValueError(f"project_points: `intrinsics` must be [3, 3], got {intrinsics.shape}.")
     if points.ndim != 2 or points.shape[-1] != 3:
         raise ValueError(f"project_points: `points` must be [N, 3], got {points.shape}.")
     pose = jnp.asarray(camera_to_world)

@@ -78,6 +78,7 @@ def to_segmentation(problem: Problem, out, method: str) -> Segmentation:
     k1 = 2 * problem.num_actions[int(chosen)]
     mean_k = mean_cuts[:k1]
     cuts = jnp.round(mean_k).astype(jnp.int32).at[-1].set(problem.num_fixations)
+    pp = pp / jnp.sum(pp)  # the weights sum to 1 up to rounding
     return Segmentation(chosen, pp, cuts, mean_k, ess, lev, ImportanceSamples(lw, sc, sp),
                         problem.plans, method)
 

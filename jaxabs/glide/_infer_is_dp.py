@@ -137,7 +137,22 @@ def _dp_guide(prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *,
     numpyro.sample("proportions", DPCellProposal(sc, t_eff))
 
 
-@functools.partial(jax.jit, static_argnames=("num_samples", "num_actions"))
+@functools.partial(jax.jit, static_argnames=("num_samples", "num_actions", "k1_max"))
+def _group(key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *, num_samples: int,
+           num_actions: tuple[int, ...], k1_max: int):
+    """One `Importance` run over plans of one length (compiled per length, S and bucket).
+    Returns `(log p(F | L), local sample plans, cuts padded to k1_max, log-weights, ESS,
+    weighted mean cuts padded to k1_max)`."""
+    res = _infer_alg1.engine(num_samples, num_actions, _dp_guide).draw(
+        key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max)
+    cuts = res.samples["cuts"]
+    pad = ((0, 0), (0, k1_max - cuts.shape[1]))
+    w = jnp.exp(res.log_normalized_weights)
+    mean = jnp.pad(w @ cuts.astype(w.dtype), pad[1], mode="edge")
+    return (res.log_evidence, res.samples["plan"], jnp.pad(cuts, pad, mode="edge"),
+            res.log_normalized_weights, res.ess, mean)
+
+
 def run(key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *, num_samples: int,
         num_actions: tuple[int, ...]):
     """IS of the thesis model with the exact DP posterior as proposal, per plan length.
@@ -145,49 +160,36 @@ def run(key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *, num_sampl
     Plans are grouped by length L; each group is one `Importance` run whose evidence estimate
     `p(F | group)` combines the groups: `P(plan | F) ∝ P(plan) p(F | group(plan))`. A group
     whose plans all have prior probability 0 gets posterior 0 (its run, on a uniform prior,
-    is discarded). The samples and weights returned are those of the chosen plan's group.
+    only gives the evidence). The samples and weights returned are those of the chosen plan's
+    group. Returns the outputs of `_infer_alg1.run`.
     """
     n_act = np.asarray(num_actions, np.int32)
     lengths = sorted(set(num_actions))
     keys = jax.random.split(key, len(lengths))
     log_prior = jax.nn.log_softmax(plan_logits)
+    num_p = plan_logits.shape[0]
+    plan_probs = jnp.zeros((num_p,), log_prior.dtype)
+    log_ev = jnp.zeros((num_p,), log_prior.dtype)
     runs, log_group = [], []
     for i, length in enumerate(lengths):
         idx = np.nonzero(n_act == length)[0]
-        sub = tuple(int(n) for n in n_act[idx])
         possible = jnp.any(jnp.isfinite(log_prior[idx]))
-        logits = jnp.where(possible, plan_logits[idx], 0.0)
-        res = _infer_alg1.engine(num_samples, sub, _dp_guide).draw(
-            keys[i], prefix, t_eff, logits, lambda_m, lambda_s, d_max)
-        runs.append((idx, res, possible))
-        log_group.append(jnp.where(possible, jax.nn.logsumexp(log_prior[idx])
-                                   + res.log_evidence, -jnp.inf))
+        out = _group(keys[i], prefix, t_eff, jnp.where(possible, plan_logits[idx], 0.0),
+                     lambda_m, lambda_s, d_max, num_samples=num_samples,
+                     num_actions=tuple(int(n) for n in n_act[idx]), k1_max=2 * max(lengths))
+        runs.append((idx, possible, out))
+        log_ev = log_ev.at[idx].set(out[0])
+        log_group.append(jnp.where(possible, jax.nn.logsumexp(log_prior[idx]) + out[0],
+                                   -jnp.inf))
     group_post = jax.nn.softmax(jnp.stack(log_group))
-    plan_probs = jnp.zeros((plan_logits.shape[0],), log_prior.dtype)
-    log_ev = jnp.zeros((plan_logits.shape[0],), log_prior.dtype)
-    for g, (idx, res, possible) in enumerate(runs):
+    for g, (idx, possible, _) in enumerate(runs):
         within = jax.nn.softmax(jnp.where(possible, log_prior[idx], 0.0))
         plan_probs = plan_probs.at[idx].set(jnp.where(possible, group_post[g] * within, 0.0))
-        log_ev = log_ev.at[idx].set(res.log_evidence)
     chosen = jnp.argmax(plan_probs).astype(jnp.int32)
-    # Return the chosen group's samples (padded to the longest plan's K + 1 cuts).
-    g_star = jnp.searchsorted(jnp.asarray(lengths), jnp.asarray(n_act)[chosen])
-    k1_max = 2 * max(lengths)
-
-    def pick(g):
-        idx, res, _ = runs[g]
-        cuts = res.samples["cuts"]
-        cuts = jnp.pad(cuts, ((0, 0), (0, k1_max - cuts.shape[1])), mode="edge")
-        plans = jnp.asarray(idx, jnp.int32)[res.samples["plan"]]
-        w = jnp.exp(res.log_normalized_weights)
-        return (plans, cuts, res.log_normalized_weights, res.ess,
-                jnp.pad(w @ res.samples["cuts"].astype(w.dtype),
-                        (0, k1_max - res.samples["cuts"].shape[1]), mode="edge"))
-
-    outs = [pick(g) for g in range(len(runs))]
-    sel = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs)[g_star], *outs)
-    plans, cuts, logw_n, ess, mean_cuts = sel
-    return plans, cuts, logw_n, ess, plan_probs, log_ev, chosen, mean_cuts
+    idx, _, (_, plans, cuts, logw_n, ess, mean_cuts) = runs[
+        lengths.index(int(n_act[int(chosen)]))]
+    return (jnp.asarray(idx, jnp.int32)[plans], cuts, logw_n, ess, plan_probs, log_ev, chosen,
+            mean_cuts)
 
 
 def segment_is_dp(key, problem: Problem, *, num_samples: int) -> Segmentation:

@@ -143,7 +143,7 @@ def density_peaks(fixations, num_peaks: int = 24, *, bin_size: float = 0.01,
 
     Items of interest are where people dwell, so these are plan-free candidate locations.
     Lengths in the fixations' unit (metres by default). The histogram spans the fixations,
-    or, where that exceeds 2048 bins a side, their 1-99% quantile box (far outliers are
+    or, where that exceeds 2048 bins a side, their 2-98% quantile box (far outliers are
     dropped); a box that still exceeds it is refused with a `ValueError` (other units?).
     """
     fn = "density_peaks"
@@ -154,12 +154,12 @@ def density_peaks(fixations, num_peaks: int = 24, *, bin_size: float = 0.01,
     min_distance = _checks.real(fn, "min_distance", min_distance, lo=0.0, hi=np.inf)
     lo, hi = f.min(0) - 3 * smooth, f.max(0) + 3 * smooth
     if np.any((hi - lo) / bin_size > _MAX_BINS):
-        lo, hi = np.quantile(f, 0.01, axis=0) - 3 * smooth, np.quantile(f, 0.99, axis=0) + \
-            3 * smooth
+        q = np.quantile(f, [0.02, 0.98], axis=0, method="nearest")
+        lo, hi = q[0] - 3 * smooth, q[1] + 3 * smooth
         f = f[np.all((f >= lo) & (f <= hi), axis=1)]
         if np.any((hi - lo) / bin_size > _MAX_BINS):
             raise ValueError(
-                f"{fn}: the fixations span {np.max(hi - lo):.3g} (1-99% quantiles), over "
+                f"{fn}: the fixations span {np.max(hi - lo):.3g} (2-98% quantiles), over "
                 f"{_MAX_BINS} bins of {bin_size:g}; the mixture model's lengths are metres "
                 "(`MixtureConfig`): give fixations in metres.")
     import cv2

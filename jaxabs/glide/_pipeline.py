@@ -100,6 +100,14 @@ def fixations_from_gaze(gaze_px, intrinsics, camera_to_world, *, plane_height: f
     Returns:
       `(fixations [T, 2], kept [T] int indices into the N samples)`.
     """
+    fn = "fixations_from_gaze"
+    plane_height = _checks.real(fn, "plane_height", plane_height)
+    if table_radius is not None:
+        table_radius = _checks.real(fn, "table_radius", table_radius, positive=True)
+    gaze_px = _checks.array(fn, "gaze_px", gaze_px, shape="[N, 2]", last=2, finite=False)
+    intrinsics = _checks.array(fn, "intrinsics", intrinsics, shape="[3, 3]", last=3)
+    camera_to_world = _checks.array(fn, "camera_to_world", camera_to_world,
+                                    shape="[N, 4, 4]", last=4)
     pts, valid = ray_to_plane(np.asarray(gaze_px, np.float32), np.asarray(intrinsics, np.float32),
                               np.asarray(camera_to_world, np.float32),
                               np.array([0.0, 0.0, plane_height], np.float32),
@@ -118,6 +126,8 @@ def surface_heights(plan, cube_size: float) -> np.ndarray:
     A `pick` looks at the top face of the cube (`cube_size`); the j-th `place` (0-based) at the
     top of the tower it builds on (`j * cube_size`, the table for the first one).
     """
+    plan = _checks.plans("surface_heights", [plan])[0]
+    cube_size = _checks.real("surface_heights", "cube_size", cube_size, positive=True)
     out, level = [], 0
     for act, _, _ in plan:
         if act == "pick":

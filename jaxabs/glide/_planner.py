@@ -14,6 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from jaxabs.glide import _checks
+
 __all__ = ["Plan", "TowerTask", "enumerate_plans", "plan_log_prior", "BUILDING_AREA",
            "cube_location", "location_group"]
 
@@ -106,7 +108,9 @@ def enumerate_plans(task: TowerTask) -> list[Plan]:
 
 def plan_log_prior(plans: Sequence[Plan], length_bias: float = 0.0) -> np.ndarray:
     """`[P]` normalised log-probabilities of the plans (uniform, or biased to short plans)."""
+    plans = _checks.plans("plan_log_prior", plans)
+    length_bias = _checks.real("plan_log_prior", "length_bias", length_bias)
     lengths = np.array([len(p) for p in plans], np.float64)
-    logits = -float(length_bias) * lengths
+    logits = -length_bias * lengths
     return logits - (np.log(np.sum(np.exp(logits - logits.max()))) + logits.max())
 

@@ -192,9 +192,16 @@ def prepare(fixations, plans: Sequence[Plan], *, lambda_m, lambda_s, d_max,
     Raises `TypeError`/`ValueError` naming `fn` and the argument. Magnitudes are refused where
     float32 would overflow: rates and `d_max` outside `[1e-35, 1e35]`, or a log-likelihood
     scale `max(lambda_m, lambda_s) * max(path length, T d_max)` above 1e20 (fixations, rates
-    and `d_max` in different units). Within these, the thesis model is scale invariant:
-    scaling fixations and `d_max` by c and the rates by 1/c leaves the posterior of `"dp"` and
-    `"is-dp"` unchanged (distances are computed overflow- and underflow-safely).
+    and `d_max` in different units). Within these, scaling fixations and `d_max` by c and the
+    rates by 1/c leaves the cuts of `"dp"` and `"is-dp"` for a plan unchanged (distances are
+    computed overflow- and underflow-safely; tested at c = 1e30 and 1e-30).
+
+    Units matter in two places, both properties of the thesis likelihood (eq. 13-15), not of
+    the numerics: it is a density in the fixations' unit with one factor per pair of
+    consecutive fixations inside a segment, so (1) plans of different lengths score different
+    numbers of pairs and the plan posterior across lengths depends on the unit (the thesis
+    uses metres), and (2) `"is"` can draw an empty segment, which scores one more pair. The
+    mixture model's lengths are metres (`MixtureConfig`).
     """
     plans = _checks.plans(fn, plans)
     f = _checks.array(fn, "fixations", fixations, shape="[T, 2]", last=2, finite=False)

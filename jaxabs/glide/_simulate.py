@@ -21,6 +21,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxabs.glide import _checks
 from jaxabs.glide._geometry import look_at
 from jaxabs.glide._planner import (
     BUILDING_AREA,
@@ -161,6 +162,7 @@ class Demo:
 
 
 def _rng(key) -> np.random.Generator:
+    key = _checks.prng_key("simulate", "key", key)
     typed = jax.dtypes.issubdtype(jax.numpy.asarray(key).dtype, jax.dtypes.prng_key)
     data = np.asarray(jax.random.key_data(key) if typed else key).ravel()
     return np.random.default_rng([int(x) for x in data])
