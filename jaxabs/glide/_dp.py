@@ -24,6 +24,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxabs import _validate as V
+
 __all__ = ["SegmentScores", "ChainResult", "chain_log_z", "chain_forward_backward", "chain_viterbi",
            "chain_sample", "chain_score", "length_prior", "thesis_scores"]
 
@@ -56,7 +58,7 @@ def thesis_scores(prefix, num_segments: int, lambda_m, lambda_s, d_max, *,
     `cell_prior` uses the cell-averaged length prior `log g(l)` (`length_prior`) instead of
     `(α - 1) log l`: closer to the law of the rounded continuous cuts (used as IS proposal).
     """
-    k = num_segments
+    k = V.check_int("thesis_scores", "num_segments", num_segments, min=1)
     dtype = prefix.dtype
     act = (jnp.arange(k) % 2 == 0)
     lm = jnp.asarray(lambda_m, dtype)
@@ -218,6 +220,7 @@ def chain_sample(key, scores: SegmentScores, num_samples: int, num_valid=None):
     path when vmapped over many keys). Otherwise each backward step rebuilds one column of
     the score table per sample (O(K T) per sample, O(S T) memory).
     """
+    V.check_int("chain_sample", "num_samples", num_samples, min=1)
     base, n1, dtype, init = _start(scores)
 
     def fwd(alpha, x):

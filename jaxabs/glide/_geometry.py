@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs import _validate as V
 from jaxabs.glide import _checks
 
 __all__ = [
@@ -161,7 +162,7 @@ class TagPose(NamedTuple):
 def tag_object_points(size: float) -> np.ndarray:
     """`[4, 3]` tag corners in the tag frame (x right, y down on the tag, z into the tag plane),
     in OpenCV's ArUco corner order (top-left, top-right, bottom-right, bottom-left)."""
-    h = size / 2.0
+    h = _checks.real("tag_object_points", "size", size, positive=True) / 2.0
     return np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], np.float64)
 
 
@@ -190,7 +191,11 @@ def detect_tag_poses(image: np.ndarray, intrinsics, tag_size: float, *,
     Returns:
       a `TagPose` per detected tag, sorted by id.
     """
-    img = np.asarray(image)
+    tag_size = _checks.real("detect_tag_poses", "tag_size", tag_size, positive=True)
+    intrinsics = _checks.array("detect_tag_poses", "intrinsics", intrinsics, shape="[3, 3]",
+                               last=3)
+    img = np.asarray(V.check_array("detect_tag_poses", "image", image, kind="number",
+                                   finite=False))
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     if img.ndim != 2:
@@ -233,8 +238,9 @@ def umeyama(src, dst, *, with_scale: bool = True):
     Returns:
       `(s, R [3, 3], t [3])` as NumPy values.
     """
-    src = np.asarray(src, np.float64)
-    dst = np.asarray(dst, np.float64)
+    src = _checks.array("umeyama", "src", src, shape="[N, d]")
+    dst = _checks.array("umeyama", "dst", dst, shape="[N, d]")
+    V.check_bool("umeyama", "with_scale", with_scale)
     if src.shape != dst.shape or src.ndim != 2 or src.shape[0] < 3:
         raise ValueError(f"umeyama: `src` and `dst` must be equal [N>=3, d] arrays, got "
                          f"{src.shape} and {dst.shape}.")
@@ -273,8 +279,10 @@ def calibrate_slam(slam_to_camera_poses, world_camera_poses) -> SlamCalibration:
     Returns:
       a `SlamCalibration`; map SLAM poses with `apply_similarity`.
     """
-    a = np.asarray(slam_to_camera_poses, np.float64)
-    b = np.asarray(world_camera_poses, np.float64)
+    a = _checks.array("calibrate_slam", "slam_to_camera_poses", slam_to_camera_poses,
+                      shape="[F, 4, 4]", last=4)
+    b = _checks.array("calibrate_slam", "world_camera_poses", world_camera_poses,
+                      shape="[F, 4, 4]", last=4)
     if a.shape != b.shape or a.ndim != 3 or a.shape[1:] != (4, 4) or a.shape[0] < 3:
         raise ValueError("calibrate_slam: poses must be two [F>=3, 4, 4] arrays, got "
                          f"{a.shape} and {b.shape}.")
@@ -290,7 +298,12 @@ def calibrate_slam(slam_to_camera_poses, world_camera_poses) -> SlamCalibration:
 
 def apply_similarity(calib: SlamCalibration, slam_poses) -> np.ndarray:
     """Maps `[F, 4, 4]` camera-to-SLAM poses to metric camera-to-world poses."""
-    p = np.asarray(slam_poses, np.float64)
+    if not isinstance(calib, SlamCalibration):
+        raise TypeError(f"apply_similarity: `calib` must be a glide.SlamCalibration, got "
+                        f"{type(calib).__name__}.")
+    p = _checks.array("apply_similarity", "slam_poses", slam_poses, shape="[F, 4, 4]", last=4)
+    if p.shape[1:] != (4, 4):
+        raise ValueError(f"apply_similarity: `slam_poses` must be [F, 4, 4], got {p.shape}.")
     out = np.array(p)
     out[:, :3, :3] = calib.rotation[None] @ p[:, :3, :3]
     out[:, :3, 3] = calib.scale * p[:, :3, 3] @ calib.rotation.T + calib.translation

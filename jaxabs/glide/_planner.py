@@ -55,6 +55,14 @@ class TowerTask:
     length_bias: float = 0.0
 
     def __post_init__(self):
+        fn = "TowerTask"
+        for name in ("cubes",) + (("order",) if self.order is not None else ()):
+            v = getattr(self, name)
+            if isinstance(v, str) or not isinstance(v, (tuple, list)) or not all(
+                    isinstance(c, str) and c for c in v):
+                raise TypeError(f"{fn}: `{name}` must be a tuple of non-empty str, got {v!r}.")
+        _checks.integer(fn, "max_detours", self.max_detours)
+        _checks.real(fn, "length_bias", self.length_bias)
         if len(set(self.cubes)) != len(self.cubes) or not self.cubes:
             raise ValueError(
                 f"TowerTask: `cubes` must be distinct and non-empty, got {self.cubes}.")

@@ -208,6 +208,17 @@ def test_other_entry_points_name_the_bad_argument():
          r"plan_log_prior: `length_bias` must be a real number"),
         (lambda: glide.surface_heights(A, cube_size=-1.0), ValueError,
          r"surface_heights: `cube_size` must be a positive finite number"),
+        (lambda: glide.TowerTask(max_detours=1.0), TypeError, r"TowerTask: `max_detours` must be "
+         r"an int"),
+        (lambda: glide.TowerTask(cubes="red"), TypeError, r"TowerTask: `cubes` must be a tuple"),
+        (lambda: glide.umeyama(np.zeros((4, 3), np.complex64), np.zeros((4, 3))), TypeError,
+         r"umeyama: `src` must be a real array"),
+        (lambda: glide.apply_similarity(None, np.zeros((2, 4, 4))), TypeError,
+         r"apply_similarity: `calib` must be a glide.SlamCalibration"),
+        (lambda: glide.thesis_scores(np.zeros(5), 0, 1.0, 1.0, 1.0), ValueError,
+         r"thesis_scores: `num_segments` must be an int >= 1"),
+        (lambda: glide.tag_object_points("0.1"), TypeError,
+         r"tag_object_points: `size` must be a real number"),
     ]
     for call, err, msg in cases:
         with pytest.raises(err, match=msg):
