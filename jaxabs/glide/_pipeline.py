@@ -8,8 +8,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from jaxabs.glide import _checks
 from jaxabs.glide._geometry import SlamCalibration, calibrate_slam, ray_to_plane
-from jaxabs.glide._infer import labels_from_cuts
+from jaxabs.glide._segmentation import check_covers, labels_from_cuts
 
 __all__ = ["camera_pose_from_tags", "calibrate_from_tags", "fixations_from_gaze",
            "surface_heights", "correct_parallax"]
@@ -99,6 +100,14 @@ def fixations_from_gaze(gaze_px, intrinsics, camera_to_world, *, plane_height: f
     Returns:
       `(fixations [T, 2], kept [T] int indices into the N samples)`.
     """
+    fn = "fixations_from_gaze"
+    plane_height = _checks.real(fn, "plane_height", plane_height)
+    if table_radius is not None:
+        table_radius = _checks.real(fn, "table_radius", table_radius, positive=True)
+    gaze_px = _checks.array(fn, "gaze_px", gaze_px, shape="[N, 2]", last=2, finite=False)
+    intrinsics = _checks.array(fn, "intrinsics", intrinsics, shape="[3, 3]", last=3)
+    camera_to_world = _checks.array(fn, "camera_to_world", camera_to_world,
+                                    shape="[N, 4, 4]", last=4)
     pts, valid = ray_to_plane(np.asarray(gaze_px, np.float32), np.asarray(intrinsics, np.float32),
                               np.asarray(camera_to_world, np.float32),
                               np.array([0.0, 0.0, plane_height], np.float32),
@@ -117,6 +126,8 @@ def surface_heights(plan, cube_size: float) -> np.ndarray:
     A `pick` looks at the top face of the cube (`cube_size`); the j-th `place` (0-based) at the
     top of the tower it builds on (`j * cube_size`, the table for the first one).
     """
+    plan = _checks.plans("surface_heights", [plan])[0]
+    cube_size = _checks.real("surface_heights", "cube_size", cube_size, positive=True)
     out, level = [], 0
     for act, _, _ in plan:
         if act == "pick":
@@ -159,7 +170,15 @@ def correct_parallax(gaze_px, intrinsics, camera_to_world, segmentation, *, cube
     if gaze.ndim != 2 or gaze.shape[1] != 2 or poses.shape != (t, 4, 4):
         raise ValueError(f"correct_parallax: `gaze_px` must be [T, 2] and `camera_to_world` "
                          f"[T, 4, 4], got {gaze.shape} and {poses.shape}.")
+    check_covers("correct_parallax", segmentation, t, "gaze_px")
+    cube_size = _checks.real("correct_parallax", "cube_size", cube_size, positive=True)
+    base_height = _checks.real("correct_parallax", "base_height", base_height)
     plan = segmentation.plan
+    if heights is not None:
+        heights = _checks.array("correct_parallax", "heights", heights, shape="[L]")
+        if heights.shape != (len(plan),):
+            raise ValueError(f"correct_parallax: `heights` must be [L] = [{len(plan)}] (one "
+                             f"per action), got {heights.shape}.")
     h_act = (surface_heights(plan, cube_size) if heights is None
              else np.asarray(heights, np.float64).reshape(len(plan)))
     seg = labels_from_cuts(segmentation.cuts, t)

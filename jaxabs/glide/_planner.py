@@ -14,6 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from jaxabs.glide import _checks
+
 __all__ = ["Plan", "TowerTask", "enumerate_plans", "plan_log_prior", "BUILDING_AREA",
            "cube_location", "location_group"]
 
@@ -53,6 +55,14 @@ class TowerTask:
     length_bias: float = 0.0
 
     def __post_init__(self):
+        fn = "TowerTask"
+        for name in ("cubes",) + (("order",) if self.order is not None else ()):
+            v = getattr(self, name)
+            if isinstance(v, str) or not isinstance(v, (tuple, list)) or not all(
+                    isinstance(c, str) and c for c in v):
+                raise TypeError(f"{fn}: `{name}` must be a tuple of non-empty str, got {v!r}.")
+        _checks.integer(fn, "max_detours", self.max_detours)
+        _checks.real(fn, "length_bias", self.length_bias)
         if len(set(self.cubes)) != len(self.cubes) or not self.cubes:
             raise ValueError(
                 f"TowerTask: `cubes` must be distinct and non-empty, got {self.cubes}.")
@@ -106,7 +116,9 @@ def enumerate_plans(task: TowerTask) -> list[Plan]:
 
 def plan_log_prior(plans: Sequence[Plan], length_bias: float = 0.0) -> np.ndarray:
     """`[P]` normalised log-probabilities of the plans (uniform, or biased to short plans)."""
+    plans = _checks.plans("plan_log_prior", plans)
+    length_bias = _checks.real("plan_log_prior", "length_bias", length_bias)
     lengths = np.array([len(p) for p in plans], np.float64)
-    logits = -float(length_bias) * lengths
+    logits = -length_bias * lengths
     return logits - (np.log(np.sum(np.exp(logits - logits.max()))) + logits.max())
 
