@@ -46,8 +46,7 @@ import numpy as np
 import sympy
 
 from benchmarks import register
-from jaxabs import pimachine as pm
-from jaxabs.pimachine._srbench import (
+from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
     exact_recovery,
@@ -59,6 +58,7 @@ from jaxabs.pimachine._srbench import (
     strogatz_data,
     sympy_numeric,
 )
+from jaxabs import pimachine as pm
 
 CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "FeynmanEquations.csv"
 METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn", "kozax")

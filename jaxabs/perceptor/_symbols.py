@@ -20,6 +20,8 @@ import math
 import jax
 import jax.numpy as jnp
 
+from jaxabs import _validate as _v
+
 __all__ = ["CategoricalSymbols", "GaussianSymbols", "MixedSymbols"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -30,8 +32,8 @@ class GaussianSymbols:
     """`dim` real symbols with a diagonal Gaussian `N(mu(s), diag(std(s)^2))`.
 
     The head emits `[mu, raw]` (P = 2 dim). With `std_floor == 0` (the thesis's
-    literal parameterisation, `GaussianSymbols(dim, std_floor=0.0)`) `log_std = clip(raw + init_log_std, min_log_std,
-    max_log_std)`; with `std_floor > 0`, `std = std_floor + softplus(raw + c)` (`c`
+    literal parameterisation, `GaussianSymbols(dim, std_floor=0.0)`)
+    `log_std = clip(raw + init_log_std, min_log_std, max_log_std)`; with `std_floor > 0`, `std = std_floor + softplus(raw + c)` (`c`
     chosen so that `raw = 0` gives `exp(init_log_std)`), capped at `exp(max_log_std)`:
     the std can never collapse below the floor, so `1 / std^2` in the score stays
     bounded, and its gradient never dies at a clip (the default, floor 0.1; `min_log_std`
@@ -51,8 +53,14 @@ class GaussianSymbols:
     std_floor: float = 0.1
 
     def __post_init__(self):
-        if not isinstance(self.dim, int) or self.dim <= 0:
+        if isinstance(self.dim, bool) or not isinstance(self.dim, int) or self.dim <= 0:
             raise ValueError(f"GaussianSymbols: `dim` must be a positive int, got {self.dim!r}.")
+        for name in ("init_log_std", "min_log_std", "max_log_std"):
+            _v.check_float("GaussianSymbols", name, getattr(self, name))
+        if not self.min_log_std <= self.init_log_std <= self.max_log_std:
+            raise ValueError("GaussianSymbols: need `min_log_std` <= `init_log_std` <= "
+                             f"`max_log_std`, got {self.min_log_std}, {self.init_log_std}, "
+                             f"{self.max_log_std}.")
         if not (isinstance(self.std_floor, (int, float)) and 0.0 <= self.std_floor
                 < math.exp(self.init_log_std)):
             raise ValueError("GaussianSymbols: `std_floor` must be in [0, exp(init_log_std)), "
@@ -142,8 +150,12 @@ class CategoricalSymbols:
     sizes: tuple[int, ...]
 
     def __post_init__(self):
+        if not isinstance(self.sizes, (int, tuple, list)):
+            _v.fail("CategoricalSymbols", "sizes", "an int or a tuple of ints >= 2", self.sizes,
+                    exc=TypeError)
         sizes = tuple(self.sizes) if not isinstance(self.sizes, int) else (self.sizes,)
-        if not sizes or any((not isinstance(s, int)) or s < 2 for s in sizes):
+        if not sizes or any(isinstance(s, bool) or (not isinstance(s, int)) or s < 2
+                            for s in sizes):
             raise ValueError(f"CategoricalSymbols: `sizes` must be ints >= 2, got {self.sizes!r}.")
         object.__setattr__(self, "sizes", sizes)
 

@@ -27,7 +27,8 @@ def _dot_env(horizon=10):
 
 def test_default_rule_learns_the_dot_task_from_pixels(key):
     """8x24 image of a dot at p; a host program returns symbol > 0; reward 1 when it matches
-    p > 0. `GaussianSymbols(1)` and the `TrainConfig` learning-rule defaults: greedy return >= 9.5 of 10 and no collapse at the end of training."""
+    p > 0. `GaussianSymbols(1)` and the default learning rule: greedy return >= 9.5 of 10
+    and no collapse at the end of training."""
     env = _dot_env()
     prog = pc.host_program(lambda s: (np.asarray(s)[:, 0] > 0).astype(np.int32), (), np.int32)
     # The default learning rule; only the task's horizon, a budget and a small network.
