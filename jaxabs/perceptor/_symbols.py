@@ -33,8 +33,9 @@ class GaussianSymbols:
 
     The head emits `[mu, raw]` (P = 2 dim). With `std_floor == 0` (the thesis's
     literal parameterisation, `GaussianSymbols(dim, std_floor=0.0)`)
-    `log_std = clip(raw + init_log_std, min_log_std, max_log_std)`; with `std_floor > 0`, `std = std_floor + softplus(raw + c)` (`c`
-    chosen so that `raw = 0` gives `exp(init_log_std)`), capped at `exp(max_log_std)`:
+    `log_std = clip(raw + init_log_std, min_log_std, max_log_std)`; with `std_floor > 0`,
+    `std = std_floor + softplus(raw + c)` (`c` chosen so that `raw = 0` gives
+    `exp(init_log_std)`), capped at `exp(max_log_std)`:
     the std can never collapse below the floor, so `1 / std^2` in the score stays
     bounded, and its gradient never dies at a clip (the default, floor 0.1; `min_log_std`
     then plays no part).
