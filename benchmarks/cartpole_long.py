@@ -60,7 +60,7 @@ def _train(method: str, s: dict, iters: int, seed: int, ckpt: str, callback):
     env = _env(method, s["length"])
     common = dict(iterations=iters, num_episodes=s["episodes"], episode_length=s["length"],
                   conv_features=s["feat"], hidden=s["hidden"], chunk_size=10,
-                  checkpoint_dir=ckpt, checkpoint_every=50, verbose=False)
+                  checkpoint_dir=ckpt, checkpoint_every=10, verbose=False)
     key = jax.random.key(seed)
     if method == "ppo":
         return pc.train_ppo(env, key=key, config=pc.PPOConfig(**common), callback=callback)[0]
@@ -93,10 +93,7 @@ def _run_phase(out: Path, name: str, total: int, deadline: float, train_fn):
                     for j in range(n))
         _write_curve(d / "curve.csv", rows)
         if time.perf_counter() > deadline and step < total:
-            from jaxabs._checkpoint import save_checkpoint  # noqa: PLC0415
-
-            save_checkpoint(d / f"ckpt_{step}.msgpack", state, step=step)
-            raise _OutOfTime
+            raise _OutOfTime  # the training loop has just checkpointed this chunk
         for old in sorted(d.glob("ckpt_*.msgpack"), key=lambda p: int(p.stem.split("_")[1]))[:-1]:
             old.unlink()
 
