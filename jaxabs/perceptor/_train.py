@@ -240,9 +240,8 @@ def _check_key(key, where: str) -> None:
 
 def _check_symbols(symbols) -> None:
     if not isinstance(symbols, (GaussianSymbols, CategoricalSymbols, MixedSymbols)):
-        raise TypeError("train: `symbols` must be a GaussianSymbols, CategoricalSymbols or "
-                        "MixedSymbols, got "
-                        f"{type(symbols).__name__}.")
+        raise TypeError("train: `symbols` must be a GaussianSymbols or CategoricalSymbols, got "
+                        f"{type(symbols).__name__} (or a MixedSymbols of them).")
 
 
 def _optimizer(config: TrainConfig) -> optax.GradientTransformation:
