@@ -85,7 +85,9 @@ class TrainConfig:
             advantages are only the baseline's regression noise, and plain
             standardisation blows that noise up to unit size.
         lr_end_fraction: the learning rate decays linearly from `learning_rate` to
-            `lr_end_fraction * learning_rate` over `iterations` (1: constant).
+            `lr_end_fraction * learning_rate` over `iterations` (1: constant). The schedule
+            depends on `iterations`, so resuming a checkpoint with another `iterations` is
+            another training (refused); resume in pieces with the same `iterations`.
         epochs: updates per batch (1: the thesis's single step). With more, every
             update after the first maximises PPO's clipped surrogate on the ratio of
             symbol likelihoods to those that sampled the batch.

@@ -153,6 +153,9 @@ def test_resuming_another_trainings_checkpoint_is_refused(tmp_path):
     sym = pc.GaussianSymbols(1)
 
     def run(program, n, **kw):
+        # A constant learning rate: the default decays over `iterations`, so a longer run is
+        # another training (refused on resume); this test resumes with one more iteration.
+        kw = {"lr_end_fraction": 1.0, **kw}
         cfg = pc.TrainConfig(iterations=n, checkpoint_dir=str(tmp_path), **SMALL, **kw)
         return pc.train(Bandit(), program, symbols=sym, key=jax.random.key(0), config=cfg,
                         network=Free())
