@@ -42,7 +42,7 @@ from benchmarks.pong._play import nearest_action as nearest_action
 from benchmarks.pong._play import play as play
 from benchmarks.pong._play import random_policy as random_policy
 from benchmarks.pong._program import PONG_FUNCTIONS as PONG_FUNCTIONS
-from benchmarks.pong._program import enable_saturation as enable_saturation
+from benchmarks.pong._program import SAT as SAT
 from benchmarks.pong._program import program_theta_fn as program_theta_fn
 from jaxabs.perceptor.envs.pong import render_frame as render_frame
 from benchmarks.pong._trace import GameRecord as GameRecord
@@ -68,13 +68,13 @@ __all__ = [
     "PongConfig",
     "PongTrace",
     "QNetwork",
+    "SAT",
     "SYMBOL_NAMES",
     "action_theta",
     "ball_motion",
     "detect",
     "detect_symbols",
     "detector_policy",
-    "enable_saturation",
     "greedy_actions",
     "learning_curve",
     "load_dqn",

@@ -22,54 +22,42 @@ import numpy as np
 
 from benchmarks.pong._detect import SYMBOL_NAMES
 
-__all__ = ["program_theta_fn", "enable_saturation", "PONG_FUNCTIONS"]
+from jaxabs import pimachine as pm
 
-PONG_FUNCTIONS = ("+", "-", "*", "sat")
-"""The thesis's functions and `sat` (see `enable_saturation`)."""
+__all__ = ["program_theta_fn", "SAT", "PONG_FUNCTIONS"]
 
 
 def _sat(x):
     return jnp.clip(x, -1.0, 1.0)
 
 
-def enable_saturation() -> tuple[str, ...]:
-    """Registers `sat`, the paddle's actuator range, and returns `PONG_FUNCTIONS`.
+SAT = pm.define_function("sat", _sat, 1, numpy_fn=lambda x: np.clip(x, -1.0, 1.0))
+"""`(sat x)`, the paddle's actuator range: `x` clipped to `[-1, 1]`.
 
-    `(sat x)` is `x` clipped to `[-1, 1]`: what `Pong.step_move` does to `theta`, so a
-    program `(move (sat ...))` can say "full speed towards ..." with a dead band, which the
-    thesis's `+, -, *` can only approximate by a small gain (the L of eq. 55 on the DQN's
-    discrete actions then prefers `move(k d)` with k << 1, whose greedy action is mostly
-    NOOP). Registered with `pm.define_function` (the user-function path of the DSL);
-    calling it again is a no-op.
+It is what `Pong.step_move` does to `theta`, so a program `(move (sat ...))` can say "full
+speed towards ..." with a dead band, which the thesis's `+, -, *` can only approximate by a
+small gain (the L of eq. 55 on the DQN's discrete actions then prefers `move(k d)` with
+k << 1, whose greedy action is mostly NOOP). A user function of the DSL (`pm.define_function`).
+"""
 
-    Returns:
-      `PONG_FUNCTIONS`, for `pm.Spec(functions=...)`.
-    """
-    from jaxabs import pimachine as pm
-
-    fn = pm.FUNCTIONS.get("sat")
-    if fn is None:
-        pm.define_function("sat", _sat, 1,
-                           numpy_fn=lambda x: np.clip(x, -1.0, 1.0))
-    elif fn.arity != 1:
-        raise ValueError("enable_saturation: a different function named 'sat' is registered.")
-    return PONG_FUNCTIONS
+PONG_FUNCTIONS = pm.THESIS_FUNCTIONS.extend(SAT)
+"""The thesis's functions and `sat`, for `pm.Spec(functions=...)` and `pm.parse`."""
 
 
-def program_theta_fn(program, names: Sequence[str] = SYMBOL_NAMES
+def program_theta_fn(program, names: Sequence[str] = SYMBOL_NAMES,
+                     functions: pm.FunctionSet = PONG_FUNCTIONS
                      ) -> Callable[[jax.Array], jax.Array]:
     """A JAX function computing the `theta` of a per-step `move` program.
 
     Args:
       program: a per-step `pm.Program` with one action of dimension 1 whose expression uses
-        the variables `names` and the functions registered in `pm.FUNCTIONS`.
+        the variables `names` and the functions of `functions`.
       names: variable names, in the column order of the symbols.
+      functions: the function set the program's calls name (default `PONG_FUNCTIONS`).
 
     Returns:
       `theta_fn(symbols [G, len(names)]) -> theta [G]` (float32, jittable).
     """
-    from jaxabs import pimachine as pm
-
     if not isinstance(program, pm.Program):
         raise TypeError(f"program_theta_fn: `program` must be a pm.Program, got "
                         f"{type(program).__name__}.")
@@ -89,7 +77,10 @@ def program_theta_fn(program, names: Sequence[str] = SYMBOL_NAMES
         if isinstance(node, pm.Call):
             args = [ev(a, sym) for a in node.args]
             dims = tuple(jnp.asarray(a.shape[-1], jnp.int32) for a in args)
-            return pm.FUNCTIONS[node.fn].impl(*args, dims)
+            if node.fn not in functions:
+                raise ValueError(f"program_theta_fn: function {node.fn!r} is not in "
+                                 f"`functions` ({' '.join(functions)}).")
+            return functions[node.fn].impl(*args, dims)
         raise TypeError(f"program_theta_fn: unsupported node {node!r}.")
 
     def theta_fn(symbols: jax.Array) -> jax.Array:

@@ -11,7 +11,7 @@
    (`A = {move(theta)}`, `sigma_act = L2`, `sigma_len = 0`, f = C + L as eq. 56), over the
    motion detectors (the four positions plus the ball's velocity, `pong.detect_symbols`: the
    thesis's "improved detector choices") with `+, -, *` and the actuator's saturation `sat`
-   (`pong.enable_saturation`), and, in full mode, as in the thesis: the four positions alone
+   (`pong.SAT`), and, in full mode, as in the thesis: the four positions alone
    and `+, -, *`;
    the 3 best programs are reported and annotated on the log-error plot, next to the
    proportional controller `(move (* k (- ball-y agent)))` with k fitted on the same trace.
@@ -114,9 +114,9 @@ def run(ctx):
     # thesis's four position detectors alone
     # ours: motion detectors and the actuator's saturation `sat`; the thesis: four positions
     # and its functions + - *
-    detector_sets = [("motion", pong.SYMBOL_NAMES, pong.enable_saturation(), 1.0)]
+    detector_sets = [("motion", pong.SYMBOL_NAMES, pong.PONG_FUNCTIONS, 1.0)]
     if not quick:
-        detector_sets.append(("positions", pong.POSITION_NAMES, ("+", "-", "*"), 0.5))
+        detector_sets.append(("positions", pong.POSITION_NAMES, pm.THESIS_FUNCTIONS, 0.5))
     t_len = len(theta)
     results, rows = {}, []
     for set_name, names, functions, share in detector_sets:

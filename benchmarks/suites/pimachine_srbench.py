@@ -352,7 +352,6 @@ def run(ctx):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pm.enable_extended_functions()
     sl = _slice(ctx)
     _POP[:] = sl["peer_population"]
     methods = [m for m in METHODS if m in sl["methods"]]

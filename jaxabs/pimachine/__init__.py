@@ -11,26 +11,25 @@ from jaxabs.pimachine._batched import BatchedSearch as BatchedSearch
 from jaxabs.pimachine._batched import induce_batched as induce_batched
 from jaxabs.pimachine._batched import param_degree as param_degree
 from jaxabs.pimachine._batched import regress as regress
-from jaxabs.pimachine._dsl import FUNCTIONS as FUNCTIONS
 from jaxabs.pimachine._dsl import Action as Action
 from jaxabs.pimachine._dsl import Call as Call
 from jaxabs.pimachine._dsl import Do as Do
-from jaxabs.pimachine._dsl import Function as Function
 from jaxabs.pimachine._dsl import Param as Param
 from jaxabs.pimachine._dsl import ParseError as ParseError
 from jaxabs.pimachine._dsl import Program as Program
 from jaxabs.pimachine._dsl import ProgramTypeError as ProgramTypeError
 from jaxabs.pimachine._dsl import Var as Var
 from jaxabs.pimachine._dsl import parse as parse
-from jaxabs.pimachine._dsl import register_function as register_function
-from jaxabs.pimachine._functions_ext import DOMAINS as DOMAINS
-from jaxabs.pimachine._functions_ext import EXTENDED_FUNCTIONS as EXTENDED_FUNCTIONS
-from jaxabs.pimachine._functions_ext import SR_FUNCTIONS as SR_FUNCTIONS
-from jaxabs.pimachine._functions_ext import define_constant as define_constant
-from jaxabs.pimachine._functions_ext import define_function as define_function
-from jaxabs.pimachine._functions_ext import disable_extended_functions as disable_extended_functions
-from jaxabs.pimachine._functions_ext import enable_extended_functions as enable_extended_functions
-from jaxabs.pimachine._functions_ext import unregister_function as unregister_function
+from jaxabs.pimachine._functions import BUILTINS as FUNCTIONS
+from jaxabs.pimachine._functions import EXTENDED_FUNCTIONS as EXTENDED_FUNCTIONS
+from jaxabs.pimachine._functions import SR_FUNCTIONS as SR_FUNCTIONS
+from jaxabs.pimachine._functions import THESIS_FUNCTIONS as THESIS_FUNCTIONS
+from jaxabs.pimachine._functions import Function as Function
+from jaxabs.pimachine._functions import FunctionSet as FunctionSet
+from jaxabs.pimachine._functions import define_constant as define_constant
+from jaxabs.pimachine._functions import define_function as define_function
+from jaxabs.pimachine._functions import enable_extended_functions as enable_extended_functions
+from jaxabs.pimachine._functions import function_set as function_set
 from jaxabs.pimachine._interpreter import execute as execute
 from jaxabs.pimachine._masked import DomainReport as DomainReport
 from jaxabs.pimachine._masked import domain_mask as domain_mask
@@ -46,10 +45,11 @@ from jaxabs.pimachine._trace import Spec as Spec
 from jaxabs.pimachine._trace import Trace as Trace
 
 __all__ = [
-    "DOMAINS",
     "EXTENDED_FUNCTIONS",
     "FUNCTIONS",
+    "FunctionSet",
     "SR_FUNCTIONS",
+    "THESIS_FUNCTIONS",
     "Action",
     "BatchedSearch",
     "Call",
@@ -68,19 +68,17 @@ __all__ = [
     "canonical_key",
     "define_constant",
     "define_function",
-    "disable_extended_functions",
     "domain_mask",
     "domain_report",
     "enable_extended_functions",
     "execute",
     "fast_key",
+    "function_set",
     "induce",
     "induce_batched",
     "numpy_eval",
     "param_degree",
     "parse",
     "regress",
-    "register_function",
     "to_sympy",
-    "unregister_function",
 ]

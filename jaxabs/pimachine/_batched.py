@@ -51,7 +51,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Param, Program, Var
+from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var
+from jaxabs.pimachine._functions import SR_FUNCTIONS, as_function_set
 from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._masked import (
     LMConfig,
@@ -196,12 +197,13 @@ class _Proposals:
 
     def __init__(self, variables, functions, wrap_partners):
         self.vars = [Var(v) for v in variables]
-        self.functions = [f for f in functions if FUNCTIONS[f].arity > 0]
-        self.consts = [Call(f, ()) for f in functions if FUNCTIONS[f].arity == 0]
+        self.table = functions = as_function_set(functions, "_Proposals")
+        self.functions = [f for f, fn in functions.items() if fn.arity > 0]
+        self.consts = [Call(f, ()) for f, fn in functions.items() if fn.arity == 0]
         leaves = ["P", *self.vars, *self.consts]
         subs = []
         for fname in self.functions:
-            fn = FUNCTIONS[fname]
+            fn = functions[fname]
             if fn.arity == 1:
                 subs += [("u", fname, v) for v in self.vars]
                 continue
@@ -240,7 +242,7 @@ class _Proposals:
             for arg in node.args:  # prune: a call replaced by one of its arguments
                 out.append(_replace(expr, path, arg))
         for fname in self.functions:
-            fn = FUNCTIONS[fname]
+            fn = self.table[fname]
             if fn.arity == 1:
                 out.append(Call(fname, (expr,)))
                 continue
@@ -286,7 +288,7 @@ class _Ctx:
         self.var_order = list(trace.variables)
         self.var_index = {n: i for i, n in enumerate(self.var_order)}
         self.var_dims = trace.var_dims
-        self.functions = tuple(dict.fromkeys(spec.functions))
+        self.functions = spec.functions
         self.props = _Proposals(self.var_order, self.functions, cfg.wrap_partners)
         rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
         self.rng = rng
@@ -317,7 +319,7 @@ class _Ctx:
         self.nonlinear_evals = 0
         self.duplicates = 0
         self.compile_seconds = 0.0
-        self.basis = LinearBasis(mem, self.var_index)
+        self.basis = LinearBasis(mem, self.var_index, self.functions)
         if self.n_fit > cfg.lm_points:  # the LM's (evenly spread) subset of the fit points
             sub = np.round(np.linspace(0, self.n_fit - 1, cfg.lm_points)).astype(int)
         else:
@@ -937,7 +939,8 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
       X: dict name -> `[T]` values.
       y: `[T]` targets.
       key: PRNG key.
-      functions: function names (default `pm.SR_FUNCTIONS`).
+      functions: the function set (a `pm.FunctionSet` or built-in names; default
+        `pm.SR_FUNCTIONS`).
       e_max: match threshold on the mean absolute error (default 1% of RMS(y)).
       config, max_iterations, max_seconds: as `induce_batched`.
       output: the action name of the returned program.
@@ -947,11 +950,10 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
       >>> res = pm.regress({"x": x}, 2.5 * np.sin(x), key=jax.random.key(0))
       >>> print(res.program)   # (y (* 2.5 (sin x)))
     """
-    from jaxabs.pimachine._functions_ext import SR_FUNCTIONS, enable_extended_functions
-    enable_extended_functions()
     y = np.asarray(y, np.float32).reshape(-1)
     trace = Trace({k: np.asarray(v, np.float32).reshape(-1) for k, v in X.items()},
                   [output] * len(y), y)
-    spec = Spec(actions={output: 1}, functions=tuple(functions or SR_FUNCTIONS), e_max=e_max)
+    spec = Spec(actions={output: 1}, functions=SR_FUNCTIONS if functions is None else functions,
+                e_max=e_max)
     return induce_batched(trace, spec, key=key, config=config, max_iterations=max_iterations,
                           max_seconds=max_seconds)

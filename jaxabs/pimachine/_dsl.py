@@ -18,17 +18,15 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 
-import jax.numpy as jnp
 import numpy as np
 
-__all__ = [
-    "Var", "Param", "Call", "Action", "Do", "Program", "Function", "FUNCTIONS",
-    "register_function", "parse", "ParseError", "ProgramTypeError", "Node",
-]
+from jaxabs.pimachine._functions import BUILTINS, KEYWORDS, FunctionSet, as_function_set
+from jaxabs.pimachine._functions import NUMBER as _NUMBER
 
-KEYWORDS = ("do", "let")
+__all__ = ["Var", "Param", "Call", "Action", "Do", "Program", "parse", "ParseError",
+           "ProgramTypeError", "Node"]
 
 
 # ----------------------------------------------------------------------------- AST
@@ -139,84 +137,8 @@ def expr_depth(node) -> int:
     return 0
 
 
-# ----------------------------------------------------------------------------- functions
-@dataclasses.dataclass(frozen=True)
-class Function:
-    """A DSL function: arity, type rule and a JAX implementation on padded vectors.
-
-    Attributes:
-      name: the symbol, e.g. `"+"`.
-      arity: number of arguments (1 or 2).
-      type_rule: `dims (tuple of ints) -> output dim`, raising `ValueError(reason)` when the
-        argument dimensions are inconsistent.
-      impl: `impl(*args, dims) -> out`, with `args` arrays `[..., W]` zero-padded to a common
-        width W and `dims` the (traced) int32 dimensions of the arguments. The output is masked
-        to its dimension by the interpreter.
-      numpy_impl: the same on unpadded numpy vectors (used by reference checks).
-      commutative: argument order does not matter (the search skips mirrored proposals).
-    """
-
-    name: str
-    arity: int
-    type_rule: Callable[[tuple[int, ...]], int]
-    impl: Callable
-    numpy_impl: Callable
-    commutative: bool = False
-
-
-def _same_dims(dims):
-    if len(set(dims)) != 1:
-        raise ValueError("needs arguments of equal dimension")
-    return dims[0]
-
-
-def _scale_rule(dims):
-    a, b = dims
-    if a == 1:
-        return b
-    if b == 1:
-        return a
-    if a == b:
-        return a
-    raise ValueError("needs a scalar argument or two arguments of equal dimension")
-
-
-def _scale_impl(a, b, dims):
-    a_scalar = dims[0] == 1
-    b_scalar = dims[1] == 1
-    return jnp.where(a_scalar, a[..., :1] * b, jnp.where(b_scalar, a * b[..., :1], a * b))
-
-
-def _scale_np(a, b):
-    return a * b  # numpy broadcasting of shape (1,) against (d,)
-
-
-FUNCTIONS: dict[str, Function] = {}
-
-
-def register_function(fn: Function) -> Function:
-    """Adds a function to the DSL registry (a name may be registered once)."""
-    if not isinstance(fn, Function):
-        raise TypeError(f"register_function: `fn` must be a pm.Function, got {type(fn)}.")
-    if fn.arity not in (0, 1, 2):  # arity 0: a named constant such as `(pi)`
-        raise ValueError(f"register_function: `fn.arity` must be 0, 1 or 2, got {fn.arity}.")
-    if fn.name in FUNCTIONS and FUNCTIONS[fn.name] is not fn:
-        raise ValueError(f"register_function: function {fn.name!r} is already registered.")
-    if fn.name in KEYWORDS or _NUMBER.fullmatch(fn.name):
-        raise ValueError(f"register_function: {fn.name!r} is not a valid function name.")
-    FUNCTIONS[fn.name] = fn
-    return fn
-
-
 # ----------------------------------------------------------------------------- tokenizer
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _TOKEN = re.compile(r"\s*(?:(?P<open>[(\[])|(?P<close>[)\]])|(?P<atom>[^\s()\[\]]+))")
-
-register_function(Function("+", 2, _same_dims, lambda a, b, dims: a + b,
-                           lambda a, b: a + b, commutative=True))
-register_function(Function("-", 2, _same_dims, lambda a, b, dims: a - b,
-                           lambda a, b: a - b))
-register_function(Function("*", 2, _scale_rule, _scale_impl, _scale_np, commutative=True))
 
 
 class ParseError(ValueError):
@@ -263,8 +185,9 @@ def _tokenize(text: str):
 
 # ----------------------------------------------------------------------------- parser
 class _Parser:
-    def __init__(self, text: str):
+    def __init__(self, text: str, functions: FunctionSet):
         self.text = text
+        self.functions = functions
         self.toks = _tokenize(text)
         self.i = 0
 
@@ -306,8 +229,7 @@ class _Parser:
                 tok, tpos = self._next()
                 if tok == "]":
                     break
-                if tok in ("(", "[", ")") or _NUMBER.fullmatch(tok) or tok in FUNCTIONS \
-                        or tok in KEYWORDS:
+                if tok in ("(", "[", ")") or _NUMBER.fullmatch(tok) or tok in KEYWORDS:
                     raise ParseError(f"`let` binds symbols to numbers, found {tok!r}",
                                      self.text, tpos)
                 vpos = self._peek()[1]
@@ -343,7 +265,7 @@ class _Parser:
         return args
 
     def _action(self, head, hpos, env):
-        if head in ("(", "[", ")", "]") or _NUMBER.fullmatch(head) or head in FUNCTIONS:
+        if head in ("(", "[", ")", "]") or _NUMBER.fullmatch(head) or head in self.functions:
             raise ParseError(f"expected an action name, found {head!r}", self.text, hpos)
         args = self._args(head, hpos, env)
         if len(args) != 1:
@@ -387,13 +309,13 @@ class _Parser:
         tok, pos = self._next()
         if tok == "(":
             head, hpos = self._next()
-            if head not in FUNCTIONS:
+            if head not in self.functions:
                 if head in KEYWORDS:
                     raise ParseError(f"`{head}` is only allowed at the top of a program",
                                      self.text, hpos)
                 raise ParseError(f"unknown function {head!r} (known: "
-                                 f"{' '.join(sorted(FUNCTIONS))})", self.text, hpos)
-            fn = FUNCTIONS[head]
+                                 f"{' '.join(sorted(self.functions))})", self.text, hpos)
+            fn = self.functions[head]
             args = self._args(head, hpos, env)
             if len(args) != fn.arity:
                 raise ParseError(f"function `{head}` takes {fn.arity} arguments, got "
@@ -401,19 +323,24 @@ class _Parser:
             return Call(head, tuple(args))
         if tok in (")", "]"):
             raise ParseError(f"unexpected {tok!r}", self.text, pos)
-        if tok in KEYWORDS or tok in FUNCTIONS:
+        if tok in KEYWORDS:
             raise ParseError(f"{tok!r} cannot be used as a value", self.text, pos)
         if tok in env:
             return env[tok]
         return Var(tok)
 
 
-def parse(text: str) -> Program:
+def parse(text: str, *, functions=None) -> Program:
     """Parses an S-expression program; never evaluates anything.
+
+    A symbol in call position, `(log x)`, names a function of `functions`; a bare symbol is
+    a memory variable (also one named like a function: `(y (+ log x))` reads variable `log`).
 
     Args:
       text: e.g. `"(accel (+ (* -4.0 x) (* -0.3 v)))"` or
         `"(do (pick cube-5-loc) (place (+ cube-4-loc [-0.05 1.17])))"`.
+      functions: the functions calls may name (a `pm.FunctionSet` or names; default: every
+        built-in, `pm.EXTENDED_FUNCTIONS`).
 
     Returns:
       A `Program`; `str(program)` prints it back (canonical spacing and numbers).
@@ -427,7 +354,8 @@ def parse(text: str) -> Program:
     """
     if not isinstance(text, str):
         raise TypeError(f"parse: `text` must be a str, got {type(text).__name__}.")
-    return _Parser(text).program()
+    fs = BUILTINS if functions is None else as_function_set(functions, "parse")
+    return _Parser(text, fs).program()
 
 
 # ----------------------------------------------------------------------------- Program
@@ -465,8 +393,8 @@ class Program:
         return f"pm.parse({str(self)!r})"
 
     @staticmethod
-    def parse(text: str) -> Program:
-        return parse(text)
+    def parse(text: str, *, functions=None) -> Program:
+        return parse(text, functions=functions)
 
     # -- structure
     @property
@@ -534,18 +462,19 @@ class Program:
 
     # -- typing
     def check(self, variables: Mapping[str, int], actions: Mapping[str, int],
-              functions: Sequence[str] | None = None) -> None:
+              functions=None) -> None:
         """Type-checks dimensions against memory variables and actions.
 
         Args:
           variables: variable name -> dimension.
           actions: action name -> parameter dimension.
-          functions: the allowed function names (default: all registered).
+          functions: the allowed functions (a `pm.FunctionSet` or names; default: every
+            built-in).
 
         Raises:
           ProgramTypeError (a TypeError) naming the offending sub-expression.
         """
-        allowed = set(FUNCTIONS) if functions is None else set(functions)
+        allowed = BUILTINS if functions is None else as_function_set(functions, "check")
         for stmt in self.statements:
             if stmt.name not in actions:
                 raise ProgramTypeError(
@@ -557,8 +486,10 @@ class Program:
                     f" but its argument `{stmt.arg}` has dimension {d}", stmt)
 
 
-def expr_dim(node, variables: Mapping[str, int], allowed) -> int:
+def expr_dim(node, variables: Mapping[str, int], allowed: FunctionSet) -> int:
     """The dimension of an expression (raises ProgramTypeError on inconsistency)."""
+    if not isinstance(allowed, FunctionSet):
+        allowed = as_function_set(allowed, "expr_dim")
     if isinstance(node, Param):
         return node.dim
     if isinstance(node, Var):
@@ -568,11 +499,11 @@ def expr_dim(node, variables: Mapping[str, int], allowed) -> int:
                 f"{', '.join(sorted(variables))})", node)
         return int(variables[node.name])
     if isinstance(node, Call):
-        if node.fn not in FUNCTIONS or node.fn not in allowed:
-            raise ProgramTypeError(f"function `{node.fn}` is not allowed", node)
+        if node.fn not in allowed:
+            raise ProgramTypeError(f"function `{node.fn}` is not allowed (not in the function set)", node)
         dims = tuple(expr_dim(a, variables, allowed) for a in node.args)
         try:
-            return int(FUNCTIONS[node.fn].type_rule(dims))
+            return int(allowed[node.fn].type_rule(dims))
         except ValueError as e:
             desc = ", ".join(f"`{a}` has dimension {d}"
                              for a, d in zip(node.args, dims, strict=True))

@@ -21,7 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Program
+from jaxabs.pimachine._dsl import Call, Program, expr_dim, iter_nodes
+from jaxabs.pimachine._functions import BUILTINS, FunctionSet, as_function_set
 from jaxabs.pimachine._tape import OP_PAD, Capacity, Tape, bucket, encode
 from jaxabs.pimachine._tape import measure as _measure
 from jaxabs.pimachine._trace import Spec, Trace
@@ -50,11 +51,14 @@ class TraceArrays(NamedTuple):
 class EvalConfig:
     """Static settings of the interpreter and the loss (hashable)."""
 
-    functions: tuple[str, ...]
+    functions: FunctionSet  # the function table (names are resolved among the built-ins)
     S: int
     mode: str = "per_step"
     action_error: str | Callable = "l2"
     length_error: str | Callable = "none"
+
+    def __post_init__(self):
+        object.__setattr__(self, "functions", as_function_set(self.functions, "EvalConfig"))
 
 
 def gather_vars(mem: jax.Array, vidx: jax.Array) -> jax.Array:
@@ -74,7 +78,7 @@ def run_tape(tape: Tape, params: jax.Array, vvals: jax.Array, cfg: EvalConfig) -
     Returns:
       `[K, Tt, W]` the value of each statement's expression (zero for empty slots).
     """
-    fns = [FUNCTIONS[f] for f in cfg.functions]
+    fns = list(cfg.functions.values())
     S = cfg.S
     W = params.shape[-1]
     lanes = jnp.arange(W)
@@ -202,18 +206,17 @@ def make_trace_arrays(trace: Trace, *, mode: str, K: int, W: int,
                        jnp.asarray(d_max, jnp.float32), jnp.asarray(e_max, jnp.float32))
 
 
-def _eval_config(program_functions, spec: Spec | None, mode: str, S: int) -> EvalConfig:
+def _eval_config(table: FunctionSet, spec: Spec | None, mode: str, S: int) -> EvalConfig:
     if spec is None:
-        return EvalConfig(tuple(program_functions), S, mode, "l2",
-                          "sq" if mode == "sequence" else "none")
-    fns = tuple(dict.fromkeys(tuple(spec.functions) + tuple(program_functions)))
-    return EvalConfig(fns, S, mode, spec.action_error, spec.resolved_length_error)
+        return EvalConfig(table, S, mode, "l2", "sq" if mode == "sequence" else "none")
+    return EvalConfig(spec.functions.extend(table), S, mode, spec.action_error,
+                      spec.resolved_length_error)
 
 
 _EVAL_JIT = jax.jit(evaluate, static_argnames=("cfg",))
 
 
-def execute(program: Program, trace: Trace, spec: Spec | None = None):
+def execute(program: Program, trace: Trace, spec: Spec | None = None, *, functions=None):
     """Runs a program against a trace's memory.
 
     Args:
@@ -221,7 +224,9 @@ def execute(program: Program, trace: Trace, spec: Spec | None = None):
         reads memory at step k).
       trace: a `pm.Trace`; only its memory is read for the emitted actions (its observed
         actions are used for the returned `info`).
-      spec: optional `pm.Spec` (error functions / thresholds for `info`).
+      spec: optional `pm.Spec` (its action dimensions and function set are used).
+      functions: the `pm.FunctionSet` the program's calls name (default: `spec.functions`
+        if given, else every built-in).
 
     Returns:
       `(actions, thetas)`: the emitted action names (length T for per-step programs, the number
@@ -236,15 +241,18 @@ def execute(program: Program, trace: Trace, spec: Spec | None = None):
     if not isinstance(trace, Trace):
         raise TypeError(f"execute: `trace` must be a pm.Trace, got {type(trace)}.")
     mode = program.mode
+    if functions is not None:
+        fs = as_function_set(functions, "execute")
+    else:
+        fs = spec.functions if spec is not None else BUILTINS
     act_dims: dict[str, int] = {}
     var_dims = trace.var_dims
-    from jaxabs.pimachine._dsl import expr_dim
     for s in program.statements:
-        act_dims.setdefault(s.name, expr_dim(s.arg, var_dims, set(FUNCTIONS)))
+        act_dims.setdefault(s.name, expr_dim(s.arg, var_dims, fs))
     if spec is not None:
         act_dims.update(spec.actions)
-    program.check(var_dims, act_dims)
-    fns = sorted({n.fn for n in _iter_calls(program)})
+    program.check(var_dims, act_dims, fs)
+    table = fs.only({n.fn for n in iter_nodes(program.root) if isinstance(n, Call)})
     K, N, S, P, V = _measure(program)
     if mode == "sequence":
         steps = max(K, 1)
@@ -255,7 +263,7 @@ def execute(program: Program, trace: Trace, spec: Spec | None = None):
     cap = Capacity(Kc, bucket(N, 4), bucket(S, 2), bucket(P, 2), bucket(V, 2), W)
     var_order = list(trace.variables)
     action_index = {a: i for i, a in enumerate(sorted(act_dims))}
-    cfg = _eval_config(fns, spec, mode, cap.S)
+    cfg = _eval_config(table, spec, mode, cap.S)
     enc = encode(program, cap, functions=cfg.functions,
                  var_index={n: i for i, n in enumerate(var_order)}, var_dims=var_dims,
                  action_index=action_index)
@@ -271,7 +279,3 @@ def execute(program: Program, trace: Trace, spec: Spec | None = None):
     names = [s.name for s in program.statements]
     return names, out[:steps, 0, :D].copy()
 
-
-def _iter_calls(program: Program):
-    from jaxabs.pimachine._dsl import Call, iter_nodes
-    return (n for n in iter_nodes(program.root) if isinstance(n, Call))

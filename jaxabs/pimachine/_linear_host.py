@@ -24,8 +24,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Param, Var
-from jaxabs.pimachine._functions_ext import _BUILTINS, DIV_EPS, DOMAINS, EXP_MAX, LOG_MIN
+from jaxabs.pimachine._dsl import Param, Var
+from jaxabs.pimachine._functions import BUILTINS, DIV_EPS, EXP_MAX, LOG_MIN, FunctionSet
 
 __all__ = ["LinearBasis"]
 
@@ -65,16 +65,14 @@ def _divide(a, b):
         return np.where(ok, a / np.where(ok, b, 1.0), 0.0), ok
 
 
-def _generic(name, args, n):
-    """A registered (user) function through its JAX implementation, on `[n, 1]` lanes."""
-    f = FUNCTIONS[name]
+def _generic(f, args, n):
+    """A (user) function through its JAX implementation, on `[n, 1]` lanes."""
     if f.arity == 0:
         return np.full(n, float(np.ravel(f.numpy_impl())[0])), None
     xs = [jnp.asarray(a[:, None], jnp.float32) for a in args]
     dims = (1,) * f.arity
     val = np.asarray(f.impl(*xs, dims), np.float64)[:, 0]
-    dom = DOMAINS.get(name)
-    ok = None if dom is None else np.asarray(dom(*xs, dims))[:, 0]
+    ok = None if f.domain is None else np.asarray(f.domain(*xs, dims))[:, 0]
     return val, ok
 
 
@@ -84,10 +82,13 @@ class LinearBasis:
     Args:
       mem: `[V, n]` values of the memory variables at the fit points.
       var_index: variable name -> row of `mem`.
+      functions: the `pm.FunctionSet` the expressions' calls name.
       max_cache: most cached parameter-free subtrees (the cache is cleared when full).
     """
 
-    def __init__(self, mem: np.ndarray, var_index, max_cache: int = 50_000):
+    def __init__(self, mem: np.ndarray, var_index, functions: FunctionSet,
+                 max_cache: int = 50_000):
+        self.functions = functions
         self.mem = np.asarray(mem, np.float64)
         self.n = self.mem.shape[1]
         self.var_index = dict(var_index)
@@ -111,7 +112,7 @@ class LinearBasis:
         return out
 
     def _apply(self, fn, vals, oks):
-        builtin = FUNCTIONS.get(fn) is _BUILTINS.get(fn)
+        builtin = self.functions[fn] is BUILTINS.get(fn)
         with np.errstate(all="ignore"):
             if fn == "+":
                 val, ok = vals[0] + vals[1], None
@@ -124,7 +125,7 @@ class LinearBasis:
             elif fn in _FAST_UNARY and builtin:
                 val, ok = _np_unary(fn, vals[0])
             else:
-                val, ok = _generic(fn, vals, self.n)
+                val, ok = _generic(self.functions[fn], vals, self.n)
             big = np.abs(val) < _BIG
         ok = big if ok is None else ok & big
         for o in oks:

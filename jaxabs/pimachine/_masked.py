@@ -29,8 +29,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Call, Param, Program, Var, iter_nodes
-from jaxabs.pimachine._functions_ext import DOMAINS
+from jaxabs.pimachine._dsl import Call, Param, Program, Var, iter_nodes
+from jaxabs.pimachine._functions import BUILTINS, FunctionSet, as_function_set
 from jaxabs.pimachine._tape import OP_FN0, OP_PAD, Tape
 
 __all__ = ["run_tape_masked", "basis_values", "levenberg_marquardt", "numpy_eval",
@@ -40,7 +40,7 @@ _BIG = 1e15
 
 
 def run_tape_masked(tape: Tape, params: jax.Array, vvals: jax.Array,
-                    functions: tuple[str, ...], S: int):
+                    functions: FunctionSet, S: int):
     """Evaluates one candidate with a validity flag per time step.
 
     Args:
@@ -53,7 +53,7 @@ def run_tape_masked(tape: Tape, params: jax.Array, vvals: jax.Array,
       `(out [K, Tt, W], ok [K, Tt] bool)`: values (protected outside domains) and whether
       every function on the tape was inside its domain with a finite value below 1e15.
     """
-    fns = [FUNCTIONS[f] for f in functions]
+    fns = list(as_function_set(functions, "run_tape_masked").values())
     W = params.shape[-1]
     lanes = jnp.arange(W)
 
@@ -72,7 +72,7 @@ def run_tape_masked(tape: Tape, params: jax.Array, vvals: jax.Array,
                 dims_f = (ad[0], ad[1]) if f.arity == 2 else (ad[0],)
                 v = f.impl(a0, a1, dims_f) if f.arity == 2 else f.impl(a0, dims_f)
                 cases.append(v)
-                dom = DOMAINS.get(f.name)
+                dom = f.domain
                 fok = jnp.ones((tt, W), bool) if dom is None else (
                     dom(a0, a1, dims_f) if f.arity == 2 else dom(a0, dims_f))
                 oks.append(fok)
@@ -189,12 +189,13 @@ Returns:
 
 
 # ----------------------------------------------------------------------------- numpy side
-def numpy_eval(node, variables: Mapping[str, np.ndarray]):
+def numpy_eval(node, variables: Mapping[str, np.ndarray], functions=None):
     """Float64 numpy evaluation of an expression (or per-step program) over T points.
 
     Args:
       node: a per-step `Program`, an `Action` or an expression.
       variables: name -> `[T]` or `[T, d]` values.
+      functions: the `pm.FunctionSet` the calls name (default: every built-in).
 
     Returns:
       `(value [T, d], ok [T] bool)`: the value and whether every function was inside its
@@ -206,6 +207,7 @@ def numpy_eval(node, variables: Mapping[str, np.ndarray]):
         node = node.root.arg
     elif hasattr(node, "arg") and not isinstance(node, Call):
         node = node.arg
+    fs = BUILTINS if functions is None else as_function_set(functions, "numpy_eval")
     mem = {k: np.asarray(v, np.float64).reshape(len(v), -1) for k, v in variables.items()}
     T = len(next(iter(mem.values())))
     ok = np.ones(T, bool)
@@ -220,13 +222,15 @@ def numpy_eval(node, variables: Mapping[str, np.ndarray]):
         if isinstance(n, Param):
             return np.broadcast_to(np.asarray(n.value, np.float64), (T, n.dim))
         args = [go(a) for a in n.args]
-        f = FUNCTIONS[n.fn]
+        if n.fn not in fs:
+            raise ValueError(f"numpy_eval: function {n.fn!r} is not in the function set.")
+        f = fs[n.fn]
         with np.errstate(all="ignore"):
             val = np.asarray(f.numpy_impl(*args), np.float64)
         if val.ndim < 2:
             val = np.broadcast_to(val.reshape(1, -1), (T, val.size))
         here = np.all(np.isfinite(val) & (np.abs(val) < _BIG), axis=-1)
-        dom = DOMAINS.get(n.fn)
+        dom = f.domain
         if dom is not None and args:
             W = max(a.shape[1] for a in args)
             pad = [np.pad(a, ((0, 0), (0, W - a.shape[1]))) for a in args]
@@ -265,7 +269,7 @@ class DomainReport:
         return self.invalid_steps == 0
 
 
-def domain_report(program: Program, trace) -> DomainReport:
+def domain_report(program: Program, trace, functions=None) -> DomainReport:
     """Diagnoses domain violations of a per-step program on a trace's memory.
 
     Example:
@@ -274,7 +278,7 @@ def domain_report(program: Program, trace) -> DomainReport:
     """
     if not isinstance(program, Program):
         raise TypeError(f"domain_report: `program` must be a pm.Program, got {type(program)}.")
-    _, ok = numpy_eval(program, trace.variables)
+    _, ok = numpy_eval(program, trace.variables, functions)
     viol = dict(numpy_eval.last_violations)
     T = len(ok)
     bad = int(np.sum(~ok))
@@ -287,9 +291,9 @@ def domain_report(program: Program, trace) -> DomainReport:
     return DomainReport(viol, bad, T, msg)
 
 
-def domain_mask(program: Program, trace) -> np.ndarray:
+def domain_mask(program: Program, trace, functions=None) -> np.ndarray:
     """`[T]` bool: time steps where every function of `program` is inside its domain."""
-    return numpy_eval(program, trace.variables)[1]
+    return numpy_eval(program, trace.variables, functions)[1]
 
 
 def uses_functions(program: Program) -> set:

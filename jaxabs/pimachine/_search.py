@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabs.pimachine import _search_ckpt as _ckpt
-from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Do, Param, Program, Var
+from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_dim
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
@@ -151,7 +151,7 @@ class _Context:
             self.vars_by_dim.setdefault(self.var_dims[n], []).append(n)
         self.actions = dict(spec.actions)
         self.action_index = {a: i for i, a in enumerate(sorted(self.actions))}
-        self.functions = tuple(spec.functions)
+        self.functions = spec.functions
         self.W = max([*self.var_dims.values(), *self.actions.values()])
         if trace.thetas.shape[1] > self.W:
             raise ValueError(f"induce: trace thetas have D={trace.thetas.shape[1]} > the "
@@ -196,8 +196,7 @@ class _Context:
         out = []
         if leaves_too:
             out += [(k,) for k in self._leaf_kinds(dim, bound)]
-        for fname in self.functions:
-            fn = FUNCTIONS[fname]
+        for fname, fn in self.functions.items():
             for dims in itertools.product(self.dimset, repeat=fn.arity):
                 try:
                     if fn.type_rule(dims) != dim:
@@ -451,13 +450,11 @@ def _expand(ctx: _Context, node: _Node) -> list[_Child]:
 
 def _wrap_root(ctx: _Context, stmts, k) -> list[_Child]:
     """Children `(f root sub)` / `(f sub root)` of statement k, sub a leaf or depth-1 subtree."""
-    from jaxabs.pimachine._dsl import expr_dim
     root = stmts[k].arg
-    d_root = expr_dim(root, ctx.var_dims, set(FUNCTIONS))
+    d_root = expr_dim(root, ctx.var_dims, ctx.functions)
     target = ctx.actions[stmts[k].name]
     out = []
-    for fname in ctx.functions:
-        fn = FUNCTIONS[fname]
+    for fname, fn in ctx.functions.items():
         if fn.arity != 2:
             continue
         for d_new in ctx.dimset:
@@ -490,8 +487,7 @@ def _redundant_fn(stmts, path):
     if len(path) < 2:
         return None
     parent = _get(stmts, path[:-1])
-    fn = FUNCTIONS[parent.fn]
-    if parent.fn not in ("+", "*") or fn.arity != 2:
+    if parent.fn not in ("+", "*") or len(parent.args) != 2:
         return None
     sibling = parent.args[1 - path[-1]]
     return parent.fn if isinstance(sibling, Param) else None

@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxabs._checkpoint import latest_checkpoint, read_checkpoint_meta, save_checkpoint
 from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var
+from jaxabs.pimachine._functions import FunctionSet
 from jaxabs.pimachine._trace import Spec, Trace
 
 __all__ = ["fingerprint", "load_search", "save_search"]
@@ -106,6 +107,8 @@ def _dec_node(d, node_cls, scored_cls):
 
 
 def _describe_spec_value(v) -> Any:
+    if isinstance(v, FunctionSet):
+        return [[f.name, f.arity, _describe_spec_value(f.impl)] for f in v.values()]
     if callable(v):
         return f"{getattr(v, '__module__', '?')}.{getattr(v, '__qualname__', repr(v))}"
     if isinstance(v, dict):

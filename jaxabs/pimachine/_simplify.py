@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 from fractions import Fraction
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Do, Param, Program, Var
+from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var
 
 __all__ = ["to_sympy", "canonical_key", "fast_key", "CanonicalCache"]
 
@@ -98,11 +98,10 @@ def to_sympy(node, *, symbols: dict | None = None, params: str = "values",
                 return _UNARY[n.fn](*args)
             if n.fn in _CONSTANTS:
                 return _CONSTANTS[n.fn]
-            if n.fn in FUNCTIONS:  # a user function: an undefined sympy function
-                if not args:
-                    return sympy.Symbol(f"const_{n.fn}")
-                return sympy.Function(f"fn_{_safe(n.fn)}")(*args)
-            raise ValueError(f"to_sympy: unknown function {n.fn!r}.")
+            # a user function: an undefined sympy function (a constant: a symbol)
+            if not args:
+                return sympy.Symbol(f"const_{n.fn}")
+            return sympy.Function(f"fn_{_safe(n.fn)}")(*args)
         raise ValueError(f"to_sympy: not an expression: {n!r}.")
 
     return go(node)

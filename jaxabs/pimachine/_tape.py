@@ -20,7 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Call, Param, Program, Var
+from jaxabs.pimachine._dsl import Call, Param, Program, Var
+from jaxabs.pimachine._functions import as_function_set
 
 __all__ = ["Tape", "Capacity", "Encoded", "encode", "stack_encoded", "bucket", "OP_PAD",
            "OP_VAR", "OP_PARAM", "OP_FN0"]
@@ -97,7 +98,7 @@ def measure(program: Program) -> tuple[int, int, int, int, int]:
     return k, n, s, program.num_params, v
 
 
-def encode(program: Program, cap: Capacity, *, functions: Sequence[str],
+def encode(program: Program, cap: Capacity, *, functions,
            var_index: Mapping[str, int], var_dims: Mapping[str, int],
            action_index: Mapping[str, int]) -> Encoded:
     """Compiles a (type-checked) program to a padded tape of capacity `cap`.
@@ -105,10 +106,12 @@ def encode(program: Program, cap: Capacity, *, functions: Sequence[str],
     Args:
       program: the program.
       cap: the bucket; must hold the program (see `measure`).
-      functions: the function table (opcode 3 + i is `functions[i]`).
+      functions: the `pm.FunctionSet` (or names) of the function table (opcode 3 + i is its
+        i-th function).
       var_index / var_dims: memory variable name -> index / dimension.
       action_index: action name -> id.
     """
+    functions = as_function_set(functions, "encode")
     fn_op = {f: OP_FN0 + i for i, f in enumerate(functions)}
     K, N, S, P, V, W = cap.K, cap.N, cap.S, cap.P, cap.V, cap.W
     ops = np.zeros((K, N), np.int32)
@@ -157,7 +160,7 @@ def encode(program: Program, cap: Capacity, *, functions: Sequence[str],
                 ops[k, n], args[k, n], pos[k, n] = OP_PARAM, j, sp
                 sp += 1
             else:
-                fn = FUNCTIONS[node.fn]
+                fn = functions[node.fn]
                 arg_dims = dim_stack[len(dim_stack) - fn.arity:]
                 del dim_stack[len(dim_stack) - fn.arity:]
                 d = int(fn.type_rule(tuple(arg_dims)))

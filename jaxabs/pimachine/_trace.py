@@ -12,7 +12,8 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from jaxabs.pimachine._dsl import _NUMBER, FUNCTIONS, KEYWORDS
+from jaxabs.pimachine._functions import KEYWORDS, NUMBER, THESIS_FUNCTIONS, FunctionSet, \
+    as_function_set
 
 __all__ = ["Trace", "Spec"]
 
@@ -49,11 +50,10 @@ class Trace:
         for name, v in variables.items():
             if not isinstance(name, str):
                 raise TypeError(f"Trace: variable names must be str, got {name!r}.")
-            if not _SYMBOL.fullmatch(name) or _NUMBER.fullmatch(name) or name in KEYWORDS \
-                    or name in FUNCTIONS:
+            if not _SYMBOL.fullmatch(name) or NUMBER.fullmatch(name) or name in KEYWORDS:
                 raise ValueError(f"Trace: variable name {name!r} cannot appear in a program "
                                  "(expected a symbol without spaces or brackets that is not a "
-                                 "number, a keyword or a function name).")
+                                 "number or a keyword).")
             a = _as_float_array(v, f"variable {name!r}")
             if a.ndim == 1:
                 a = a[:, None]
@@ -121,7 +121,9 @@ class Spec:
 
     Attributes:
       actions: action name -> parameter dimension, e.g. `{"accel": 1}`.
-      functions: allowed function names (registered in `pm.FUNCTIONS`).
+      functions: the function set programs may use: a `pm.FunctionSet` (`pm.THESIS_FUNCTIONS`,
+        the default; `pm.SR_FUNCTIONS`; `pm.THESIS_FUNCTIONS.extend(my_fn)`) or built-in
+        names; stored as a `pm.FunctionSet`.
       mode: `"per_step"` (the program emits one action per time step, from that step's memory)
         or `"sequence"` (the program is `(do ...)`, statement k reads memory at step k).
       action_error: `"l2"` (||theta_hat - theta||_2, `d_max` if the action differs; the
@@ -158,7 +160,7 @@ class Spec:
     """
 
     actions: Mapping[str, int]
-    functions: tuple[str, ...] = ("+", "-", "*")
+    functions: FunctionSet = THESIS_FUNCTIONS
     mode: str = "per_step"
     action_error: str | Callable = "l2"
     length_error: str | Callable | None = None
@@ -188,12 +190,7 @@ class Spec:
                                  "positive dimension.")
             acts[k] = int(d)
         object.__setattr__(self, "actions", acts)
-        fns = (self.functions,) if isinstance(self.functions, str) else tuple(self.functions)
-        for f in fns:
-            if f not in FUNCTIONS:
-                raise ValueError(f"Spec: `functions` has unknown function {f!r} (registered: "
-                                 f"{', '.join(sorted(FUNCTIONS))}).")
-        object.__setattr__(self, "functions", fns)
+        object.__setattr__(self, "functions", as_function_set(self.functions, "Spec"))
         if self.mode not in ("per_step", "sequence"):
             raise ValueError(f"Spec: `mode` must be 'per_step' or 'sequence', got {self.mode!r}.")
         if isinstance(self.action_error, str) and self.action_error not in ("l2", "sq"):

@@ -13,13 +13,6 @@ P = pm.parse
 FNS = ("+", "-", "*", "sin", "log")  # one function table: the searches share their compiles
 
 
-@pytest.fixture(autouse=True, scope="module")
-def extended():
-    pm.enable_extended_functions()
-    yield
-    pm.disable_extended_functions()
-
-
 EQUAL = [
     ("(y (* 2.0 (* x z)))", "(y (* (* z -1.0) x))"),
     ("(y (+ x 1.0))", "(y (- x 3.0))"),
@@ -195,7 +188,7 @@ def test_host_linear_basis_matches_the_float64_reference():
     X = _data(50)
     X["x"] = X["x"] - 3.0  # log / sqrt / division leave their domains on some points
     mem = np.stack([X["x"], X["z"]])
-    basis = LinearBasis(mem, {"x": 0, "z": 1})
+    basis = LinearBasis(mem, {"x": 0, "z": 1}, pm.EXTENDED_FUNCTIONS)
     exprs = [P(t).root.arg for t in (
         "(y (+ (* 2.0 (sin x)) (/ 3.0 z)))", "(y (* (log x) (- 1.0 z)))",
         "(y (/ (+ 1.0 (sqrt x)) (- z x)))", "(y (+ (* (pi) x) (exp z)))", "(y (cube x))")]

@@ -16,16 +16,6 @@ BINARY = {"/": np.divide, "mul": np.multiply}
 T = 9
 
 
-@pytest.fixture(autouse=True, scope="module")
-def extended():
-    pm.enable_extended_functions()
-    yield
-    for name in ("softplus", "recip", "g0"):
-        if name in pm.FUNCTIONS:
-            pm.unregister_function(name)
-    pm.disable_extended_functions()
-
-
 def _trace(x, z=None):
     vs = {"x": np.asarray(x, np.float32)}
     if z is not None:
@@ -55,17 +45,44 @@ _out_and_grad = jax.jit(_out_and_grad_impl, static_argnames=("cfg",))
 _masked = jax.jit(run_tape_masked, static_argnames=("functions", "S"))
 
 
-def test_registry_is_opt_in_and_complete():
-    assert set(pm.EXTENDED_FUNCTIONS) <= set(pm.FUNCTIONS)
-    assert set(pm.SR_FUNCTIONS) <= set(pm.FUNCTIONS)
-    pm.disable_extended_functions()
-    try:
-        assert "sin" not in pm.FUNCTIONS and "+" in pm.FUNCTIONS
-        with pytest.raises(pm.ParseError, match="unknown function 'sin'"):
-            pm.parse("(y (sin x))")
-    finally:
-        pm.enable_extended_functions()
-    assert pm.enable_extended_functions() == pm.EXTENDED_FUNCTIONS  # idempotent
+def _log_trace():
+    x = np.linspace(1.0, 2.0, T)
+    return pm.Trace({"log": x, "x": x}, ["y"] * T, 2.0 * x)
+
+
+def test_function_sets_are_values():
+    assert set(pm.THESIS_FUNCTIONS) == {"+", "-", "*"}
+    assert set(pm.SR_FUNCTIONS) < set(pm.EXTENDED_FUNCTIONS) == set(pm.FUNCTIONS)
+    assert pm.Spec(actions={"y": 1}).functions == pm.THESIS_FUNCTIONS
+    # equal sets are equal values with equal hashes (compiles and checkpoints key on them)
+    a = pm.function_set("+", "sin")
+    assert a == pm.THESIS_FUNCTIONS.only(["+"]).extend("sin") and hash(a) == hash(
+        pm.function_set("+", "sin"))
+    assert a != pm.function_set("sin", "+")  # order is the opcode table
+    assert pm.Spec(actions={"y": 1}, functions=("+", "sin")).functions == a
+    with pytest.raises(AttributeError, match="immutable"):
+        a._fns = ()
+    with pytest.raises(pm.ParseError, match="unknown function 'sin'"):
+        pm.parse("(y (sin x))", functions=pm.THESIS_FUNCTIONS)
+    with pytest.raises(ValueError, match="Spec: `functions`: function_set: unknown function"):
+        pm.Spec(actions={"y": 1}, functions=("+", "softplus"))
+
+
+def test_call_order_never_changes_a_result():
+    """A variable named `log` is a variable wherever it is not called, before and after
+    anything else runs (there is no registry for a call to change)."""
+    prog = pm.parse("(y (* 2.0 log))")
+    before = pm.execute(prog, _log_trace())[1]
+    with pytest.warns(DeprecationWarning, match="changes nothing"):
+        assert pm.enable_extended_functions() is pm.EXTENDED_FUNCTIONS
+    pm.define_function("log2", jnp.log2, 1)
+    pm.regress({"x": np.linspace(1.0, 2.0, 16)}, 3.0 * np.linspace(1.0, 2.0, 16),
+               key=jax.random.key(0), max_iterations=1)
+    after = pm.execute(pm.parse("(y (* 2.0 log))"), _log_trace())[1]
+    np.testing.assert_array_equal(before, after)
+    np.testing.assert_allclose(after[:, 0], 2.0 * np.linspace(1.0, 2.0, T), rtol=1e-6)
+    assert str(pm.parse("(y (+ log (log x)))")) == "(y (+ log (log x)))"
+    assert "log2" not in pm.FUNCTIONS
 
 
 @pytest.mark.parametrize("name", sorted(UNARY))
@@ -156,36 +173,45 @@ def test_domain_report_message():
     assert pm.domain_report(pm.parse("(y (sin x))"), _trace(x)).ok
 
 
-def test_user_function_registration():
+def test_user_functions():
     f = pm.define_function("softplus", jax.nn.softplus, 1,
                            numpy_fn=lambda x: np.log1p(np.exp(x)))
-    assert pm.FUNCTIONS["softplus"] is f
+    fs = pm.THESIS_FUNCTIONS.extend(f)
+    assert fs["softplus"] is f and "softplus" not in pm.FUNCTIONS
     x = np.linspace(-2, 2, T)
-    prog = pm.parse("(y (softplus (* 2.0 x)))")
-    np.testing.assert_allclose(pm.execute(prog, _trace(x))[1][:, 0], np.log1p(np.exp(2 * x)),
-                               rtol=1e-5)
+    prog = pm.parse("(y (softplus (* 2.0 x)))", functions=fs)
+    np.testing.assert_allclose(pm.execute(prog, _trace(x), functions=fs)[1][:, 0],
+                               np.log1p(np.exp(2 * x)), rtol=1e-5)
+    with pytest.raises(pm.ProgramTypeError, match="`softplus` is not allowed"):
+        pm.execute(prog, _trace(x))
     # a custom function with a domain: protected and flagged like the built-ins
-    pm.define_function("recip", lambda v: 1.0 / v, 1, domain=lambda v: jnp.abs(v) > 1e-3)
+    recip = pm.define_function("recip", lambda v: 1.0 / v, 1,
+                               domain=lambda v: jnp.abs(v) > 1e-3)
+    fr = pm.function_set("*", recip)
     xr = np.array([-1.0, 0.0, 2.0, 4.0, 1e-4, 1.0, 3.0, 5.0, 0.5], np.float32)
     tr = _trace(xr)
-    prog = pm.parse("(y (recip (* 1.0 x)))")
-    th = pm.execute(prog, tr)[1][:, 0]
+    prog = pm.parse("(y (recip (* 1.0 x)))", functions=fr)
+    th = pm.execute(prog, tr, functions=fr)[1][:, 0]
     bad = np.abs(xr) <= 1e-3
     np.testing.assert_allclose(th[~bad], 1 / xr[~bad], rtol=1e-6)
     assert np.all(th[bad] == 0.0)
-    np.testing.assert_array_equal(pm.domain_mask(prog, tr), ~bad)
-    tape, params, vv, trr, cap = _prepare(prog, tr, ("*", "recip"))
-    _, g = _out_and_grad(tape, params, vv, trr, EvalConfig(("*", "recip"), cap.S))
+    np.testing.assert_array_equal(pm.domain_mask(prog, tr, fr), ~bad)
+    tape, params, vv, trr, cap = _prepare(prog, tr, fr)
+    _, g = _out_and_grad(tape, params, vv, trr, EvalConfig(fr, cap.S))
     assert np.all(np.isfinite(np.asarray(g)))
     # a named constant
-    pm.define_constant("g0", 9.81)
-    np.testing.assert_allclose(pm.execute(pm.parse("(y (* (g0) x))"), tr)[1][:, 0], 9.81 * xr,
-                               rtol=1e-6)
+    g0 = pm.define_constant("g0", 9.81)
+    fg = pm.THESIS_FUNCTIONS.extend(g0)
+    np.testing.assert_allclose(
+        pm.execute(pm.parse("(y (* (g0) x))", functions=fg), tr, functions=fg)[1][:, 0],
+        9.81 * xr, rtol=1e-6)
 
 
-def test_registration_errors():
-    with pytest.raises(ValueError, match="already registered"):
-        pm.define_function("sin", jnp.cos, 1)
+def test_construction_errors():
+    with pytest.raises(ValueError, match="two different functions are named 'sin'"):
+        pm.EXTENDED_FUNCTIONS.extend(pm.define_function("sin", jnp.cos, 1))
+    with pytest.raises(ValueError, match="not a valid function name"):
+        pm.define_function("do", jnp.cos, 1)
     with pytest.raises(ValueError, match="arity"):
         pm.define_function("f3", jnp.sin, 3)
     with pytest.raises(TypeError, match="callable"):
@@ -194,5 +220,3 @@ def test_registration_errors():
         pm.define_function("nope", jnp.add, 2, type_rule="weird")
     with pytest.raises(ValueError, match="finite"):
         pm.define_constant("bad", float("inf"))
-    with pytest.raises(ValueError, match="built-in"):
-        pm.unregister_function("sin")

@@ -29,10 +29,9 @@ def _trace(key, t=50):
     "(move (* (sat (- ball-y agent)) (sat (* 0.3 ball-vy))))",
 ])
 def test_program_theta_fn_matches_execute(key, text):
-    pong.enable_saturation()
-    prog = pm.parse(text)
+    prog = pm.parse(text, functions=pong.PONG_FUNCTIONS)
     pos, tr = _trace(key)
-    _, ref = pm.execute(prog, tr)
+    _, ref = pm.execute(prog, tr, functions=pong.PONG_FUNCTIONS)
     fn = pong.program_theta_fn(prog)
     out = jax.jit(fn)(jnp.asarray(pos))
     assert out.shape == (50,)
@@ -55,16 +54,18 @@ def test_program_theta_fn_rejects_unknown_variable():
 
 
 def test_saturation_function():
-    """`sat` clips to the paddle's range, is idempotent to register, and has gradient 1 inside."""
-    assert pong.enable_saturation() == pong.enable_saturation() == pong.PONG_FUNCTIONS
-    fn = pm.FUNCTIONS["sat"]
+    """`sat` clips to the paddle's range, is a value in a set, and has gradient 1 inside."""
+    assert pong.PONG_FUNCTIONS == pm.THESIS_FUNCTIONS.extend(pong.SAT)
+    assert "sat" not in pm.FUNCTIONS
+    fn = pong.PONG_FUNCTIONS["sat"]
     x = jnp.asarray([[-3.0], [-0.4], [0.0], [0.7], [2.0]])
     one = jnp.asarray(1, jnp.int32)
     np.testing.assert_allclose(fn.impl(x, (one,))[:, 0], [-1.0, -0.4, 0.0, 0.7, 1.0])
     g = jax.grad(lambda v: fn.impl(v, (one,)).sum())(x)
     np.testing.assert_allclose(g[:, 0], [0.0, 1.0, 1.0, 1.0, 0.0])
     # a saturating program's greedy action: full speed towards the ball beyond 1 px
-    theta = pong.program_theta_fn(pm.parse("(move (sat (- ball-y agent)))"))
+    theta = pong.program_theta_fn(pm.parse("(move (sat (- ball-y agent)))",
+                                           functions=pong.PONG_FUNCTIONS))
     pos = np.zeros((3, 6), np.float32)
     pos[:, 0], pos[:, 3] = 16.0, [10.0, 16.4, 20.0]
     np.testing.assert_array_equal(pong.nearest_action(theta(jnp.asarray(pos))), [2, 0, 1])
