@@ -114,9 +114,9 @@ def pimachine_cases() -> list[Case]:
              r"`actions` must be action names \(str\), got 1", lambda: _trace(actions=[1] * T)),
         Case("pm.Trace", "actions given as one str", TypeError, r"not a str",
              lambda: _trace(actions="a" * T)),
-        Case("pm.Trace", "variable named like a function", ValueError,
-             r"variable name '\+' cannot appear in a program",
-             lambda: _trace(variables={"+": _x()})),
+        Case("pm.Trace", "variable named like a keyword", ValueError,
+             r"variable name 'let' cannot appear in a program",
+             lambda: _trace(variables={"let": _x()})),
         Case("pm.Trace", "empty variables", TypeError, r"`variables` must be a non-empty dict",
              lambda: _trace(variables={})),
         Case("pm.Spec", "no actions", TypeError, r"`actions` must be a non-empty dict",
@@ -131,10 +131,10 @@ def pimachine_cases() -> list[Case]:
              spec(e_max=float("nan"))),
         Case("pm.Spec", "d_max negative", ValueError, r"`d_max` must be positive",
              spec(d_max=-1.0)),
-        Case("pm.Spec", "restarts not an int", ValueError, r"`restarts` must be an int >= 1, got "
-             r"2.5", spec(restarts=2.5)),
-        Case("pm.Spec", "batch_size 0", ValueError, r"`batch_size` must be an int >= 1",
-             spec(batch_size=0)),
+        Case("pm.SearchConfig", "restarts not an int", TypeError, r"`restarts` must be an int "
+             r".*got 2.5", lambda: pm.SearchConfig(restarts=2.5)),
+        Case("pm.SearchConfig", "batch_size 0", ValueError, r"`batch_size` must be an int >= 1",
+             lambda: pm.SearchConfig(batch_size=0)),
         Case("pm.Spec", "two complexity weights", ValueError, r"needs 3 weights",
              spec(complexity_weights=(1.0, 2.0))),
         Case("pm.induce", "trace action missing from the Spec", ValueError,
@@ -401,7 +401,8 @@ def numerical_cases() -> list[Case]:
     def overflow():
         v, a, th = R.physics_arrays()
         tr = pm.Trace({k: x * 1e20 for k, x in v.items()}, a, th * 1e20)
-        return pm.induce(tr, R.induce_spec(), key=jax.random.key(0), max_iterations=3)
+        return pm.induce(tr, R.induce_spec(), key=jax.random.key(0), config=R.induce_config(),
+                         max_iterations=3)
 
     def overflow_ok(res):
         params = [x for s in res.best for p in s.program.params() for x in p.value]
@@ -423,7 +424,8 @@ def numerical_cases() -> list[Case]:
         spec = dataclasses.replace(R.induce_spec(), actions={"accel": 1, "brake": 1})
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            pm.induce(R.physics_trace(), spec, key=jax.random.key(0), max_iterations=1)
+            pm.induce(R.physics_trace(), spec, key=jax.random.key(0), config=R.induce_config(),
+                      max_iterations=1)
         return [str(w.message) for w in caught]
 
     return [

@@ -42,13 +42,18 @@ def physics_trace(T: int = 40):
 
 def induce_spec():
     from jaxabs import pimachine as pm
-    return pm.Spec(actions={"accel": 1}, steps=40, restarts=2, batch_size=16)
+    return pm.Spec(actions={"accel": 1})
+
+
+def induce_config():
+    from jaxabs import pimachine as pm
+    return pm.SearchConfig(steps=40, restarts=2, batch_size=16)
 
 
 def induce_run(seed: int = 0, max_iterations: int = 3) -> dict:
     from jaxabs import pimachine as pm
     res = pm.induce(physics_trace(), induce_spec(), key=jax.random.key(seed),
-                    max_iterations=max_iterations)
+                    config=induce_config(), max_iterations=max_iterations)
     return {"induce_program": np.array(str(res.program)),
             "induce_loss": np.float64(res.loss),
             "induce_best": np.array([str(s.program) for s in res.best]),

@@ -41,6 +41,7 @@ from jaxabs.pimachine._search import induce as induce
 from jaxabs.pimachine._simplify import canonical_key as canonical_key
 from jaxabs.pimachine._simplify import fast_key as fast_key
 from jaxabs.pimachine._simplify import to_sympy as to_sympy
+from jaxabs.pimachine._trace import SearchConfig as SearchConfig
 from jaxabs.pimachine._trace import Spec as Spec
 from jaxabs.pimachine._trace import Trace as Trace
 
@@ -62,6 +63,7 @@ __all__ = [
     "Program",
     "ProgramTypeError",
     "Scored",
+    "SearchConfig",
     "Spec",
     "Trace",
     "Var",

@@ -64,7 +64,7 @@ from jaxabs.pimachine._masked import (
 from jaxabs.pimachine._search import InductionResult, Scored
 from jaxabs.pimachine._simplify import fast_key
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
-from jaxabs.pimachine._trace import Spec, Trace
+from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
 __all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree"]
 
@@ -282,8 +282,13 @@ def _param_values(expr):
 
 # ----------------------------------------------------------------------------- context
 class _Ctx:
-    def __init__(self, trace: Trace, spec: Spec, cfg: BatchedSearch, key):
+    def __init__(self, trace: Trace, spec: Spec, cfg: BatchedSearch, key,
+                 search_config: SearchConfig):
         (self.action,) = spec.actions
+        search_config.reject("induce_batched", ("max_size", "k_best"),
+                             " (the batched search's own knobs are pm.BatchedSearch fields)")
+        sc = search_config.resolve(spec.mode)
+        self.max_size, self.k_best = sc.max_size, sc.k_best
         self.trace, self.spec, self.cfg = trace, spec, cfg
         self.var_order = list(trace.variables)
         self.var_index = {n: i for i, n in enumerate(self.var_order)}
@@ -710,7 +715,7 @@ def _expand(ctx, parents, seen: dict, limit: int):
             if cfg.linear_fit:
                 ch = _linearise(ch)
             st = _stats(ch)
-            if st[3] > spec.max_size:
+            if st[3] > ctx.max_size:
                 continue
             k = fast_key(ch) if cfg.dedup else str(ch)
             is_lin = cfg.linear_fit and param_degree(ch) <= 1
@@ -752,7 +757,8 @@ def _collect(ctx, frontier, seen: dict, children: list):
 def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                    config: BatchedSearch | None = None, max_iterations: int = 100,
                    max_seconds: float | None = None, verbose: bool = False,
-                   count_compile: bool = True) -> InductionResult:
+                   count_compile: bool = True,
+                   search_config: SearchConfig | None = None) -> InductionResult:
     """Induces a per-step law `y = f(x_1..x_n)` with the batched A* (see the module doc).
 
     Args:
@@ -768,6 +774,8 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
       count_compile: whether JAX compiles of new tape shapes count towards `max_seconds` and
         `found_seconds` (False: both measure search time only, as after a warm-up that
         compiled every shape; the compile time is in `compile_seconds` either way).
+      search_config: a `pm.SearchConfig`; this search uses its `max_size` and `k_best` and
+        rejects the other fields (its own knobs are `config`'s).
 
     Returns:
       `pm.InductionResult`; `history` also holds per-iteration `duplicates`, `linear` and
@@ -786,7 +794,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     if max_iterations < 1:
         raise ValueError(f"induce_batched: `max_iterations` must be >= 1, got {max_iterations}.")
     t0 = time.perf_counter()
-    ctx = _Ctx(trace, spec, cfg, key)
+    ctx = _Ctx(trace, spec, cfg, key, search_config or SearchConfig())
     counter = itertools.count()
     queue: list = []
     seen: dict = {}  # dedup key -> whether its representative is linear in its parameters
@@ -871,10 +879,10 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
         for nd in scored:
             best_loss = min(best_loss, nd.loss)
             heapq.heappush(queue, (nd.cost, next(counter), nd))
-            if len(best) < spec.k_best or nd.cost < best[-1].cost:
+            if len(best) < ctx.k_best or nd.cost < best[-1].cost:
                 best.append(nd)
                 best.sort(key=lambda b: b.cost)
-                del best[spec.k_best:]
+                del best[ctx.k_best:]
         # pop the next frontier; a matched program among the popped is verified and returned
         frontier, popped = [], []
         while queue and len(frontier) < cfg.top_k:

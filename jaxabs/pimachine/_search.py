@@ -33,7 +33,7 @@ from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_di
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
-from jaxabs.pimachine._trace import Spec, Trace
+from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
 __all__ = ["induce", "InductionResult", "Scored"]
 
@@ -140,8 +140,9 @@ class _Child:
 
 
 class _Context:
-    def __init__(self, trace: Trace, spec: Spec, key):
+    def __init__(self, trace: Trace, spec: Spec, key, config: SearchConfig):
         self.trace, self.spec = trace, spec
+        self.cfg = cfg = config.resolve(spec.mode)
         self.mode = spec.mode
         self.var_order = list(trace.variables)
         self.var_dims = trace.var_dims
@@ -168,11 +169,11 @@ class _Context:
         self.rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
         self.weights = spec.complexity_weights
         self.loss_weight = spec.resolve_loss_weight(trace)
-        self.snap_steps = int(round(spec.snap_fraction * spec.steps))
+        self.snap_steps = int(round(cfg.snap_fraction * cfg.steps))
         self.evaluations = 0
         self.nonfinite = 0  # candidates dropped because their optimised parameters diverged
         self.compile_seconds = 0.0
-        self.batch_size = spec.resolve_batch_size()
+        self.batch_size = cfg.batch_size
 
     def capacity(self, needs: np.ndarray) -> Capacity:
         """The bucket for a batch of programs' (K, N, S, P, V) needs (few distinct ones)."""
@@ -265,8 +266,8 @@ def _leaf_paths(stmts):
 
 
 # ----------------------------------------------------------------------------- induce
-def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 200,
-           max_seconds: float | None = None, verbose: bool = False,
+def induce(trace: Trace, spec: Spec, *, key: jax.Array, config: SearchConfig | None = None,
+           max_iterations: int = 200, max_seconds: float | None = None, verbose: bool = False,
            checkpoint_dir: str | None = None, checkpoint_every: int = 10) -> InductionResult:
     """Induces a program explaining `trace` (A* + gradient descent, thesis sec. 5.4).
 
@@ -274,11 +275,12 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
       trace: the observation trace.
       spec: actions, functions, mode and error functions (eq. 55, 58).
       key: PRNG key (parameter initialisation and variable choices of restarts).
+      config: the search's settings (`pm.SearchConfig`; None: the defaults).
       max_iterations: most A* iterations (pops).
       max_seconds: optional wall-time limit.
       verbose: print one line per iteration.
       checkpoint_dir: directory of `ckpt_<iteration>.msgpack` search checkpoints (None:
-        none). If it holds a checkpoint of the same search (same trace, spec, key and
+        none). If it holds a checkpoint of the same search (same trace, spec, config, key and
         `max_iterations`), the search resumes from it and ends exactly as an
         uninterrupted run would; a checkpoint of another search is refused.
       checkpoint_every: A* iterations between checkpoints.
@@ -315,7 +317,11 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
         raise ValueError(f"induce: `checkpoint_every` must be an int >= 1, got "
                          f"{checkpoint_every!r}.")
     t_start = time.perf_counter()
-    ctx = _Context(trace, spec, key)
+    config = SearchConfig() if config is None else config
+    if not isinstance(config, SearchConfig):
+        raise TypeError(f"induce: `config` must be a pm.SearchConfig, got "
+                        f"{type(config).__name__}.")
+    ctx = _Context(trace, spec, key, config)
     queue: list = []
     seen: dict = {}
     best: list[Scored] = []
@@ -325,7 +331,7 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
     iterations, first_count = 0, 0
     fp = None
     if checkpoint_dir is not None:
-        fp = _ckpt.fingerprint(trace, spec, key, max_iterations)
+        fp = _ckpt.fingerprint(trace, spec, key, max_iterations, ctx.cfg)
         restored = _ckpt.load_search(checkpoint_dir, fp=fp, node_cls=_Node, scored_cls=Scored,
                                      ctx=ctx)
         if restored is not None:
@@ -354,7 +360,7 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
         _, _, node = heapq.heappop(queue)
         if node.scored is not None and node.scored.matched:
             result_scored = node.scored
-            if ctx.mode == "sequence" and spec.abstraction:
+            if ctx.mode == "sequence" and ctx.cfg.abstraction:
                 result_scored = _abstract(ctx, node, result_scored, iterations, best)
             _record(history, iterations, node, best_loss, best, t_start, 0)
             break
@@ -364,7 +370,7 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
             scored_children, n_eval = _evaluate(ctx, children, seen, iterations)
             for child in scored_children:
                 best_loss = min(best_loss, child.scored.loss)
-                _keep_best(best, child.scored, spec.k_best)
+                _keep_best(best, child.scored, ctx.cfg.k_best)
                 heapq.heappush(queue, (child.scored.cost, next(counter), child))
         if node.scored is not None and node.next_leaf < len(node.leaves):
             heapq.heappush(queue, (node.scored.cost, next(counter), node))
@@ -415,7 +421,7 @@ def _keep_best(best: list, s: Scored, k: int):
 def _expand(ctx: _Context, node: _Node) -> list[_Child]:
     children: list[_Child] = []
     stmts = node.stmts
-    bound = _bound_params(stmts) if ctx.spec.reuse else []
+    bound = _bound_params(stmts) if ctx.cfg.reuse else []
     if node.scored is None and ctx.mode == "per_step":
         # the empty program: the root hole of each action
         for s in stmts:
@@ -499,12 +505,12 @@ def _under(path, prefixes):
 
 def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int):
     """Optimises all children x restarts in one jitted call; returns scored `_Node`s."""
-    spec = ctx.spec
+    cfg = ctx.cfg
     uniq, keys = [], set()
     for c in children:
         prog = _make_program(c.stmts, ctx.mode)
         key = _structure_key(prog)
-        if key in keys or prog.size > spec.max_size:
+        if key in keys or prog.size > cfg.max_size:
             continue
         keys.add(key)
         uniq.append(c)
@@ -527,8 +533,8 @@ def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int)
         choices = [ctx.vars_by_dim[ctx.var_dims[_get(c.stmts, path).name]]
                    for _, path in new_vars]
         total = int(np.prod([len(ch) for ch in choices])) if choices else 1
-        n_rest = max(2, min(spec.restarts, total)) if choices else 2
-        n_rest = min(n_rest, spec.restarts)
+        n_rest = max(2, min(cfg.restarts, total)) if choices else 2
+        n_rest = min(n_rest, cfg.restarts)
         if total <= n_rest:
             combos = [i % total for i in range(n_rest)]
         else:
@@ -607,8 +613,8 @@ def _run_batched(ctx: _Context, cap: Capacity, rows_tape, rows_p, rows_v, rows_n
     newp = np.stack([rows_new[i] for i in idx])
     cfg = OptConfig(EvalConfig(ctx.functions, cap.S, ctx.mode, spec.action_error,
                                spec.resolved_length_error),
-                    steps=spec.steps, learning_rate=spec.learning_rate,
-                    inherited_lr=spec.resolve_inherited_lr(), snap_steps=ctx.snap_steps)
+                    steps=ctx.cfg.steps, learning_rate=ctx.cfg.learning_rate,
+                    inherited_lr=ctx.cfg.inherited_lr, snap_steps=ctx.snap_steps)
     outs = []
     for c in range(n_pad // B):
         sl = slice(c * B, (c + 1) * B)
@@ -681,7 +687,7 @@ def _abstract(ctx: _Context, node: _Node, scored: Scored, iteration: int, best: 
         children = [_Child(r, ()) for r in rows]
         scored_children, _ = _evaluate_keep_values(ctx, children, iteration)
         for ch in scored_children:
-            _keep_best(best, ch.scored, ctx.spec.k_best)
+            _keep_best(best, ch.scored, ctx.cfg.k_best)
             if ch.scored.matched and ch.scored.cost < best_sc.cost:
                 best_sc = ch.scored
         if best_sc is not scored:

@@ -118,8 +118,9 @@ def _describe_spec_value(v) -> Any:
     return v
 
 
-def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int) -> str:
-    """A sha256 of everything that determines the search (trace data, spec, key)."""
+def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int,
+                config=None) -> str:
+    """A sha256 of everything that determines the search (trace data, spec, config, key)."""
     h = hashlib.sha256()
     for name in sorted(trace.variables):
         h.update(name.encode())
@@ -128,6 +129,8 @@ def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int) -
     h.update(np.ascontiguousarray(np.asarray(trace.thetas, np.float32)).tobytes())
     spec_desc = {f.name: _describe_spec_value(getattr(spec, f.name))
                  for f in dataclasses.fields(spec)}
+    if config is not None:
+        spec_desc["config"] = dataclasses.asdict(config)
     h.update(json.dumps(spec_desc, sort_keys=True, default=str).encode())
     h.update(np.asarray(jax.random.key_data(key)).tobytes())
     h.update(str(int(max_iterations)).encode())

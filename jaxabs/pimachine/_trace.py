@@ -12,10 +12,11 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from jaxabs._validate import check_bool, check_float, check_int
 from jaxabs.pimachine._functions import KEYWORDS, NUMBER, THESIS_FUNCTIONS, FunctionSet, \
     as_function_set
 
-__all__ = ["Trace", "Spec"]
+__all__ = ["Trace", "Spec", "SearchConfig"]
 
 _SYMBOL = re.compile(r"[^\s()\[\]]+")
 
@@ -136,27 +137,14 @@ class Spec:
         observed parameters (per_step) or 5% of `d_max` (sequence).
       d_max: mismatch error; `None`: the largest distance between values in the trace's memory.
       complexity_weights: weights of (depth, #params, #variables) in C(rho) (sec. 5.4.3.1).
-      restarts: optimisation restarts per candidate (new variable leaves cycle over the
-        compatible variables across restarts; new parameters are drawn from N(0, 0.1)).
-      steps: AdaGrad steps per candidate optimisation (`None`: 200 per-step, 100 sequence).
-      learning_rate: AdaGrad learning rate of new parameters (decays 100x over `steps`).
-      inherited_lr: learning-rate factor for parameters inherited from the parent (`None`:
-        0.3 per-step, 0.01 in sequence mode where earlier statements already match).
-      max_size: largest program proposed, in expression nodes (keeps tapes within 16).
-      batch_size: candidates x restarts per jitted call (`None`: 128);
-        an expansion is padded to a multiple of it, so a search compiles once per tape bucket.
-      snap_fraction: fraction of the steps during which variable leaves are free temporary
-        parameters snapped to the nearest memory variable (sec. 5.4.2); afterwards they are fixed.
       loss_weight: weight of L in the A* priority f = C + loss_weight * L. `None`: 1 in
         sequence mode (eq. 56 as in the thesis) and 1000 / (T * RMS(theta)) in per-step mode,
         i.e. 10 units of f per percent of mean relative action error. Eq. 56 with weight 1 adds
         L in the trace's units (a sum over T steps), which makes the search depend on the
         units; the default is what weight 1 gives for a 100-step trace with RMS(theta) = 10.
-      k_best: how many best programs to keep.
-      reuse: offer "reuse a bound parameter" proposals (Fig. 43's `let` relation).
-      abstraction: sequence mode: once a program matches, try replacing all absolute parameters
-        of one action by relations to one shared parameter, and keep it if it still matches
-        at lower total cost.
+
+    The search's own settings (restarts, optimiser steps, batch sizes, ...) are not part of
+    the problem: they are a `pm.SearchConfig`, given to `pm.induce(..., config=...)`.
     """
 
     actions: Mapping[str, int]
@@ -167,17 +155,7 @@ class Spec:
     e_max: float | None = None
     d_max: float | None = None
     complexity_weights: tuple[float, float, float] = (10.0, 5.0, 1.0)
-    restarts: int = 8
-    steps: int | None = None
-    learning_rate: float = 5.0
-    inherited_lr: float | None = None
-    max_size: int = 15
-    batch_size: int | None = None
-    snap_fraction: float = 0.25
     loss_weight: float | None = None
-    k_best: int = 3
-    reuse: bool = True
-    abstraction: bool = True
 
     def __post_init__(self):
         if not isinstance(self.actions, Mapping) or not self.actions:
@@ -203,18 +181,8 @@ class Spec:
             raise ValueError(f"Spec: `e_max` must be positive, got {self.e_max}.")
         if self.d_max is not None and not (np.isfinite(self.d_max) and self.d_max > 0):
             raise ValueError(f"Spec: `d_max` must be positive and finite, got {self.d_max}.")
-        if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
-            raise ValueError(f"Spec: `learning_rate` must be positive, got {self.learning_rate}.")
-        if self.steps is None:
-            object.__setattr__(self, "steps", 100 if self.mode == "sequence" else 200)
-        for name in ("restarts", "steps", "k_best", "max_size", "batch_size"):
-            v = getattr(self, name)
-            if v is None and name == "batch_size":
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"Spec: `{name}` must be an int >= 1, got {v!r}.")
-        if not 0.0 <= self.snap_fraction <= 1.0:
-            raise ValueError(f"Spec: `snap_fraction` must be in [0, 1], got {self.snap_fraction}")
+        check_float("Spec", "loss_weight", self.loss_weight, min=0.0, min_open=True,
+                    allow_none=True)
         object.__setattr__(self, "complexity_weights",
                            tuple(float(w) for w in self.complexity_weights))
         if len(self.complexity_weights) != 3:
@@ -228,16 +196,6 @@ class Spec:
         if self.length_error is None:
             return "sq" if self.mode == "sequence" else "none"
         return self.length_error
-
-    def resolve_inherited_lr(self) -> float:
-        if self.inherited_lr is not None:
-            return float(self.inherited_lr)
-        return 0.01 if self.mode == "sequence" else 0.3
-
-    def resolve_batch_size(self) -> int:
-        if self.batch_size is not None:
-            return int(self.batch_size)
-        return 128
 
     def resolve_loss_weight(self, trace: Trace) -> float:
         if self.loss_weight is not None:
@@ -257,3 +215,77 @@ class Spec:
 
     def resolve_d_max(self, trace: Trace) -> float:
         return float(self.d_max) if self.d_max is not None else trace.d_max()
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchConfig:
+    """Settings of a search (not of the problem): `pm.induce(..., config=SearchConfig(...))`.
+
+    `None` is the engine's default. Every engine honours every field it is given or rejects
+    it with a `ValueError` naming it: the thesis's rules (`pm.ThesisRules`) use them all; the
+    batched closed-form search (`pm.BatchedSearch`) uses `max_size` and `k_best` and has its
+    own knobs for the rest.
+
+    Attributes:
+      restarts: optimisation restarts per candidate (new variable leaves cycle over the
+        compatible variables across restarts; new parameters are drawn from N(0, 0.1));
+        default 8.
+      steps: AdaGrad steps per candidate optimisation (default 200 per-step, 100 sequence).
+      learning_rate: AdaGrad learning rate of new parameters (decays 100x over `steps`;
+        default 5.0).
+      inherited_lr: learning-rate factor for parameters inherited from the parent (default
+        0.3 per-step, 0.01 in sequence mode where earlier statements already match).
+      max_size: largest program proposed, in expression nodes (default 15: tapes within 16).
+      batch_size: candidates x restarts per jitted call (default 128); an expansion is
+        padded to a multiple of it, so a search compiles once per tape bucket.
+      snap_fraction: fraction of the steps during which variable leaves are free temporary
+        parameters snapped to the nearest memory variable (sec. 5.4.2; default 0.25).
+      k_best: how many best programs to keep (default 3).
+      reuse: offer "reuse a bound parameter" proposals (Fig. 43's `let` relation; default on).
+      abstraction: sequence mode: once a program matches, try replacing all absolute
+        parameters of one action by relations to one shared parameter, and keep it if it
+        still matches at lower total cost (default on).
+    """
+
+    restarts: int | None = None
+    steps: int | None = None
+    learning_rate: float | None = None
+    inherited_lr: float | None = None
+    max_size: int | None = None
+    batch_size: int | None = None
+    snap_fraction: float | None = None
+    k_best: int | None = None
+    reuse: bool | None = None
+    abstraction: bool | None = None
+
+    def __post_init__(self):
+        w = "pm.SearchConfig"
+        for name in ("restarts", "steps", "max_size", "batch_size", "k_best"):
+            check_int(w, name, getattr(self, name), min=1, allow_none=True)
+        check_float(w, "learning_rate", self.learning_rate, min=0.0, min_open=True,
+                    allow_none=True)
+        check_float(w, "inherited_lr", self.inherited_lr, min=0.0, allow_none=True)
+        check_float(w, "snap_fraction", self.snap_fraction, min=0.0, max=1.0, allow_none=True)
+        for name in ("reuse", "abstraction"):
+            if getattr(self, name) is not None:
+                check_bool(w, name, getattr(self, name))
+
+    def given(self) -> tuple[str, ...]:
+        """The fields set (not None)."""
+        return tuple(f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None)
+
+    def resolve(self, mode: str) -> SearchConfig:
+        """Every field filled: the thesis engine's defaults for `mode` where None."""
+        seq = mode == "sequence"
+        defaults = dict(restarts=8, steps=100 if seq else 200, learning_rate=5.0,
+                        inherited_lr=0.01 if seq else 0.3, max_size=15, batch_size=128,
+                        snap_fraction=0.25, k_best=3, reuse=True, abstraction=True)
+        return dataclasses.replace(self, **{k: v for k, v in defaults.items()
+                                            if getattr(self, k) is None})
+
+    def reject(self, where: str, used: tuple[str, ...], hint: str = "") -> None:
+        """Raises ValueError naming the given fields an engine does not use."""
+        unused = [n for n in self.given() if n not in used]
+        if unused:
+            raise ValueError(f"{where}: this search does not use `config` field(s) "
+                             f"{', '.join(unused)} (it uses {', '.join(used)}){hint}.")

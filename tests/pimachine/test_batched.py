@@ -179,7 +179,7 @@ def _ctx(X, y, **cfg):
                      np.asarray(y, np.float32))
     spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS,
                    e_max=1e-4 * float(np.sqrt(np.mean(np.square(y)))))
-    return _Ctx(trace, spec, BatchedSearch(**cfg), jax.random.key(0))
+    return _Ctx(trace, spec, BatchedSearch(**cfg), jax.random.key(0), pm.SearchConfig())
 
 
 def test_host_linear_basis_matches_the_float64_reference():

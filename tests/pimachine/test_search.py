@@ -44,7 +44,7 @@ def test_finds_linear_law_and_does_not_recompile(key):
     assert trace_count() - before2 <= 1
     # result record
     assert len(res2.history["iteration"]) == res2.iterations
-    assert res2.best[0].cost <= res2.best[-1].cost and len(res2.best) <= SPEC.k_best
+    assert res2.best[0].cost <= res2.best[-1].cost and len(res2.best) <= 3  # k_best default
     acts, th = pm.execute(res2.program, _oscillator(-4.0, -0.5))
     np.testing.assert_allclose(th[:, 0], _oscillator(-4.0, -0.5).thetas[:, 0], atol=2e-2)
 
@@ -101,3 +101,32 @@ def test_bad_inputs():
         pm.Trace({"x": np.zeros(3), "v": np.zeros(4)}, ["a"] * 3, np.zeros(3))
     with pytest.raises(ValueError, match="rows"):
         pm.Trace({"x": np.zeros(3)}, ["a"] * 2, np.zeros(3))
+
+
+def test_spec_is_the_problem_and_search_config_the_knobs(key):
+    """Search knobs live in pm.SearchConfig; every field given is honoured or rejected."""
+    with pytest.raises(TypeError, match="restarts"):
+        pm.Spec(actions={"accel": 1}, restarts=2)
+    with pytest.raises(ValueError, match=r"pm.SearchConfig: `restarts` must be an int >= 1"):
+        pm.SearchConfig(restarts=0)
+    with pytest.raises(ValueError, match=r"`snap_fraction` must be a real number >= 0.0 and "
+                                         r"<= 1.0, got float 1.5"):
+        pm.SearchConfig(snap_fraction=1.5)
+    cfg = pm.SearchConfig(steps=40, restarts=2, batch_size=16, k_best=1)
+    assert cfg.given() == ("restarts", "steps", "batch_size", "k_best")
+    full = cfg.resolve("sequence")
+    assert (full.steps, full.inherited_lr, full.max_size) == (40, 0.01, 15)
+    assert pm.SearchConfig().resolve("per_step").steps == 200
+    res = pm.induce(_oscillator(-9.8, 0.0, T=20), SPEC, key=key, config=cfg, max_iterations=3)
+    assert len(res.best) == 1 and res.evaluations % 2 == 0  # k_best=1; 2 restarts a child
+    # the batched search uses max_size and k_best, and names what it does not use
+    tr = pm.Trace({"x": np.linspace(1, 2, 20)}, ["y"] * 20, 2.0 * np.linspace(1, 2, 20))
+    spec = pm.Spec(actions={"y": 1})
+    with pytest.raises(ValueError, match=r"induce_batched: this search does not use `config` "
+                                         r"field\(s\) steps, learning_rate \(it uses max_size, "
+                                         r"k_best\)"):
+        pm.induce_batched(tr, spec, key=key, search_config=pm.SearchConfig(
+            steps=10, learning_rate=1.0))
+    res = pm.induce_batched(tr, spec, key=key, max_iterations=2,
+                            search_config=pm.SearchConfig(k_best=2, max_size=3))
+    assert len(res.best) <= 2 and all(b.program.size <= 3 for b in res.best)

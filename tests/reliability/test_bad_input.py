@@ -54,7 +54,7 @@ def test_inputs_are_not_mutated(key):
     tr = pm.Trace(variables, actions, thetas)
     spec = _runs.induce_spec()  # the determinism tests' settings: one compile for both
     pm.execute(pm.parse("(accel (* -4.0 x))"), tr, spec)
-    pm.induce(tr, spec, key=key, max_iterations=2)
+    pm.induce(tr, spec, key=key, config=_runs.induce_config(), max_iterations=2)
     after = (variables, actions, thetas)
     assert list(after[0]) == list(before[0]) and after[1] == before[1]
     for a, b in zip([*after[0].values(), after[2]], [*before[0].values(), before[2]],
