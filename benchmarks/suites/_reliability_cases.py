@@ -132,7 +132,7 @@ def pimachine_cases() -> list[Case]:
         Case("pm.Spec", "d_max negative", ValueError, r"`d_max` must be positive",
              spec(d_max=-1.0)),
         Case("pm.SearchConfig", "restarts not an int", TypeError, r"`restarts` must be an int "
-             r".*got 2.5", lambda: pm.SearchConfig(restarts=2.5)),
+             r".*got float 2.5", lambda: pm.SearchConfig(restarts=2.5)),
         Case("pm.SearchConfig", "batch_size 0", ValueError, r"`batch_size` must be an int >= 1",
              lambda: pm.SearchConfig(batch_size=0)),
         Case("pm.Spec", "two complexity weights", ValueError, r"needs 3 weights",

@@ -37,6 +37,8 @@ from jaxabs.pimachine._masked import domain_report as domain_report
 from jaxabs.pimachine._masked import numpy_eval as numpy_eval
 from jaxabs.pimachine._search import InductionResult as InductionResult
 from jaxabs.pimachine._search import Scored as Scored
+from jaxabs.pimachine._search import SearchState as SearchState
+from jaxabs.pimachine._search import ThesisRules as ThesisRules
 from jaxabs.pimachine._search import induce as induce
 from jaxabs.pimachine._simplify import canonical_key as canonical_key
 from jaxabs.pimachine._simplify import fast_key as fast_key
@@ -64,7 +66,9 @@ __all__ = [
     "ProgramTypeError",
     "Scored",
     "SearchConfig",
+    "SearchState",
     "Spec",
+    "ThesisRules",
     "Trace",
     "Var",
     "canonical_key",

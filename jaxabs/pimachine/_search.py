@@ -35,7 +35,7 @@ from jaxabs.pimachine._optimise import OptConfig, optimise
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
 from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
-__all__ = ["induce", "InductionResult", "Scored"]
+__all__ = ["induce", "InductionResult", "Scored", "SearchState", "ThesisRules"]
 
 _HOLE = "__hole__"
 
@@ -265,25 +265,170 @@ def _leaf_paths(stmts):
     return out
 
 
+# ----------------------------------------------------------------------------- state
+@dataclasses.dataclass(frozen=True)
+class ThesisRules:
+    """The thesis's expansion (sec. 5.4.3): pop one program, replace its leaf of largest
+    gradient norm (eq. 57) by every depth-1 subtree, optimise the children by gradient
+    descent (`pm.SearchConfig` sets restarts, steps, ...). The default `search` of
+    `pm.induce`; `pm.BatchedSearch` is the other strategy."""
+
+
+@dataclasses.dataclass(eq=False)
+class SearchState:
+    """A search between two iterations: `SearchState.init(...)`, then `state.step()`.
+
+    The state is host data (ASTs and numbers), serialised by `to_json` (a checkpoint is this
+    text in a checksummed file); what the search compiles or lays out on the device is
+    rebuilt from the trace, spec, key and config. `step` advances the state it is given by
+    one A* iteration and returns it (its containers are reused, as an optimiser's buffers
+    are donated); equal states step to equal states, so a search resumed from `to_json`
+    ends exactly as an uninterrupted one.
+
+    Attributes:
+      iteration: A* iterations (pops) done.
+      queue: the open list, a heap of `(f, tie, node)` (f = C + w L, eq. 56).
+      counter: the next tie-break number.
+      seen: structure key -> lowest loss queued with it.
+      best: the `k_best` lowest-cost `Scored` programs, best first.
+      history: per-iteration lists (see `InductionResult`).
+      best_loss: lowest loss evaluated.
+      found: the matching `Scored` program once one was popped, else None.
+      elapsed: seconds spent in `step` (including steps before a resume).
+    """
+
+    iteration: int
+    queue: list
+    counter: int
+    seen: dict
+    best: list
+    history: dict
+    best_loss: float
+    found: Scored | None
+    elapsed: float
+    ctx: _Context = dataclasses.field(repr=False)
+
+    @classmethod
+    def init(cls, trace: Trace, spec: Spec, *, key: jax.Array, search=None,
+             config: SearchConfig | None = None) -> SearchState:
+        """The state before the first iteration (the empty program in the open list)."""
+        _check_search(search, "SearchState.init")
+        config = SearchConfig() if config is None else config
+        if not isinstance(config, SearchConfig):
+            raise TypeError(f"SearchState.init: `config` must be a pm.SearchConfig, got "
+                            f"{type(config).__name__}.")
+        ctx = _Context(trace, spec, key, config)
+        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
+        history = {k: [] for k in _HISTORY}
+        root = _Node(stmts=roots, scored=None, leaves=[])
+        return cls(0, [(math.inf, 0, root)], 1, {}, [], history, math.inf, None, 0.0, ctx)
+
+    @property
+    def done(self) -> bool:
+        """A program matched, or the open list is empty."""
+        return self.found is not None or not self.queue
+
+    def step(self) -> SearchState:
+        """One A* iteration: pop, return a match, or expand and push the scored children."""
+        if self.done:
+            return self
+        t0 = time.perf_counter()
+        ctx = self.ctx
+        self.iteration += 1
+        _, _, node = heapq.heappop(self.queue)
+        n_eval = 0
+        if node.scored is not None and node.scored.matched:
+            found = node.scored
+            if ctx.mode == "sequence" and ctx.cfg.abstraction:
+                found = _abstract(ctx, node, found, self.iteration, self.best)
+            self.found = found
+        else:
+            children = _expand(ctx, node)
+            if children:
+                scored_children, n_eval = _evaluate(ctx, children, self.seen, self.iteration)
+                for child in scored_children:
+                    self.best_loss = min(self.best_loss, child.scored.loss)
+                    _keep_best(self.best, child.scored, ctx.cfg.k_best)
+                    self._push(child.scored.cost, child)
+            if node.scored is not None and node.next_leaf < len(node.leaves):
+                self._push(node.scored.cost, node)
+        self.elapsed += time.perf_counter() - t0
+        _record(self.history, self.iteration, node, self.best_loss, self.best, self.elapsed,
+                n_eval)
+        return self
+
+    def _push(self, cost, node):
+        heapq.heappush(self.queue, (cost, self.counter, node))
+        self.counter += 1
+
+    def result(self, seconds: float | None = None) -> InductionResult:
+        """The `InductionResult`: the match if one was found, else the lowest-cost program."""
+        ctx = self.ctx
+        found = self.found
+        if found is None:
+            if not self.best and ctx.nonfinite:
+                raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to "
+                                   "non-finite parameters (float32 overflow?); rescale the "
+                                   "trace's variables and thetas to moderate units.")
+            if not self.best:
+                raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
+            found = self.best[0]
+        return InductionResult(
+            program=found.program, loss=float(found.loss), iterations=self.iteration,
+            seconds=self.elapsed if seconds is None else seconds, history=self.history,
+            best=list(self.best), matched=bool(found.matched), evaluations=ctx.evaluations,
+            compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
+
+    def to_json(self) -> str:
+        """The state as JSON text (ASTs node by node; never a pickle)."""
+        return _ckpt.state_to_json(self)
+
+    @classmethod
+    def from_json(cls, text: str, trace: Trace, spec: Spec, *, key: jax.Array, search=None,
+                  config: SearchConfig | None = None) -> SearchState:
+        """The state `to_json` wrote, for the same trace, spec, key and config."""
+        state = cls.init(trace, spec, key=key, search=search, config=config)
+        return _ckpt.state_from_json(text, state, node_cls=_Node, scored_cls=Scored)
+
+
+_HISTORY = ("iteration", "popped", "popped_loss", "best_loss", "best_cost", "seconds",
+            "candidates")
+
+
+def _check_search(search, where):
+    if search is not None and not isinstance(search, ThesisRules):
+        raise TypeError(f"{where}: `search` must be pm.ThesisRules() (step-wise states of "
+                        f"pm.BatchedSearch run through pm.induce), got {type(search).__name__}.")
+
+
 # ----------------------------------------------------------------------------- induce
-def induce(trace: Trace, spec: Spec, *, key: jax.Array, config: SearchConfig | None = None,
-           max_iterations: int = 200, max_seconds: float | None = None, verbose: bool = False,
-           checkpoint_dir: str | None = None, checkpoint_every: int = 10) -> InductionResult:
-    """Induces a program explaining `trace` (A* + gradient descent, thesis sec. 5.4).
+def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
+           config: SearchConfig | None = None, max_iterations: int = 200,
+           max_seconds: float | None = None, verbose: bool = False,
+           checkpoint_dir: str | None = None, checkpoint_every: int = 10,
+           count_compile: bool = True) -> InductionResult:
+    """Induces a program explaining `trace` (A* + parameter fits, thesis sec. 5.4).
 
     Args:
       trace: the observation trace.
       spec: actions, functions, mode and error functions (eq. 55, 58).
       key: PRNG key (parameter initialisation and variable choices of restarts).
-      config: the search's settings (`pm.SearchConfig`; None: the defaults).
-      max_iterations: most A* iterations (pops).
+      search: the expansion strategy: `pm.ThesisRules()` (the default: the thesis's
+        gradient-guided leaf expansion, any mode and dimensions) or `pm.BatchedSearch(...)`
+        (top-k frontier expansion with canonical-form dedup and closed-form linear fits; per-
+        step scalar laws, see `pm.induce_batched`).
+      config: the search's settings (`pm.SearchConfig`; None: the defaults). The batched
+        search uses `max_size` and `k_best` and rejects the other fields.
+      max_iterations: most A* iterations (pops; `pm.BatchedSearch` pops `top_k` each).
       max_seconds: optional wall-time limit.
       verbose: print one line per iteration.
       checkpoint_dir: directory of `ckpt_<iteration>.msgpack` search checkpoints (None:
-        none). If it holds a checkpoint of the same search (same trace, spec, config, key and
-        `max_iterations`), the search resumes from it and ends exactly as an
-        uninterrupted run would; a checkpoint of another search is refused.
+        none; thesis rules only), each the serialised `SearchState`. If it holds a checkpoint
+        of the same search (same trace, spec, config, key and `max_iterations`), the search
+        resumes from it and ends exactly as an uninterrupted run would; a checkpoint of
+        another search is refused.
       checkpoint_every: A* iterations between checkpoints.
+      count_compile: `pm.BatchedSearch` only (see `pm.induce_batched`).
 
     Returns:
       `InductionResult` (`.program`, `.loss`, `.iterations`, `.seconds`, `.history`, `.best`).
@@ -293,6 +438,16 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, config: SearchConfig | N
       >>> res = pm.induce(trace, spec, key=jax.random.key(0), max_iterations=50)
       >>> print(res.program)   # (accel (+ (* -4.0 x) (* -0.3 v)))
     """
+    from jaxabs.pimachine._batched import BatchedSearch, induce_batched
+    if isinstance(search, BatchedSearch):
+        if checkpoint_dir is not None:
+            raise ValueError("induce: `checkpoint_dir` is not supported with "
+                             "pm.BatchedSearch (its state is not serialised yet).")
+        return induce_batched(trace, spec, key=key, config=search,
+                              max_iterations=max_iterations, max_seconds=max_seconds,
+                              verbose=verbose, count_compile=count_compile,
+                              search_config=config)
+    _check_search(search, "induce")
     if not isinstance(trace, Trace):
         raise TypeError(f"induce: `trace` must be a pm.Trace, got {type(trace).__name__}.")
     if not isinstance(spec, Spec):
@@ -317,91 +472,35 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, config: SearchConfig | N
         raise ValueError(f"induce: `checkpoint_every` must be an int >= 1, got "
                          f"{checkpoint_every!r}.")
     t_start = time.perf_counter()
-    config = SearchConfig() if config is None else config
-    if not isinstance(config, SearchConfig):
-        raise TypeError(f"induce: `config` must be a pm.SearchConfig, got "
-                        f"{type(config).__name__}.")
-    ctx = _Context(trace, spec, key, config)
-    queue: list = []
-    seen: dict = {}
-    best: list[Scored] = []
-    history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss",
-                               "best_cost", "seconds", "candidates")}
-    best_loss = math.inf
-    iterations, first_count = 0, 0
+    state = SearchState.init(trace, spec, key=key, search=search, config=config)
     fp = None
     if checkpoint_dir is not None:
-        fp = _ckpt.fingerprint(trace, spec, key, max_iterations, ctx.cfg)
-        restored = _ckpt.load_search(checkpoint_dir, fp=fp, node_cls=_Node, scored_cls=Scored,
-                                     ctx=ctx)
+        fp = _ckpt.fingerprint(trace, spec, key, max_iterations, state.ctx.cfg)
+        restored = _ckpt.load_search(checkpoint_dir, fp=fp)
         if restored is not None:
-            queue, seen, history = restored["queue"], restored["seen"], restored["history"]
-            best, best_loss = restored["best"], restored["best_loss"]
-            iterations, first_count = restored["iterations"], restored["counter"]
-            t_start -= restored["elapsed"]
-    counter = itertools.count(first_count)
-    if not iterations:
-        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
-        root = _Node(stmts=roots, scored=None, leaves=[])
-        heapq.heappush(queue, (math.inf, next(counter), root))
-    result_scored: Scored | None = None
-
-    def checkpoint():
-        # Saving spends one tie-break number; only the numbers' order matters to the heap.
-        _ckpt.save_search(checkpoint_dir, fp=fp, iterations=iterations,
-                          elapsed=time.perf_counter() - t_start, queue=queue,
-                          counter_next=next(counter), seen=seen, best=best, history=history,
-                          best_loss=best_loss, ctx=ctx)
-
-    while queue and iterations < max_iterations:
+            state = _ckpt.state_from_json(restored, state, node_cls=_Node, scored_cls=Scored)
+            t_start -= state.elapsed
+    while not state.done and state.iteration < max_iterations:
         if max_seconds is not None and time.perf_counter() - t_start > max_seconds:
             break
-        iterations += 1
-        _, _, node = heapq.heappop(queue)
-        if node.scored is not None and node.scored.matched:
-            result_scored = node.scored
-            if ctx.mode == "sequence" and ctx.cfg.abstraction:
-                result_scored = _abstract(ctx, node, result_scored, iterations, best)
-            _record(history, iterations, node, best_loss, best, t_start, 0)
-            break
-        children = _expand(ctx, node)
-        n_eval = 0
-        if children:
-            scored_children, n_eval = _evaluate(ctx, children, seen, iterations)
-            for child in scored_children:
-                best_loss = min(best_loss, child.scored.loss)
-                _keep_best(best, child.scored, ctx.cfg.k_best)
-                heapq.heappush(queue, (child.scored.cost, next(counter), child))
-        if node.scored is not None and node.next_leaf < len(node.leaves):
-            heapq.heappush(queue, (node.scored.cost, next(counter), node))
-        _record(history, iterations, node, best_loss, best, t_start, n_eval)
+        state.step()
         if verbose:
-            print(f"[pm.induce] it {iterations}: popped {history['popped'][-1]} "
-                  f"L={history['popped_loss'][-1]:.4g} best L={best_loss:.4g}", flush=True)
-        if checkpoint_dir is not None and iterations % checkpoint_every == 0:
-            checkpoint()
-    if result_scored is None:
-        if not best and ctx.nonfinite:
-            raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to non-finite "
-                               "parameters (float32 overflow?); rescale the trace's variables "
-                               "and thetas to moderate units.")
-        if not best:
-            raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
-        result_scored = best[0]
-    return InductionResult(
-        program=result_scored.program, loss=float(result_scored.loss), iterations=iterations,
-        seconds=time.perf_counter() - t_start, history=history, best=list(best),
-        matched=bool(result_scored.matched), evaluations=ctx.evaluations,
-        compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
+            h = state.history
+            print(f"[pm.induce] it {state.iteration}: popped {h['popped'][-1]} "
+                  f"L={h['popped_loss'][-1]:.4g} best L={state.best_loss:.4g}", flush=True)
+        if checkpoint_dir is not None and state.iteration % checkpoint_every == 0 \
+                and not state.done:
+            _ckpt.save_search(checkpoint_dir, fp=fp, state=state)
+    return state.result(seconds=time.perf_counter() - t_start)
 
 
-def _record(history, it, node, best_loss, best, t_start, n_eval):
+def _record(history, it, node, best_loss, best, seconds, n_eval):
     history["iteration"].append(it)
     history["popped"].append(str(node.scored.program) if node.scored else "<empty>")
     history["popped_loss"].append(float(node.scored.loss) if node.scored else math.inf)
     history["best_loss"].append(float(best_loss))
     history["best_cost"].append(float(best[0].cost) if best else math.inf)
-    history["seconds"].append(time.perf_counter() - t_start)
+    history["seconds"].append(seconds)
     history["candidates"].append(n_eval)
 
 

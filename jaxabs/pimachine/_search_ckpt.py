@@ -27,7 +27,7 @@ from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var
 from jaxabs.pimachine._functions import FunctionSet
 from jaxabs.pimachine._trace import Spec, Trace
 
-__all__ = ["fingerprint", "load_search", "save_search"]
+__all__ = ["fingerprint", "load_search", "save_search", "state_to_json", "state_from_json"]
 
 _FORMAT = "jaxabs.pimachine.search/1"
 
@@ -137,29 +137,54 @@ def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int,
     return h.hexdigest()
 
 
-def save_search(directory: str | Path, *, fp: str, iterations: int, elapsed: float,
-                queue: list, counter_next: int, seen: dict, best: list, history: dict,
-                best_loss: float, ctx) -> Path:
-    """Writes `directory/ckpt_<iterations>.msgpack` atomically; returns its path."""
-    state = {
-        "format": _FORMAT, "iterations": iterations, "elapsed": elapsed,
-        "queue": [[c, i, _enc_node(n)] for c, i, n in queue], "counter": counter_next,
-        "seen": seen, "best": [_enc_scored(s) for s in best], "history": history,
-        "best_loss": best_loss, "rng": ctx.rng.bit_generator.state,
+def state_to_json(state) -> str:
+    """A `SearchState` as JSON text (with the context's generator state and counters)."""
+    ctx = state.ctx
+    doc = {
+        "format": _FORMAT, "iterations": state.iteration, "elapsed": state.elapsed,
+        "queue": [[c, i, _enc_node(n)] for c, i, n in state.queue], "counter": state.counter,
+        "seen": state.seen, "best": [_enc_scored(s) for s in state.best],
+        "history": state.history, "best_loss": state.best_loss,
+        "found": _enc_scored(state.found), "rng": ctx.rng.bit_generator.state,
         "evaluations": ctx.evaluations, "nonfinite": ctx.nonfinite,
         "compile_seconds": ctx.compile_seconds,
     }
-    path = Path(directory) / f"ckpt_{iterations}.msgpack"
-    text = json.dumps(state, allow_nan=True, default=_json_default)
-    save_checkpoint(path, {}, step=iterations, meta={"fingerprint": fp, "search": text})
+    return json.dumps(doc, allow_nan=True, default=_json_default)
+
+
+def state_from_json(text: str, state, *, node_cls, scored_cls):
+    """Fills a fresh `SearchState` (from `SearchState.init`) with the state in `text`."""
+    doc = json.loads(text)
+    if doc.get("format") != _FORMAT:
+        raise ValueError(f"SearchState: the text has format {doc.get('format')!r}, expected "
+                         f"{_FORMAT!r}.")
+    ctx = state.ctx
+    ctx.rng.bit_generator.state = doc["rng"]
+    ctx.evaluations = doc["evaluations"]
+    ctx.nonfinite = doc["nonfinite"]
+    ctx.compile_seconds = doc["compile_seconds"]
+    state.iteration, state.elapsed = doc["iterations"], doc["elapsed"]
+    state.queue = [(c, i, _dec_node(n, node_cls, scored_cls)) for c, i, n in doc["queue"]]
+    state.counter, state.seen, state.history = doc["counter"], doc["seen"], doc["history"]
+    state.best = [_dec_scored(s, scored_cls) for s in doc["best"]]
+    state.best_loss = doc["best_loss"]
+    state.found = _dec_scored(doc.get("found"), scored_cls)
+    return state
+
+
+def save_search(directory: str | Path, *, fp: str, state) -> Path:
+    """Writes `directory/ckpt_<iteration>.msgpack` (the serialised state) atomically."""
+    path = Path(directory) / f"ckpt_{state.iteration}.msgpack"
+    save_checkpoint(path, {}, step=state.iteration,
+                    meta={"fingerprint": fp, "search": state_to_json(state)})
     return path
 
 
-def load_search(directory: str | Path, *, fp: str, node_cls, scored_cls, ctx) -> dict | None:
-    """Restores the newest checkpoint in `directory` into `ctx`; `None` if there is none.
+def load_search(directory: str | Path, *, fp: str) -> str | None:
+    """The serialised state of the newest checkpoint in `directory`; `None` if there is none.
 
     Raises:
-      ValueError: the checkpoint belongs to another search (trace, spec, key or
+      ValueError: the checkpoint belongs to another search (trace, spec, config, key or
         `max_iterations` differ), or is corrupt (checksum; from `jaxabs.read_checkpoint_meta`).
     """
     latest = latest_checkpoint(directory)
@@ -168,16 +193,6 @@ def load_search(directory: str | Path, *, fp: str, node_cls, scored_cls, ctx) ->
     _, meta = read_checkpoint_meta(latest)
     if meta.get("fingerprint") != fp:
         raise ValueError(f"induce: `checkpoint_dir` {str(directory)!r} holds {latest.name} of a "
-                         "different search (trace, spec, key or max_iterations differ); use "
-                         "another directory or delete it.")
-    state = json.loads(meta["search"])
-    if state.get("format") != _FORMAT:
-        raise ValueError(f"induce: {latest} has format {state.get('format')!r}, expected "
-                         f"{_FORMAT!r}.")
-    ctx.rng.bit_generator.state = state["rng"]
-    ctx.evaluations = state["evaluations"]
-    ctx.nonfinite = state["nonfinite"]
-    ctx.compile_seconds = state["compile_seconds"]
-    state["queue"] = [(c, i, _dec_node(n, node_cls, scored_cls)) for c, i, n in state["queue"]]
-    state["best"] = [_dec_scored(s, scored_cls) for s in state["best"]]
-    return state
+                         "different search (trace, spec, config, key or max_iterations "
+                         "differ); use another directory or delete it.")
+    return meta["search"]

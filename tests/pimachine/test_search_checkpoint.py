@@ -58,3 +58,34 @@ def test_checkpoint_of_another_search_or_corrupt_is_refused(tmp_path):
                   checkpoint_dir=str(tmp_path))
     with pytest.raises(ValueError, match="checkpoint_every"):
         pm.induce(trace, SPEC, key=jax.random.key(0), checkpoint_every=0)
+
+
+def test_search_state_steps_and_its_json_resume_like_induce():
+    """`SearchState.init` + `step` is `pm.induce`; a state rebuilt from `to_json` mid-run
+    steps to the same result; the JSON holds ASTs as text, not a pickle."""
+    trace, key = _oscillator(-4.0, -0.5), jax.random.key(3)
+    ref = pm.induce(trace, SPEC, key=key, max_iterations=6)
+    st = pm.SearchState.init(trace, SPEC, key=key)
+    assert st.iteration == 0 and not st.done and len(st.queue) == 1
+    st.step().step()
+    text = st.to_json()
+    assert '"call"' in text and "pickle" not in text
+    again = pm.SearchState.from_json(text, trace, SPEC, key=key)
+    for s in (st, again):
+        while not s.done and s.iteration < 6:
+            s.step()
+        _same(ref, s.result())
+    with pytest.raises(TypeError, match="`search` must be pm.ThesisRules"):
+        pm.SearchState.init(trace, SPEC, key=key, search="batched")
+
+
+def test_induce_takes_the_batched_strategy():
+    x = np.linspace(1.0, 2.0, 40)
+    tr = pm.Trace({"x": x}, ["y"] * 40, 3.0 * x)
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS)
+    cfg = pm.BatchedSearch(fit_points=32, top_k=2)
+    a = pm.induce(tr, spec, key=jax.random.key(0), search=cfg, max_iterations=2)
+    b = pm.induce_batched(tr, spec, key=jax.random.key(0), config=cfg, max_iterations=2)
+    assert a.matched and str(a.program.rounded(3)) == "(y (* 3.0 x))" == str(b.program.rounded(3))
+    with pytest.raises(ValueError, match="checkpoint_dir"):
+        pm.induce(tr, spec, key=jax.random.key(0), search=cfg, checkpoint_dir="/tmp/x")
