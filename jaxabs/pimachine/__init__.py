@@ -5,6 +5,13 @@ Import as `from jaxabs import pimachine as pm`:
     prog = pm.parse("(accel (+ (* -4.0 x) (* -0.3 v)))")
     res = pm.induce(trace, pm.Spec(actions={"accel": 1}), key=jax.random.key(0))
     actions, thetas = pm.execute(res.program, trace)
+
+The problem is a `pm.Spec` (actions, the function set, mode, errors, e_max); function sets
+are values (`pm.THESIS_FUNCTIONS`, `pm.SR_FUNCTIONS`, `pm.function_set(...)`,
+`set.extend(pm.define_function(...))`) and nothing mutates module state. How to search is
+`pm.induce(..., search=pm.ThesisRules() | pm.BatchedSearch(...), config=pm.SearchConfig(...))`;
+`pm.SearchState` is the same search one step at a time (its JSON is the checkpoint).
+`pm.induce_batched` and `pm.regress` are thin entry points to the batched search.
 """
 
 from jaxabs.pimachine._batched import BatchedSearch as BatchedSearch
@@ -31,10 +38,10 @@ from jaxabs.pimachine._functions import define_function as define_function
 from jaxabs.pimachine._functions import enable_extended_functions as enable_extended_functions
 from jaxabs.pimachine._functions import function_set as function_set
 from jaxabs.pimachine._interpreter import execute as execute
-from jaxabs.pimachine._masked import DomainReport as DomainReport
-from jaxabs.pimachine._masked import domain_mask as domain_mask
-from jaxabs.pimachine._masked import domain_report as domain_report
-from jaxabs.pimachine._masked import numpy_eval as numpy_eval
+from jaxabs.pimachine._host import DomainReport as DomainReport
+from jaxabs.pimachine._host import domain_mask as domain_mask
+from jaxabs.pimachine._host import domain_report as domain_report
+from jaxabs.pimachine._host import numpy_eval as numpy_eval
 from jaxabs.pimachine._search import InductionResult as InductionResult
 from jaxabs.pimachine._search import Scored as Scored
 from jaxabs.pimachine._search import SearchState as SearchState

@@ -52,15 +52,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var
+from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._functions import SR_FUNCTIONS, as_function_set
 from jaxabs.pimachine._linear_host import LinearBasis
-from jaxabs.pimachine._masked import (
-    LMConfig,
-    basis_values,
-    levenberg_marquardt,
-    numpy_eval,
-    run_tape_masked,
-)
+from jaxabs.pimachine._host import numpy_eval
+from jaxabs.pimachine._interpreter import EvalConfig, run_tape
+from jaxabs.pimachine._masked import LMConfig, basis_values, levenberg_marquardt
 from jaxabs.pimachine._search import InductionResult, Scored
 from jaxabs.pimachine._simplify import fast_key
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
@@ -170,14 +167,6 @@ def _call_paths(node, path=()):
     for i, a in enumerate(node.args):
         out += _call_paths(a, path + (i,))
     return out
-
-
-def _replace(node, path, new):
-    if not path:
-        return new
-    args = list(node.args)
-    args[path[0]] = _replace(args[path[0]], path[1:], new)
-    return Call(node.fn, tuple(args))
 
 
 _NEW = "__new"  # name prefix marking a new parameter until it is fitted (unique per leaf)
@@ -509,8 +498,8 @@ def _score_params(ctx, cap, encs, owner, params):
 
 
 def _eval_batch(tape, params, vvals, functions, S):
-    return jax.vmap(lambda t, p, v: run_tape_masked(t, p, v, functions, S))(tape, params,
-                                                                          vvals)
+    cfg = EvalConfig(functions, S)
+    return jax.vmap(lambda t, p, v: run_tape(t, p, v, cfg, validity=True))(tape, params, vvals)
 
 
 _EVAL = jax.jit(_eval_batch, static_argnames=("functions", "S"))
@@ -526,7 +515,7 @@ def _refit_full(ctx: _Ctx, expr):
     vals = [v for v, _ in _param_values(expr)]
 
     def evaluate(p):
-        val, ok = numpy_eval(_finalise_params(expr, p), variables)
+        val, ok = numpy_eval(_finalise_params(expr, p), variables, ctx.functions)
         return val[:, 0], ok
 
     if n_p and param_degree(expr) <= 1:

@@ -130,6 +130,15 @@ def iter_nodes(node) -> Iterator:
             yield from iter_nodes(s)
 
 
+def replace_at(node, path, new):
+    """`node` with the subtree at `path` (argument indices from `node`) replaced by `new`."""
+    if not path:
+        return new
+    args = list(node.args)
+    args[path[0]] = replace_at(args[path[0]], path[1:], new)
+    return Call(node.fn, tuple(args))
+
+
 def expr_depth(node) -> int:
     """Depth of an expression: a leaf is 0, a call is 1 + its deepest argument."""
     if isinstance(node, Call):

@@ -220,9 +220,11 @@ def _broadcast_rule(dims):
 
 
 def _bcast(a, b, dims):
-    """Broadcasts a scalar side ([..., :1]) against a vector side (padded width W)."""
-    a = jnp.where(dims[0] == 1, jnp.broadcast_to(a[..., :1], a.shape), a)
-    b = jnp.where(dims[1] == 1, jnp.broadcast_to(b[..., :1], b.shape), b)
+    """Broadcasts a scalar side ([..., :1]) against a vector side (padded width W); numpy
+    in, numpy out (the host evaluator), else jnp (traced dims)."""
+    xp = np if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) else jnp
+    a = xp.where(dims[0] == 1, xp.broadcast_to(a[..., :1], a.shape), a)
+    b = xp.where(dims[1] == 1, xp.broadcast_to(b[..., :1], b.shape), b)
     return a, b
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from jaxabs.pimachine._dsl import Call, Program, expr_dim, iter_nodes
 from jaxabs.pimachine._functions import BUILTINS, FunctionSet, as_function_set
-from jaxabs.pimachine._tape import OP_PAD, Capacity, Tape, bucket, encode
+from jaxabs.pimachine._tape import OP_FN0, OP_PAD, Capacity, Tape, bucket, encode
 from jaxabs.pimachine._tape import measure as _measure
 from jaxabs.pimachine._trace import Spec, Trace
 
@@ -31,7 +31,6 @@ __all__ = ["TraceArrays", "EvalConfig", "run_tape", "evaluate", "make_trace_arra
            "execute", "gather_vars"]
 
 _EPS = 1e-12
-_GATHER = [True]  # gather/scatter stack access (False: one-hot masks)
 
 
 class TraceArrays(NamedTuple):
@@ -66,7 +65,11 @@ def gather_vars(mem: jax.Array, vidx: jax.Array) -> jax.Array:
     return jnp.take_along_axis(mem, vidx[:, :, None, None], axis=1)
 
 
-def run_tape(tape: Tape, params: jax.Array, vvals: jax.Array, cfg: EvalConfig) -> jax.Array:
+_BIG = 1e15  # |value| at or above it is flagged invalid (as is a non-finite value)
+
+
+def run_tape(tape: Tape, params: jax.Array, vvals: jax.Array, cfg: EvalConfig, *,
+             validity: bool = False):
     """Evaluates one candidate's statements.
 
     Args:
@@ -74,44 +77,51 @@ def run_tape(tape: Tape, params: jax.Array, vvals: jax.Array, cfg: EvalConfig) -
       params: `[P, W]` parameter table.
       vvals: `[K, V, Tt, W]` values of the variable leaves (memory or temporary parameters).
       cfg: static settings.
+      validity: also return the validity channel: each function instruction ANDs its
+        `Function.domain` (lanes below its output dimension) and the finiteness of its value
+        (magnitude below 1e15) into a per-time-step flag.
 
     Returns:
-      `[K, Tt, W]` the value of each statement's expression (zero for empty slots).
+      `[K, Tt, W]` the value of each statement's expression (zero for empty slots; outside a
+      domain the protected value), and with `validity` also `ok [K, Tt]` bool.
     """
     fns = list(cfg.functions.values())
     S = cfg.S
     W = params.shape[-1]
     lanes = jnp.arange(W)
-    slots = jnp.arange(S)
 
     def statement(ops, args, pos, dims, adims, vv):
         tt = vv.shape[1]
+        true = jnp.ones((tt, W), bool)
 
-        def step(stack, ins):
+        def step(carry, ins):
+            stack, ok = carry
             op, arg, p, d, ad = ins
-            if _GATHER[0]:
-                a0 = jax.lax.dynamic_index_in_dim(stack, p, 0, keepdims=False)
-                a1 = jax.lax.dynamic_index_in_dim(stack, jnp.minimum(p + 1, S - 1), 0,
-                                                  keepdims=False)
-            else:
-                a0 = jnp.sum(jnp.where((slots == p)[:, None, None], stack, 0.0), 0)
-                a1 = jnp.sum(jnp.where((slots == p + 1)[:, None, None], stack, 0.0), 0)
+            a0 = jax.lax.dynamic_index_in_dim(stack, p, 0, keepdims=False)
+            a1 = jax.lax.dynamic_index_in_dim(stack, jnp.minimum(p + 1, S - 1), 0,
+                                              keepdims=False)
             cases = [a0, vv[arg], jnp.broadcast_to(params[arg][None, :], (tt, W))]
+            oks = [true] * 3
             for f in fns:
-                cases.append(f.impl(a0, a1, (ad[0], ad[1])) if f.arity == 2
-                             else f.impl(a0, (ad[0],)))
+                fargs = (a0, a1, (ad[0], ad[1])) if f.arity == 2 else (a0, (ad[0],))
+                cases.append(f.impl(*fargs))
+                if validity:
+                    oks.append(true if f.domain is None else f.domain(*fargs))
             keep = (lanes < d) | (op == OP_PAD)
             val = jax.lax.select_n(op, *cases) * keep[None, :].astype(stack.dtype)
-            if _GATHER[0]:
-                return jax.lax.dynamic_update_index_in_dim(stack, val, p, 0), None
-            write = (slots == p) & (op != OP_PAD)
-            return jnp.where(write[:, None, None], val[None], stack), None
+            if validity:
+                lane_ok = jax.lax.select_n(op, *oks) & (jnp.abs(val) < _BIG)
+                step_ok = jnp.all(lane_ok | ~(lanes < d)[None, :], axis=-1)
+                ok = ok & jnp.where(op >= OP_FN0, step_ok, True)
+            return (jax.lax.dynamic_update_index_in_dim(stack, val, p, 0), ok), None
 
         stack0 = jnp.zeros((S, tt, W), vv.dtype)
-        stack, _ = jax.lax.scan(step, stack0, (ops, args, pos, dims, adims))
-        return stack[0]
+        (stack, ok), _ = jax.lax.scan(step, (stack0, jnp.ones((tt,), bool)),
+                                      (ops, args, pos, dims, adims))
+        return stack[0], ok
 
-    return jax.vmap(statement)(tape.ops, tape.args, tape.pos, tape.dims, tape.adims, vvals)
+    out, ok = jax.vmap(statement)(tape.ops, tape.args, tape.pos, tape.dims, tape.adims, vvals)
+    return (out, ok) if validity else out
 
 
 def _action_errors(out, tape, tr: TraceArrays, cfg: EvalConfig):

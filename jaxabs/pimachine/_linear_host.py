@@ -11,8 +11,9 @@ is one array (cached by structure for the whole search, so each distinct subtree
 once), a subtree holding parameters is a linear form `{slot: array}` plus a constant part,
 combined by `+`, `-`, scaling `*` and protected `/` by a parameter-free side (the only ways
 `param_degree <= 1` allows parameters to combine). Domain handling is that of the masked tape
-interpreter: out-of-domain points get the protected value 0 and are flagged (`ok` False), as
-are values with magnitude >= 1e15. No compile.
+interpreter: each function application is the host evaluator's `host_call` (out-of-domain
+points get the protected value 0 and are flagged, `ok` False, as are values with magnitude
+>= 1e15). No compile.
 
 Letters: G candidates, P parameter slots, n fit points.
 
@@ -21,59 +22,15 @@ References: thesis sec. 5.4.1 (program optimisation).
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 from jaxabs.pimachine._dsl import Param, Var
-from jaxabs.pimachine._functions import BUILTINS, DIV_EPS, EXP_MAX, LOG_MIN, FunctionSet
+from jaxabs.pimachine._functions import DIV_EPS, FunctionSet
+from jaxabs.pimachine._host import BIG as _BIG
+from jaxabs.pimachine._host import host_call
 
 __all__ = ["LinearBasis"]
 
-_BIG = 1e15  # as `_masked._BIG`
-
-
-def _protected(ok, fn, x):
-    with np.errstate(all="ignore"):
-        return np.where(ok, fn(np.where(ok, x, 1.0)), 0.0)
-
-
-def _np_unary(name, x):
-    """(value, ok) of a built-in unary function, as its masked JAX implementation."""
-    if name == "sin":
-        return np.sin(x), None
-    if name == "cos":
-        return np.cos(x), None
-    if name == "square":
-        return x * x, None
-    if name == "cube":
-        return x * x * x, None
-    if name == "exp":
-        return np.exp(np.minimum(x, EXP_MAX)), x <= EXP_MAX
-    if name == "log":
-        return _protected(x > LOG_MIN, np.log, x), x > LOG_MIN
-    if name == "sqrt":
-        return _protected(x > 1e-20, np.sqrt, x), x >= 0.0
-    raise KeyError(name)
-
-
-_FAST_UNARY = ("sin", "cos", "square", "cube", "exp", "log", "sqrt")
-
-
-def _divide(a, b):
-    ok = np.abs(b) > DIV_EPS
-    with np.errstate(all="ignore"):
-        return np.where(ok, a / np.where(ok, b, 1.0), 0.0), ok
-
-
-def _generic(f, args, n):
-    """A (user) function through its JAX implementation, on `[n, 1]` lanes."""
-    if f.arity == 0:
-        return np.full(n, float(np.ravel(f.numpy_impl())[0])), None
-    xs = [jnp.asarray(a[:, None], jnp.float32) for a in args]
-    dims = (1,) * f.arity
-    val = np.asarray(f.impl(*xs, dims), np.float64)[:, 0]
-    ok = None if f.domain is None else np.asarray(f.domain(*xs, dims))[:, 0]
-    return val, ok
 
 
 class LinearBasis:
@@ -112,26 +69,11 @@ class LinearBasis:
         return out
 
     def _apply(self, fn, vals, oks):
-        builtin = self.functions[fn] is BUILTINS.get(fn)
-        with np.errstate(all="ignore"):
-            if fn == "+":
-                val, ok = vals[0] + vals[1], None
-            elif fn == "-":
-                val, ok = vals[0] - vals[1], None
-            elif fn == "*" or (fn == "mul" and builtin):
-                val, ok = vals[0] * vals[1], None
-            elif fn == "/" and builtin:
-                val, ok = _divide(vals[0], vals[1])
-            elif fn in _FAST_UNARY and builtin:
-                val, ok = _np_unary(fn, vals[0])
-            else:
-                val, ok = _generic(self.functions[fn], vals, self.n)
-            big = np.abs(val) < _BIG
-        ok = big if ok is None else ok & big
+        val, ok = host_call(self.functions[fn], [v.reshape(self.n, 1) for v in vals], self.n)
         for o in oks:
             if o is not None:
                 ok = ok & o
-        return val, ok
+        return val[:, 0], ok
 
     def _form(self, node, slots):
         """(constant [n], {slot: [n]}, ok [n] or None, has_params) of a subtree."""

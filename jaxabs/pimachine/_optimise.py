@@ -38,15 +38,24 @@ def trace_count() -> int:
 
 @dataclasses.dataclass(frozen=True)
 class OptConfig:
-    """Static optimisation settings."""
+    """Static optimisation settings.
+
+    Attributes:
+      eval: the interpreter's and the loss's settings.
+      steps: AdaGrad steps; the learning rate decays from `learning_rate` by
+        `final_lr_factor` over them (new parameters; inherited ones are scaled by
+        `inherited_lr`).
+      snap_steps: the first steps, in which variable leaves are free temporary parameters
+        (moving at `var_lr` times the rate) snapped to the nearest memory variable.
+    """
 
     eval: EvalConfig
     steps: int = 200
     learning_rate: float = 1.0
     inherited_lr: float = 0.05
     snap_steps: int = 100
-    final_lr_factor: float = 0.01
-    var_lr: float = 0.02
+    final_lr_factor: float = 0.01  # learning rate at the last step / at the first
+    var_lr: float = 0.02  # step-size factor of the free variable leaves while snapping
 
 
 class OptResult(NamedTuple):

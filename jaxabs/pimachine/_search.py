@@ -30,6 +30,7 @@ import numpy as np
 
 from jaxabs.pimachine import _search_ckpt as _ckpt
 from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_dim
+from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
@@ -88,14 +89,6 @@ def _get(stmts, path):
     for i in path[1:]:
         node = node.args[i]
     return node
-
-
-def _replace(node, sub, new):
-    if not sub:
-        return new
-    args = list(node.args)
-    args[sub[0]] = _replace(args[sub[0]], sub[1:], new)
-    return Call(node.fn, tuple(args))
 
 
 def _replace_in(stmts, path, new):

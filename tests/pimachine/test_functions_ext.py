@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from jaxabs import pimachine as pm
-from jaxabs.pimachine._interpreter import EvalConfig, evaluate, gather_vars, make_trace_arrays
-from jaxabs.pimachine._masked import run_tape_masked
+from jaxabs.pimachine._interpreter import (
+    EvalConfig,
+    evaluate,
+    gather_vars,
+    make_trace_arrays,
+    run_tape,
+)
 from jaxabs.pimachine._tape import Capacity, Tape, encode
 
 UNARY = {"sin": np.sin, "cos": np.cos, "exp": np.exp, "log": np.log, "sqrt": np.sqrt,
@@ -42,7 +47,9 @@ def _out_and_grad_impl(tape, params, vv, tr, cfg):
 
 
 _out_and_grad = jax.jit(_out_and_grad_impl, static_argnames=("cfg",))
-_masked = jax.jit(run_tape_masked, static_argnames=("functions", "S"))
+_masked = jax.jit(lambda t, p, v, functions, S: run_tape(t, p, v, EvalConfig(functions, S),
+                                                          validity=True),
+                  static_argnames=("functions", "S"))
 
 
 def _log_trace():
