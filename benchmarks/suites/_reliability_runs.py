@@ -156,7 +156,7 @@ def induce_with_batch(seed: int = 0, max_iterations: int = 3) -> tuple[dict, tup
 def optimise_sharded(batch: tuple) -> dict:
     """One batch of pi-machine candidates optimised on one device and split over all."""
     from jaxabs import shard_batch
-    from jaxabs.pimachine._optimise import optimise
+    from jaxabs.pimachine.engine import optimise
     tape, params, vidx, newp, tr, cfg = batch
     one = optimise(tape, params, vidx, newp, tr, cfg=cfg)
     sharded = optimise(*shard_batch((tape, params, vidx, newp)), tr, cfg=cfg)
@@ -238,7 +238,7 @@ def kill_after_first_checkpoint(proc: subprocess.Popen, ckpt_dir: Path,
 
 def eager_vs_jit_batch(batch: tuple):
     """Losses and outputs of a candidate batch: `(jitted, called without jit)`."""
-    from jaxabs.pimachine._interpreter import evaluate, gather_vars
+    from jaxabs.pimachine.engine import evaluate, gather_vars
     tape, params, vidx, _, tr, cfg = batch
 
     def f(t, p, vi):

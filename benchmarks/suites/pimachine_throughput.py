@@ -19,9 +19,16 @@ import numpy as np
 from benchmarks import register
 from benchmarks.suites._pimachine_common import simulate_oscillator
 from jaxabs import pimachine as pm
-from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
-from jaxabs.pimachine._optimise import OptConfig, optimise
-from jaxabs.pimachine._tape import Capacity, Tape, encode, stack_encoded
+from jaxabs.pimachine.engine import (
+    Capacity,
+    EvalConfig,
+    OptConfig,
+    Tape,
+    encode,
+    make_trace_arrays,
+    optimise,
+    stack_encoded,
+)
 
 FNS = ("+", "-", "*")
 _OPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}

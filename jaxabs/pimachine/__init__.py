@@ -11,9 +11,11 @@ are values (`pm.THESIS_FUNCTIONS`, `pm.SR_FUNCTIONS`, `pm.function_set(...)`,
 `set.extend(pm.define_function(...))`) and nothing mutates module state. How to search is
 `pm.induce(..., search=pm.ThesisRules() | pm.BatchedSearch(...), config=pm.SearchConfig(...))`;
 `pm.SearchState` is the same search one step at a time (its JSON is the checkpoint).
-`pm.induce_batched` and `pm.regress` are thin entry points to the batched search.
+`pm.induce_batched` and `pm.regress` are thin entry points to the batched search, and
+`pm.engine` holds the low-level tapes, interpreter and optimiser.
 """
 
+from jaxabs.pimachine import engine as engine
 from jaxabs.pimachine._batched import BatchedSearch as BatchedSearch
 from jaxabs.pimachine._batched import induce_batched as induce_batched
 from jaxabs.pimachine._batched import param_degree as param_degree
@@ -83,6 +85,7 @@ __all__ = [
     "define_function",
     "domain_mask",
     "domain_report",
+    "engine",
     "enable_extended_functions",
     "execute",
     "fast_key",
