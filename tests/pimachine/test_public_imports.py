@@ -11,7 +11,6 @@ ROOT = Path(__file__).resolve().parents[2]
 ALLOWED = {
     "benchmarks/gridworld_long.py",         # perceptor internals
     "benchmarks/suites/perceptor_gridworld.py",  # perceptor internals
-    "benchmarks/suites/glide.py",           # glide internals
     "benchmarks/suites/_reliability_cases.py",   # perceptor._checks
     "benchmarks/suites/_reliability_runs.py",    # spies on pimachine._search.optimise
 }
