@@ -21,7 +21,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.pong._detect import SYMBOL_NAMES
-
 from jaxabs import pimachine as pm
 
 __all__ = ["program_theta_fn", "SAT", "PONG_FUNCTIONS"]

@@ -39,11 +39,11 @@ from jaxabs.pimachine._functions import define_constant as define_constant
 from jaxabs.pimachine._functions import define_function as define_function
 from jaxabs.pimachine._functions import enable_extended_functions as enable_extended_functions
 from jaxabs.pimachine._functions import function_set as function_set
-from jaxabs.pimachine._interpreter import execute as execute
 from jaxabs.pimachine._host import DomainReport as DomainReport
 from jaxabs.pimachine._host import domain_mask as domain_mask
 from jaxabs.pimachine._host import domain_report as domain_report
 from jaxabs.pimachine._host import numpy_eval as numpy_eval
+from jaxabs.pimachine._interpreter import execute as execute
 from jaxabs.pimachine._search import InductionResult as InductionResult
 from jaxabs.pimachine._search import Scored as Scored
 from jaxabs.pimachine._search import SearchState as SearchState

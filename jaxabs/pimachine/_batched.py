@@ -51,12 +51,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var
+from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._functions import SR_FUNCTIONS, as_function_set
-from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._host import numpy_eval
 from jaxabs.pimachine._interpreter import EvalConfig, run_tape
+from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._masked import LMConfig, basis_values, levenberg_marquardt
 from jaxabs.pimachine._search import InductionResult, Scored
 from jaxabs.pimachine._simplify import fast_key
@@ -540,15 +540,6 @@ def _refit_full(ctx: _Ctx, expr):
     return _finalise_params(expr, p), float(np.mean(err)), float(np.mean(ok))
 
 
-def _subtrees(node):
-    """Every subtree of `node`, itself first (preorder)."""
-    out = [node]
-    if isinstance(node, Call):
-        for a in node.args:
-            out += _subtrees(a)
-    return out
-
-
 def _prune_matched(ctx: _Ctx, expr, loss):
     """Occam step on a verified match: while replacing a call by one of its subtrees still
     matches on all points (after a refit), take the smallest such program.
@@ -559,7 +550,7 @@ def _prune_matched(ctx: _Ctx, expr, loss):
     while True:
         best = None
         for path, node in _call_paths(expr):
-            for arg in _subtrees(node)[1:]:
+            for arg in list(iter_nodes(node))[1:]:
                 cand = _replace(expr, path, arg)
                 if not _stats(cand)[1] and not _stats(cand)[2]:
                     continue
@@ -695,7 +686,7 @@ def _expand(ctx, parents, seen: dict, limit: int):
     parameters replaces a nonlinear representative (the closed-form fit finds the optimum LM
     may miss).
     """
-    cfg, spec = ctx.cfg, ctx.spec
+    cfg = ctx.cfg
     n_dup, out = 0, []
     for parent in parents:
         for ch in ctx.props.children(parent):

@@ -509,7 +509,8 @@ def expr_dim(node, variables: Mapping[str, int], allowed: FunctionSet) -> int:
         return int(variables[node.name])
     if isinstance(node, Call):
         if node.fn not in allowed:
-            raise ProgramTypeError(f"function `{node.fn}` is not allowed (not in the function set)", node)
+            raise ProgramTypeError(
+                f"function `{node.fn}` is not allowed (not in the function set)", node)
         dims = tuple(expr_dim(a, variables, allowed) for a in node.args)
         try:
             return int(allowed[node.fn].type_rule(dims))

@@ -50,8 +50,8 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["Function", "FunctionSet", "function_set", "define_function", "define_constant",
-           "enable_extended_functions", "THESIS_FUNCTIONS", "EXTENDED_FUNCTIONS", "SR_FUNCTIONS", "BUILTINS", "DIV_EPS",
-           "EXP_MAX", "LOG_MIN"]
+           "enable_extended_functions", "THESIS_FUNCTIONS", "EXTENDED_FUNCTIONS", "SR_FUNCTIONS",
+           "BUILTINS", "DIV_EPS", "EXP_MAX", "LOG_MIN"]
 
 DIV_EPS = 1e-6
 EXP_MAX = 30.0

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabs.pimachine import _search_ckpt as _ckpt
-from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_dim
+from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_dim, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
@@ -228,33 +228,12 @@ def _bound_params(stmts):
     """Parameters that appear as a function argument (relation parameters), by identity."""
     out, seen = [], set()
     for s in stmts:
-        for n in _iter_call_args(s.arg):
+        for n in list(iter_nodes(s.arg))[1:]:  # function arguments, at any depth
             if isinstance(n, Param):
                 key = n.name if n.name is not None else id(n)
                 if key not in seen:
                     seen.add(key)
                     out.append(n)
-    return out
-
-
-def _iter_call_args(node):
-    if isinstance(node, Call):
-        for a in node.args:
-            yield a
-            yield from _iter_call_args(a)
-
-
-def _leaf_paths(stmts):
-    out = []
-
-    def go(node, path):
-        if isinstance(node, Call):
-            for i, a in enumerate(node.args):
-                go(a, path + (i,))
-        else:
-            out.append((path, node))
-    for k, s in enumerate(stmts):
-        go(s.arg, (k,))
     return out
 
 
@@ -786,11 +765,6 @@ def _abstract(ctx: _Context, node: _Node, scored: Scored, iteration: int, best: 
             stmts = [s for s in best_sc.program.statements]
             scored = best_sc
     return best_sc
-
-
-def _shared_paths(stmts) -> tuple:
-    return tuple(p for p, leaf in _leaf_paths(stmts)
-                 if isinstance(leaf, Param) and leaf.name is not None)
 
 
 def _evaluate_keep_values(ctx: _Context, children: list[_Child], iteration: int):

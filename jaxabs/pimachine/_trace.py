@@ -13,8 +13,13 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from jaxabs._validate import check_bool, check_float, check_int
-from jaxabs.pimachine._functions import KEYWORDS, NUMBER, THESIS_FUNCTIONS, FunctionSet, \
-    as_function_set
+from jaxabs.pimachine._functions import (
+    KEYWORDS,
+    NUMBER,
+    THESIS_FUNCTIONS,
+    FunctionSet,
+    as_function_set,
+)
 
 __all__ = ["Trace", "Spec", "SearchConfig"]
 

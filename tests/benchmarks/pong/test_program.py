@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxabs import pimachine as pm
 from benchmarks import pong
+from jaxabs import pimachine as pm
 
 if not hasattr(pm, "parse"):
     pytest.skip("the pi-machine core is not in this tree", allow_module_level=True)
