@@ -26,7 +26,8 @@ SPEC = pm.Spec(actions={"accel": 1}, e_max=1e-3 * 5)
 
 def test_finds_linear_law_and_does_not_recompile(key):
     before = trace_count()
-    res = pm.induce(_oscillator(-9.8, 0.0), SPEC, key=key, max_iterations=10)
+    # T = 99: a trace length no other test uses, so this compile is this test's own
+    res = pm.induce(_oscillator(-9.8, 0.0, T=99), SPEC, key=key, max_iterations=10)
     assert res.matched and res.iterations <= 3
     assert str(res.program.rounded(3)) == "(accel (* -9.8 x))"
     first = trace_count() - before
