@@ -23,7 +23,7 @@ body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0
 h1{font-size:1.6em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
 table{border-collapse:collapse;margin:.6em 0;font-size:.85em}
 td,th{border:1px solid #ddd;padding:.2em .5em;text-align:right} th{background:#f3f3f3}
-td:first-child,th:first-child{text-align:left} .meta{color:#555;font-size:.9em}
+td:first-child,th:first-child,td.t{text-align:left} .meta{color:#555;font-size:.9em}
 img{max-width:100%;border:1px solid #eee;margin:.4em 0} .fail{color:#b00}
 """
 
@@ -35,8 +35,11 @@ def _table(rows: Sequence[dict]) -> str:
     for r in rows:
         cols += [c for c in r if c not in cols]
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_cell(r.get(c, '')))}</td>" for c in cols)
-                   + "</tr>" for r in rows)
+    def td(v):
+        text = html.escape(_cell(v))
+        return f"<td>{text}</td>" if isinstance(v, (int, float)) else f"<td class='t'>{text}</td>"
+
+    body = "".join("<tr>" + "".join(td(r.get(c, "")) for c in cols) + "</tr>" for r in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
 
 

@@ -112,6 +112,6 @@ def test_report_embeds_every_suite_table_and_plot(tmp_path):
     (tmp_path / "other.json").write_text(json.dumps({"not": "a suite record"}))
     text = write_report(tmp_path).read_text()
     assert "a &lt;toy&gt; suite" in text and "Fig. 26" in text and "iters=7" in text
-    assert "<td>ours</td><td>195</td>" in text and "<h3>ablation</h3>" in text
+    assert "<td class='t'>ours</td><td>195</td>" in text and "<h3>ablation</h3>" in text
     assert text.count("data:image/png;base64,") == 1 and "other" not in text
     assert "src=\"http" not in text  # self-contained: nothing fetched
