@@ -18,7 +18,7 @@ from pathlib import Path
 from benchmarks._harness import _cell
 from benchmarks._report import load_records
 
-__all__ = ["METHODS", "render", "update_readme"]
+__all__ = ["HEADLINES", "METHODS", "render", "update_readme"]
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
@@ -38,10 +38,90 @@ def _esc(v) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
+def _pct(v) -> str:
+    return f"{100 * v:.0f}%"
+
+
+HEADLINES = {
+    "glide": [
+        ("cubes localised within 10 cm (mixture model)",
+         lambda m: _pct(m["cubes_within_10cm_mixture"]),
+         lambda m: f"thesis IS {_pct(m['cubes_within_10cm_thesis_is'])}, exact DP "
+                   f"{_pct(m['cubes_within_10cm_exact_dp'])}", "73% (human data)"),
+        ("IS samples/s (thesis model); ESS with the DP proposal",
+         lambda m: f"{m['is_samples_per_s']:.2g}; {m['is_dp_ess_fraction_median']:.2f} of N",
+         lambda m: f"prior proposal ESS {m['is_ess_median']:.0f}", ""),
+    ],
+    "pimachine-physics": [
+        ("oscillator law exact at noise 0 / 1e-3 / 1e-2",
+         lambda m: "/".join(_pct(m[f"exact_pi-machine_noise{n}"]) for n in ("0", "0.001", "0.01")),
+         lambda m: "PySINDy " + "/".join(_pct(m[f"exact_PySINDy_noise{n}"])
+                                         for n in ("0", "0.001", "0.01"))
+                   + "; pyoperon " + "/".join(_pct(m[f"exact_pyoperon_noise{n}"])
+                                              for n in ("0", "0.001", "0.01")),
+         "found in 146 iterations"),
+        ("iterations to the oscillator law", lambda m: f"{m['osc_iterations_mean_noise0']:.0f}",
+         lambda m: "", "146"),
+    ],
+    "pimachine-lfd": [
+        ("tower demonstrations solved / generalising to a new scene",
+         lambda m: f"{_pct(m['solved_fraction'])} / {_pct(m['generalises_fraction'])}, "
+                   f"{m['iterations_mean']:.0f} it", lambda m: "", "300/300, 67 it"),
+    ],
+    "pimachine-srbench": [
+        ("exact recovery, quick slice (Feynman / Strogatz)",
+         lambda m: f"{m['feynman_exact_pct']:.0f}% / {m['strogatz_exact_pct']:.0f}%",
+         lambda m: ", ".join(f"{k} {v:.0f}%" for k, v in m["feynman_exact_pct_peers"].items()),
+         "—"),
+    ],
+    "pimachine-throughput": [
+        ("candidate-steps/s (forward + backward, T = 100), peak",
+         lambda m: f"{m['peak_steps_per_s']:.2g} at B = {m['peak_batch']}",
+         lambda m: f"{m['speedup_vs_kozax_at_peak']:.1f}× kozax", "~1e3"),
+    ],
+    "pimachine-dqn": [
+        ("Pong score per game: DQN / induced program",
+         lambda m: f"{m['dqn_score']:.1f} / {m['best_program_score']:.1f} "
+                   f"(`{m['best_program']}`)",
+         lambda m: f"ball tracker {m['tracker_score']:.1f}; random {m['random_score']:.1f}",
+         "18.9 / 11.1 (Atari)"),
+    ],
+    "infer": [
+        ("p(θ > 0.7 | 4 flips), exact 0.21030",
+         lambda m: f"{m['many-flips_estimate']:.4f} ({m['many-flips_err_in_se']:.1f} se)",
+         lambda m: f"{m['many-flips_speedup_vs_handrolled_default']:.0f}× NumPyro's default "
+                   f"Predictive loop", "0.208"),
+    ],
+    "bridge": [
+        ("host-program cost per rollout step, B = 1; host / pure JAX at B = 1024",
+         lambda m: f"{m['overhead_us_per_step_B1']:.0f} µs; {m['host_over_pure_B1024']:.1f}×",
+         lambda m: "pure-JAX program", "—"),
+    ],
+    "reliability": [
+        ("hostile-input, fault, determinism and resume cases passing",
+         lambda m: f"{m['passed']}/{m['cases']}", lambda m: "", "—"),
+    ],
+}
+"""Per suite: (result, jaxabs(metrics), baseline(metrics), thesis) rows for its table."""
+
+
+def _safe(fn, metrics) -> str:
+    if not callable(fn):
+        return str(fn)
+    try:
+        return fn(metrics)
+    except (KeyError, TypeError, ValueError):
+        return "—"
+
+
 def _rows(record: dict) -> list[dict]:
     rows = list(record.get("headline", []))
     if rows:
         return rows
+    m = record.get("metrics", {})
+    if record.get("suite") in HEADLINES:
+        return [{"result": r, "jaxabs": _safe(j, m), "baseline": _safe(b, m), "thesis": t}
+                for r, j, b, t in HEADLINES[record["suite"]]]
     metrics = [(k, v) for k, v in record.get("metrics", {}).items()
                if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
     return [{"result": k, "jaxabs": v, "baseline": "", "thesis": ""} for k, v in metrics[:3]]
