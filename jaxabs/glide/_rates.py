@@ -53,6 +53,10 @@ def fit_rates(fixations, labelled_segments, *, d_max: float | None = None) -> Ra
         lab = _checks.array(fn, "labelled_segments", lab, shape="[T]", integral=True,
                             dtype=np.int64)
         if lab.shape[0] != f.shape[0]:
+            if lab[0] != 0 or lab[-1] != f.shape[0]:
+                raise ValueError(f"{fn}: `labelled_segments` must be [T] = [{f.shape[0]}] "
+                                 f"segment labels or [K+1] cuts from 0 to T, got "
+                                 f"{lab.shape[0]} values {lab.tolist()[:8]}.")
             lab = labels_from_cuts(lab, f.shape[0])
         elif np.any(lab < 0):
             raise ValueError(f"{fn}: `labelled_segments` must be segment indices >= 0.")
@@ -65,7 +69,8 @@ def fit_rates(fixations, labelled_segments, *, d_max: float | None = None) -> Ra
             dev.append(np.abs(pts - np.median(pts, axis=0)).ravel())
     da, dt = np.concatenate(d_act), np.concatenate(d_tr)
     if da.size == 0 or dt.size == 0:
-        raise ValueError("fit_rates: need pairs inside both action and transition segments.")
+        raise ValueError(f"{fn}: `labelled_segments` must give consecutive pairs inside both "
+                         "an action (even label) and a transition (odd label).")
     if not da.mean() > 0:
         raise ValueError(f"{fn}: consecutive fixations inside actions never move (mean "
                          "distance 0): `lambda_m` would be infinite.")

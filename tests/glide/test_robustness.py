@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaxabs import glide
-from tests.glide.test_fuzz import _arrays, _keys, _numbers
+from tests.glide.test_fuzz import _arrays, _keys, _numbers, draw_args, faults, good_fixations
 
 A = (("pick", "a", "a-location"), ("place", "a", "building-area"))
 B = A + (("pick", "b", "b-location"), ("place", "b", "atop-a"))
@@ -226,20 +226,6 @@ def test_other_entry_points_name_the_bad_argument():
 
 
 # ----------------------------------------------------------------------------- fuzzing
-def _good_fixations(unit):
-    """Valid fixations: 4-31 rows of float32/64 of magnitude `unit`, with repeated rows (zero
-    distances) now and then."""
-    @st.composite
-    def build(draw):
-        n = draw(st.integers(8, 31))
-        x = np.random.default_rng(draw(st.integers(0, 2 ** 16))).standard_normal((n, 2))
-        x = x * 0.3 * unit
-        if draw(st.booleans()):
-            x[: n // 2] = x[0]
-        return x.astype(draw(st.sampled_from([np.float32, np.float64])))
-    return build()
-
-
 ARGS = {  # argument: (good values, hostile values)
     "lambda_m": (st.floats(1.0, 1e3), _numbers()),
     "lambda_s": (st.floats(0.1, 100.0), _numbers()),
@@ -258,19 +244,15 @@ ARGS = {  # argument: (good values, hostile values)
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=st.data(), method=st.sampled_from(glide.engine.METHODS),
        scale=st.one_of(st.just(0), st.integers(-30, 30)),
-       fault=st.sampled_from([None] * 4 + ["fixations", "many"] + list(ARGS)))
+       fault=faults(["fixations", *ARGS]))
 def test_fuzz_infer_segments(data, method, scale, fault):
-    """Half the calls are valid, with fixations of magnitude 10^scale and rates in that unit;
-    the others corrupt one argument (or, "many", each with probability 1/2) and must be
-    refused by name."""
-    unit = 10.0 ** scale
-
-    def draw(name, good, hostile):
-        bad = fault == name or (fault == "many" and data.draw(st.booleans()))
-        return data.draw(hostile if bad else good, label=name)
-
-    kw = {name: draw(name, *pair) for name, pair in ARGS.items()}
-    fix = draw("fixations", _good_fixations(unit), _arrays(rows=(0, 31)))
+    """Half the calls are valid, with fixations of magnitude 10^scale (metres for the
+    mixture, whose lengths are metres) and rates in that unit; the others corrupt one
+    argument (or, "many", each with probability 1/2) and must be refused by name."""
+    unit = 1.0 if method == "mixture" else 10.0 ** scale
+    args = {"fixations": (good_fixations(unit), _arrays(rows=(0, 31))), **ARGS}
+    kw = draw_args(data, args, fault)
+    fix = kw.pop("fixations")
     for name, u in (("lambda_m", 1 / unit), ("lambda_s", 1 / unit), ("d_max", unit)):
         if isinstance(kw[name], float):  # a good value: in the fixations' unit
             kw[name] *= u
