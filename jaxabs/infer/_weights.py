@@ -137,9 +137,7 @@ def weighted_mean(values: Any, log_normalized_weights: jax.Array, *,
         if jnp.issubdtype(v.dtype, jnp.complexfloating):
             _v.fail("weighted_mean", "values", "real arrays (complex is never truncated)",
                     exc=TypeError, got=f"dtype {v.dtype}")
-        if v.ndim < 1 or v.shape[0] != p.shape[0]:
-            raise ValueError(f"weighted_mean: every leaf of `values` needs a leading axis of "
-                             f"size N={p.shape[0]}; got shape {v.shape}.")
+        _v.check_shapes("weighted_mean", values=(v, (p.shape[0], ...)))  # [N, ...], jit-safe
         v = v.astype(jnp.result_type(float)) if not jnp.issubdtype(v.dtype, jnp.inexact) else v
         return jnp.tensordot(p, v, axes=1)
 
@@ -175,9 +173,7 @@ def weighted_quantile(values: jax.Array, log_normalized_weights: jax.Array,
     log_p = _check_log_weights(log_normalized_weights, "log_normalized_weights", w)
     values = _v.check_array(w, "values", values, kind="any", finite=False)
     values = jnp.asarray(values)
-    if values.ndim < 1 or values.shape[0] != log_p.shape[0]:
-        raise ValueError(f"weighted_quantile: `values` needs a leading axis of size "
-                         f"N={log_p.shape[0]}; got shape {values.shape}.")
+    _v.check_shapes(w, values=(values, (log_p.shape[0], ...)))  # chex: [N, ...], jit-safe
     if isinstance(q, (bool, np.bool_)):
         _v.fail(w, "q", "a level in [0, 1] or an array of them, not a bool", q, exc=TypeError)
     q = _v.check_array(w, "q", q, kind="number", ndim=(0, 1))

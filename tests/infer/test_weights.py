@@ -60,7 +60,7 @@ def test_weighted_mean_and_stderr_match_numpy(key):
     np.testing.assert_allclose(mean["a"], ref, rtol=1e-5)
     np.testing.assert_allclose(se["a"], np.sqrt((p**2) @ (v - ref) ** 2), rtol=1e-4)
     np.testing.assert_allclose(mean["b"], p @ (v[:, 0] > 0), rtol=1e-5)
-    with pytest.raises(ValueError, match="leading axis"):
+    with pytest.raises(ValueError, match=r"must be an array of shape \[\d+, \.\.\.\]"):
         infer.weighted_mean(vals[:10], log_p)
 
 

@@ -189,7 +189,7 @@ def test_bad_arguments(key):
         pc.TrainConfig(num_episodes=0)
     with pytest.raises(TypeError, match="learning_rate"):
         pc.TrainConfig(learning_rate="0.1")
-    with pytest.raises(ValueError, match="conv_features"):
+    with pytest.raises(TypeError, match="conv_features"):
         pc.TrainConfig(conv_features="16")
     with pytest.raises(TypeError, match="key"):
         pc.train(env, _point_program, symbols=pc.GaussianSymbols(1), key=0)
