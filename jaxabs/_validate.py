@@ -222,6 +222,17 @@ _KINDS = {
 }
 
 
+def _kind(dt: np.dtype) -> str:
+    """numpy's dtype kind, also for ml_dtypes (bfloat16, float8, int4: numpy says "V")."""
+    if dt.kind != "V":
+        return dt.kind
+    for k, t in (("f", jnp.floating), ("i", jnp.signedinteger), ("u", jnp.unsignedinteger),
+                 ("c", jnp.complexfloating)):
+        if jnp.issubdtype(dt, t):
+            return k
+    return "V"
+
+
 def check_array(where: str, name: str, value: Any, *, ndim: int | Iterable[int] | None = None,
                 shape: tuple[int | None, ...] | None = None, kind: str = "number",
                 allow_empty: bool = False, finite: bool = True) -> np.ndarray | jax.Array:
@@ -251,10 +262,11 @@ def check_array(where: str, name: str, value: Any, *, ndim: int | Iterable[int] 
             fail(where, name, "an array (a rectangular list of numbers)", value,
                  exc=TypeError, got=f"{describe(value)} ({type(e).__name__})")
     dt = np.dtype(arr.dtype)
-    if dt.kind == "c":
+    kind_of = _kind(dt)
+    if kind_of == "c":
         fail(where, name, "a real array (complex is never truncated to its real part)",
              exc=TypeError, got=f"dtype {dt}")
-    if dt.kind not in _KINDS[kind]:
+    if kind_of not in _KINDS[kind]:
         want = {"float": "a float array", "int": "an integer array", "number": "a numeric "
                 "(float or int) array", "bool": "a bool array", "any": "a real array"}[kind]
         fail(where, name, want, exc=TypeError, got=f"dtype {dt}")
@@ -270,8 +282,8 @@ def check_array(where: str, name: str, value: Any, *, ndim: int | Iterable[int] 
             fail(where, name, f"an array of shape {spec}", got=f"shape {tuple(arr.shape)}")
     if not allow_empty and any(d == 0 for d in arr.shape):
         fail(where, name, "an array without zero-width axes", got=f"shape {tuple(arr.shape)}")
-    if finite and dt.kind == "f" and not _is_tracer(arr):
-        bad = ~np.isfinite(np.asarray(arr))
+    if finite and kind_of == "f" and not _is_tracer(arr):
+        bad = ~np.isfinite(np.asarray(arr, np.float32) if dt.kind == "V" else np.asarray(arr))
         if bad.any():
             n = int(bad.sum())
             first = tuple(int(i) for i in np.argwhere(bad)[0])

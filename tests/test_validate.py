@@ -299,3 +299,12 @@ def test_fingerprint_refuses_what_has_no_content(tmp_path):
         v.fingerprint(np.array([object()]))
     with pytest.raises(v.FingerprintError, match="traced"):
         jax.jit(lambda x: v.fingerprint(x) and x)(1.0)
+
+
+def test_check_array_knows_ml_dtypes():
+    x = jnp.ones((2, 2), jnp.bfloat16)
+    assert v.check_array(W, "x", x, kind="float") is x
+    with pytest.raises(ValueError, match="finite"):
+        v.check_array(W, "x", jnp.array([1.0, jnp.nan], jnp.bfloat16))
+    with pytest.raises(TypeError, match="must be a float array, got dtype int4"):
+        v.check_array(W, "x", jnp.ones(2, jnp.int4), kind="float")
