@@ -522,6 +522,21 @@ class _Bandit:
         return state.replace(reward=reward, done=jnp.ones((), jnp.float32))
 
 
+def _free_network():
+    """A perceptor network whose head and baseline are free parameters (compiles fast)."""
+    import flax.linen as nn
+
+    class Free(nn.Module):
+        @nn.compact
+        def __call__(self, obs):
+            head = self.param("head", lambda k: jnp.zeros((2,), jnp.float32))
+            b = self.param("b", lambda k: jnp.zeros((), jnp.float32))
+            n = obs.shape[0]
+            return jnp.broadcast_to(head, (n, 2)), jnp.broadcast_to(b, (n,))
+
+    return Free()
+
+
 def _nan_model(bad):
     def model():
         import numpyro
@@ -537,7 +552,7 @@ def _diverging_train():
     cfg = pc.TrainConfig(iterations=2, num_episodes=4, episode_length=1, hidden=8,
                          chunk_size=1, verbose=False)
     return pc.train(_Bandit(bad=jnp.nan), None, symbols=pc.GaussianSymbols(1),
-                    key=jax.random.key(0), config=cfg)
+                    key=jax.random.key(0), config=cfg, network=_free_network())
 
 
 def _host_jit(fn, shape=(1,), dtype=jnp.float32):

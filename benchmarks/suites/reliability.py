@@ -28,6 +28,7 @@ from benchmarks.suites._reliability_cases import (
     SILENT,
     Case,
     _Bandit,
+    _free_network,
     case_class,
     subpackage_cases,
 )
@@ -107,7 +108,7 @@ def _ckpt_cases(workdir: Path | None = None) -> list[Case]:
             cfg = pc.TrainConfig(iterations=n, num_episodes=2, episode_length=1, hidden=8,
                                  checkpoint_dir=str(run_dir), verbose=False)
             return pc.train(_Bandit(), program, symbols=pc.GaussianSymbols(1),
-                            key=jax.random.key(0), config=cfg)
+                            key=jax.random.key(0), config=cfg, network=_free_network())
 
         run(lambda s: s + 1.0, 1)
         return run(lambda s: s + 2.0, 2)  # the same code shape and name, another constant

@@ -5,28 +5,21 @@ from __future__ import annotations
 
 import re
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from benchmarks.suites._reliability_cases import _Bandit as Bandit
+from benchmarks.suites._reliability_cases import _free_network
 from jaxabs import perceptor as pc
 from jaxabs.perceptor._checks import stop_if_nonfinite
 
 SMALL = dict(num_episodes=4, episode_length=1, hidden=8, chunk_size=1)
 
 
-class Free(nn.Module):
-    """Head `[mu, log_std]` and baseline as free parameters (fast to compile)."""
-
-    @nn.compact
-    def __call__(self, obs):
-        head = self.param("head", lambda k: jnp.zeros((2,), jnp.float32))
-        b = self.param("b", lambda k: jnp.zeros((), jnp.float32))
-        n = obs.shape[0]
-        return jnp.broadcast_to(head, (n, 2)), jnp.broadcast_to(b, (n,))
+def Free():  # noqa: N802 - a fast network, as in the reliability suite
+    return _free_network()
 
 
 def test_nonfinite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path):
