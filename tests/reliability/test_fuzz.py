@@ -14,7 +14,8 @@ message starts with the function's name, names an argument in backticks and is a
   GaussianSymbols / CategoricalSymbols 60 | GridWorld 40 | Pong 40 | pc.train (key) 30 |
   pc.perceive 20 | check_* of the validation layer 80
 
-(about 960 examples; 20-40 s on the shared 2-core machine). The examples are derandomized
+(861 examples in all, every test stopping at its max_examples; 20-40 s on the shared
+2-core machine). The examples are derandomized
 (`derandomize=True`) so the default suite is reproducible; explore with
 `pytest tests/reliability/test_fuzz.py --hypothesis-seed=N` after removing it.
 """
