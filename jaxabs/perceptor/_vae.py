@@ -21,6 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxabs import _validate as _v
+from jaxabs.perceptor._checks import stop_if_nonfinite
 from jaxabs.perceptor._networks import PerceptorNet
 from jaxabs.perceptor._symbols import GaussianSymbols
 
@@ -40,6 +42,13 @@ class VAEConfig:
     hidden: int = 256
 
     def __post_init__(self):
+        for name in ("latent_dim", "steps", "batch_size", "hidden"):
+            object.__setattr__(self, name, _v.check_int("VAEConfig", name, getattr(self, name)))
+        for name in ("beta", "learning_rate"):
+            _v.check_float("VAEConfig", name, getattr(self, name), min=0)
+        if not isinstance(self.conv_features, (tuple, list)):
+            _v.fail("VAEConfig", "conv_features", "a tuple of positive ints",
+                    self.conv_features, exc=TypeError)
         if self.latent_dim <= 0 or self.steps < 0 or self.batch_size <= 0:
             raise ValueError("VAEConfig: `latent_dim`, `batch_size` must be > 0, `steps` >= 0.")
         object.__setattr__(self, "conv_features", tuple(self.conv_features))
@@ -64,7 +73,10 @@ def train_beta_vae(obs: jax.Array, *, key: jax.Array, config: VAEConfig = VAECon
     Returns:
         `VAEState` with the params and the loss history.
     """
-    obs = jnp.asarray(obs, jnp.float32)
+    if not isinstance(config, VAEConfig):
+        _v.fail("train_beta_vae", "config", "a VAEConfig", config, exc=TypeError)
+    _v.check_key("train_beta_vae", "key", key)
+    obs = jnp.asarray(_v.check_array("train_beta_vae", "obs", obs, kind="any"), jnp.float32)
     if obs.ndim < 2:
         raise ValueError(f"train_beta_vae: `obs` must be [D, *O], got shape {obs.shape}.")
     sym = GaussianSymbols(config.latent_dim)
@@ -99,6 +111,8 @@ def train_beta_vae(obs: jax.Array, *, key: jax.Array, config: VAEConfig = VAECon
     t0 = time.perf_counter()
     (params, _), (loss, recon, kl) = jax.block_until_ready(fit(params, k_loop))
     hist = {"loss": np.asarray(loss), "recon": np.asarray(recon), "kl": np.asarray(kl)}
+    stop_if_nonfinite("train_beta_vae", config.steps, VAEState(params, net, sym, hist, 0.0),
+                      hist)
     return VAEState(params, net, sym, hist, time.perf_counter() - t0)
 
 

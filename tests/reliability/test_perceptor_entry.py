@@ -158,3 +158,26 @@ def test_resuming_another_trainings_checkpoint_is_refused(tmp_path):
             run(program, 2, **kw)
     state, hist = run(lambda s: s + 1.0, 2)  # the same training resumes (1 more iteration)
     assert int(state.step) == 2 and hist["iteration"].tolist() == [2]
+
+
+def _vae_setup():
+    cfg = pc.VAEConfig(latent_dim=1, steps=4, batch_size=2, conv_features=(2,), hidden=4,
+                       learning_rate=1e38)
+    return cfg, jnp.linspace(0.0, 1.0, 4 * 8 * 8).reshape((4, 8, 8, 1))
+
+
+@pytest.mark.slow  # ~3-10 s on 2 cores (compiles the conv VAE)
+def test_beta_vae_stops_on_divergence():
+    cfg, frames = _vae_setup()
+    with pytest.raises(ValueError, match=r"train_beta_vae: training diverged: .* in iteration"):
+        pc.train_beta_vae(frames, key=jax.random.key(0), config=cfg)
+
+
+def test_beta_vae_checks_arguments_before_compiling():
+    cfg, frames = _vae_setup()
+    with pytest.raises(ValueError, match=r"train_beta_vae: `obs` must be finite"):
+        pc.train_beta_vae(frames.at[0, 0, 0, 0].set(jnp.nan), key=jax.random.key(0), config=cfg)
+    with pytest.raises(ValueError, match=r"train_beta_vae: `key` must be one PRNG key"):
+        pc.train_beta_vae(frames, key=jax.random.split(jax.random.key(0), 2), config=cfg)
+    with pytest.raises(TypeError, match=r"VAEConfig: `steps` must be an int, got str"):
+        pc.VAEConfig(steps="10")
