@@ -299,6 +299,7 @@ def perceptor_cases() -> list[Case]:
 
 # ----------------------------------------------------------------------------- glide
 _PLAN = (("pick", "cube-1", "cube-1-loc"), ("place", "cube-1", "building-area"))
+_PLAN2 = (("pick", "cube-2", "cube-2-loc"), ("place", "cube-2", "building-area"))
 
 
 @functools.cache
@@ -361,6 +362,36 @@ def glide_cases() -> list[Case]:
              lambda: glide.localise(_fix()[:, :1], None)),
         Case("glide.enumerate_plans", "task given as a str", TypeError,
              r"`task` must be a TowerTask, got str", lambda: glide.enumerate_plans("tower")),
+        # issue 24's classes
+        Case("glide.infer_segments", "plan_log_prior [-inf, 0] (dp)", None,
+             "plan probabilities finite, the impossible plan exactly 0",
+             seg(plans=(_PLAN, _PLAN2), plan_log_prior=np.array([-np.inf, 0.0])),
+             check=lambda r: bool(np.all(np.isfinite(r.plan_probs)) and r.plan_probs[0] == 0.0),
+             show=lambda r: f"plan_probs {np.asarray(r.plan_probs).round(4).tolist()}", cls=SILENT),
+        Case("glide.infer_segments", "plan_log_prior all -inf", V,
+             r"gives every plan probability 0 \(all -inf\)",
+             seg(plans=(_PLAN, _PLAN2), plan_log_prior=np.array([-np.inf, -np.inf])), cls=SILENT),
+        Case("glide.infer_segments", "fixations, d_max and rates rescaled by 1e30 (dp)", None,
+             "the same cuts as at unit scale",
+             lambda: (seg()(), seg(fix=_fix() * 1e30, lambda_m=1e-30, lambda_s=1e-30,
+                                   d_max=1e30)()),
+             check=lambda r: bool(np.array_equal(r[0].cuts, r[1].cuts)),
+             show=lambda r: f"cuts {np.asarray(r[0].cuts).tolist()} / "
+                            f"{np.asarray(r[1].cuts).tolist()}", cls=SILENT),
+        Case("glide.localise", "segmentation of 20 fixations, 15 given", V,
+             r"`segmentation` covers 20 fixations \(its last cut\) but `fixations` has 15",
+             lambda: glide.localise(_fix()[:15], seg()()), cls=SILENT),
+        Case("glide.infer_segments", "complex fixations", TypeError,
+             r"`fixations` must be a real array \(complex is never truncated",
+             seg(fix=_fix().astype(np.complex64)), cls=SILENT),
+        Case("glide.infer_segments", "a batch of 3 keys", V,
+             r"`key` must be one PRNG key, not a batch", seg(key=jax.random.split(
+                 jax.random.key(0), 3)), cls=SILENT),
+        Case("glide.infer_segments", "num_samples 2.7", TypeError,
+             r"`num_samples` must be an int \(a float is never truncated",
+             seg(method="is", num_samples=2.7), cls=LENIENT),
+        Case("glide.infer_segments", "lambda_m given as a str", TypeError,
+             r"`lambda_m` must be a real number, got str", seg(lambda_m="1.0"), cls=RAW),
     ]
 
 
@@ -496,9 +527,6 @@ PENDING_ELSEWHERE = (
     "pm.Trace: complex data, zero-width [T, 0] variables (silent)",
     "pm.regress: 2-D input (crash deep)",
     "pm.induce: checkpoint_dir a file, validated before the search (late)",
-    "glide.infer_segments(method='dp', plan_log_prior=[-inf]) NaN probabilities (silent)",
-    "glide: fixations scaled by 1e30 non-monotone cuts (silent)",
-    "glide.localise: fixations and segmentation of different lengths (silent)",
 )
 
 
