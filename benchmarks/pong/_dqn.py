@@ -282,6 +282,23 @@ def make_dqn(env: Pong, config: DQNConfig = DQNConfig()):
     return network, init, update
 
 
+def _stop_if_diverged(caller: str, step: int, params, kept: Path | None) -> None:
+    """Stops training with a `ValueError` when a Q-network parameter is NaN/inf.
+
+    Called after every chunk and before it is checkpointed, so the newest checkpoint on disk
+    is the last good one. (The loss is NaN by design before `learning_starts`, so the
+    parameters, which every update writes, are what is watched.)
+    """
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(params)]
+    if all(np.isfinite(x).all() for x in leaves if np.issubdtype(x.dtype, np.floating)):
+        return
+    raise ValueError(
+        f"{caller}: training diverged: the Q-network's parameters became non-finite by update "
+        f"{step}; training stopped" + (f", last good checkpoint kept: {kept}" if kept else
+                                       " (no checkpoint written)")
+        + ". Lower the learning rate or check the rewards.")
+
+
 def train(
     env: Pong,
     config: DQNConfig = DQNConfig(),
@@ -329,9 +346,13 @@ def train(
     def chunk_fn(s, n):
         return _chunk(s, jnp.zeros((n, 0), jnp.float32))
 
+    kept: list[Path] = []
+
     def cb(step, s, metrics):
+        _stop_if_diverged("dqn.train", step, s.params, kept[-1] if kept else None)
         if checkpoint_dir is not None:
-            save_dqn(Path(checkpoint_dir) / f"ckpt_{step}.msgpack", s.params, config, step=step)
+            kept.append(save_dqn(Path(checkpoint_dir) / f"ckpt_{step}.msgpack", s.params, config,
+                                 step=step))
         if callback is not None:
             callback(step, s, metrics)
 
@@ -382,9 +403,10 @@ def train_runs(
         s, m = chunk(s, jnp.zeros((n, 0), jnp.float32))
         return s, {f"{k}#{r}": v[:, r] for k, v in m.items() for r in range(num_runs)}
 
-    state, flat = jaxabs.run_chunked(chunk_fn, state, num_updates, chunk_size=chunk_size,
-                                     desc="dqn-pong runs", verbose=verbose,
-                                     start_step=start_step)
+    state, flat = jaxabs.run_chunked(
+        chunk_fn, state, num_updates, chunk_size=chunk_size, desc="dqn-pong runs",
+        verbose=verbose, start_step=start_step,
+        callback=lambda step, s, _m: _stop_if_diverged("dqn.train_runs", step, s.params, None))
     names = sorted({k.split("#")[0] for k in flat})
     hist = {k: np.stack([flat[f"{k}#{r}"] for r in range(num_runs)], axis=1) for k in names}
     return state, hist

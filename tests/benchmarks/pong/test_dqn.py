@@ -94,3 +94,29 @@ def test_learning_curve_known_answer():
     c = pong.learning_curve(hist, num_envs=4, window=3)
     assert c["updates"] == [3, 6] and c["env_steps"] == [12, 24]
     np.testing.assert_allclose(c["score21"], [-7.0, 10.5])
+
+
+def test_diverged_parameters_stop_training_naming_the_kept_checkpoint(tmp_path):
+    from benchmarks.pong._dqn import _stop_if_diverged
+
+    good = {"w": np.ones((2, 2), np.float32), "step": np.array(3, np.int32)}
+    _stop_if_diverged("dqn.train", 5, good, None)  # finite: nothing happens
+    bad = {"w": np.array([[1.0, np.nan]], np.float32), "step": np.array(3, np.int32)}
+    with pytest.raises(ValueError, match=r"dqn.train: training diverged: the Q-network's "
+                       r"parameters became non-finite by update 10; training stopped, last good "
+                       r"checkpoint kept: .*ckpt_5.msgpack"):
+        _stop_if_diverged("dqn.train", 10, bad, tmp_path / "ckpt_5.msgpack")
+    with pytest.raises(ValueError, match=r"\(no checkpoint written\)"):
+        _stop_if_diverged("dqn.train", 10, {"w": np.array([np.inf], np.float32)}, None)
+
+
+@pytest.mark.slow
+def test_train_stops_before_checkpointing_a_diverged_state(key, tmp_path):
+    env = pong.Pong()
+    state, _ = pong.train(env, SMALL, key=key, num_updates=3, chunk_size=3, verbose=False,
+                          checkpoint_dir=tmp_path)
+    nan = state._replace(params=jax.tree_util.tree_map(lambda x: x * jnp.nan, state.params))
+    with pytest.raises(ValueError, match="training diverged"):
+        pong.train(env, SMALL, key=key, num_updates=3, chunk_size=3, verbose=False,
+                   checkpoint_dir=tmp_path, state=nan)
+    assert sorted(p.name for p in tmp_path.glob("ckpt_*")) == ["ckpt_3.msgpack"]
