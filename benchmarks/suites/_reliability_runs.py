@@ -42,13 +42,18 @@ def physics_trace(T: int = 40):
 
 def induce_spec():
     from jaxabs import pimachine as pm
-    return pm.Spec(actions={"accel": 1}, steps=40, restarts=2, batch_size=16)
+    return pm.Spec(actions={"accel": 1})
+
+
+def induce_config():
+    from jaxabs import pimachine as pm
+    return pm.SearchConfig(steps=40, restarts=2, batch_size=16)
 
 
 def induce_run(seed: int = 0, max_iterations: int = 3) -> dict:
     from jaxabs import pimachine as pm
     res = pm.induce(physics_trace(), induce_spec(), key=jax.random.key(seed),
-                    max_iterations=max_iterations)
+                    config=induce_config(), max_iterations=max_iterations)
     return {"induce_program": np.array(str(res.program)),
             "induce_loss": np.float64(res.loss),
             "induce_best": np.array([str(s.program) for s in res.best]),
@@ -151,7 +156,7 @@ def induce_with_batch(seed: int = 0, max_iterations: int = 3) -> tuple[dict, tup
 def optimise_sharded(batch: tuple) -> dict:
     """One batch of pi-machine candidates optimised on one device and split over all."""
     from jaxabs import shard_batch
-    from jaxabs.pimachine._optimise import optimise
+    from jaxabs.pimachine.engine import optimise
     tape, params, vidx, newp, tr, cfg = batch
     one = optimise(tape, params, vidx, newp, tr, cfg=cfg)
     sharded = optimise(*shard_batch((tape, params, vidx, newp)), tr, cfg=cfg)
@@ -233,7 +238,7 @@ def kill_after_first_checkpoint(proc: subprocess.Popen, ckpt_dir: Path,
 
 def eager_vs_jit_batch(batch: tuple):
     """Losses and outputs of a candidate batch: `(jitted, called without jit)`."""
-    from jaxabs.pimachine._interpreter import evaluate, gather_vars
+    from jaxabs.pimachine.engine import evaluate, gather_vars
     tape, params, vidx, _, tr, cfg = batch
 
     def f(t, p, vi):

@@ -51,19 +51,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Param, Program, Var
+from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, iter_nodes
+from jaxabs.pimachine._dsl import replace_at as _replace
+from jaxabs.pimachine._functions import SR_FUNCTIONS, as_function_set
+from jaxabs.pimachine._host import numpy_eval
+from jaxabs.pimachine._interpreter import EvalConfig, run_tape
 from jaxabs.pimachine._linear_host import LinearBasis
-from jaxabs.pimachine._masked import (
-    LMConfig,
-    basis_values,
-    levenberg_marquardt,
-    numpy_eval,
-    run_tape_masked,
-)
+from jaxabs.pimachine._masked import LMConfig, basis_values, levenberg_marquardt
 from jaxabs.pimachine._search import InductionResult, Scored
 from jaxabs.pimachine._simplify import fast_key
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
-from jaxabs.pimachine._trace import Spec, Trace
+from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
 __all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree"]
 
@@ -171,14 +169,6 @@ def _call_paths(node, path=()):
     return out
 
 
-def _replace(node, path, new):
-    if not path:
-        return new
-    args = list(node.args)
-    args[path[0]] = _replace(args[path[0]], path[1:], new)
-    return Call(node.fn, tuple(args))
-
-
 _NEW = "__new"  # name prefix marking a new parameter until it is fitted (unique per leaf)
 _NEW_IDS = itertools.count()
 
@@ -196,12 +186,13 @@ class _Proposals:
 
     def __init__(self, variables, functions, wrap_partners):
         self.vars = [Var(v) for v in variables]
-        self.functions = [f for f in functions if FUNCTIONS[f].arity > 0]
-        self.consts = [Call(f, ()) for f in functions if FUNCTIONS[f].arity == 0]
+        self.table = functions = as_function_set(functions, "_Proposals")
+        self.functions = [f for f, fn in functions.items() if fn.arity > 0]
+        self.consts = [Call(f, ()) for f, fn in functions.items() if fn.arity == 0]
         leaves = ["P", *self.vars, *self.consts]
         subs = []
         for fname in self.functions:
-            fn = FUNCTIONS[fname]
+            fn = functions[fname]
             if fn.arity == 1:
                 subs += [("u", fname, v) for v in self.vars]
                 continue
@@ -240,7 +231,7 @@ class _Proposals:
             for arg in node.args:  # prune: a call replaced by one of its arguments
                 out.append(_replace(expr, path, arg))
         for fname in self.functions:
-            fn = FUNCTIONS[fname]
+            fn = self.table[fname]
             if fn.arity == 1:
                 out.append(Call(fname, (expr,)))
                 continue
@@ -280,13 +271,18 @@ def _param_values(expr):
 
 # ----------------------------------------------------------------------------- context
 class _Ctx:
-    def __init__(self, trace: Trace, spec: Spec, cfg: BatchedSearch, key):
+    def __init__(self, trace: Trace, spec: Spec, cfg: BatchedSearch, key,
+                 search_config: SearchConfig):
         (self.action,) = spec.actions
+        search_config.reject("induce_batched", ("max_size", "k_best"),
+                             " (the batched search's own knobs are pm.BatchedSearch fields)")
+        sc = search_config.resolve(spec.mode)
+        self.max_size, self.k_best = sc.max_size, sc.k_best
         self.trace, self.spec, self.cfg = trace, spec, cfg
         self.var_order = list(trace.variables)
         self.var_index = {n: i for i, n in enumerate(self.var_order)}
         self.var_dims = trace.var_dims
-        self.functions = tuple(dict.fromkeys(spec.functions))
+        self.functions = spec.functions
         self.props = _Proposals(self.var_order, self.functions, cfg.wrap_partners)
         rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
         self.rng = rng
@@ -317,7 +313,7 @@ class _Ctx:
         self.nonlinear_evals = 0
         self.duplicates = 0
         self.compile_seconds = 0.0
-        self.basis = LinearBasis(mem, self.var_index)
+        self.basis = LinearBasis(mem, self.var_index, self.functions)
         if self.n_fit > cfg.lm_points:  # the LM's (evenly spread) subset of the fit points
             sub = np.round(np.linspace(0, self.n_fit - 1, cfg.lm_points)).astype(int)
         else:
@@ -502,8 +498,8 @@ def _score_params(ctx, cap, encs, owner, params):
 
 
 def _eval_batch(tape, params, vvals, functions, S):
-    return jax.vmap(lambda t, p, v: run_tape_masked(t, p, v, functions, S))(tape, params,
-                                                                          vvals)
+    cfg = EvalConfig(functions, S)
+    return jax.vmap(lambda t, p, v: run_tape(t, p, v, cfg, validity=True))(tape, params, vvals)
 
 
 _EVAL = jax.jit(_eval_batch, static_argnames=("functions", "S"))
@@ -519,7 +515,7 @@ def _refit_full(ctx: _Ctx, expr):
     vals = [v for v, _ in _param_values(expr)]
 
     def evaluate(p):
-        val, ok = numpy_eval(_finalise_params(expr, p), variables)
+        val, ok = numpy_eval(_finalise_params(expr, p), variables, ctx.functions)
         return val[:, 0], ok
 
     if n_p and param_degree(expr) <= 1:
@@ -544,15 +540,6 @@ def _refit_full(ctx: _Ctx, expr):
     return _finalise_params(expr, p), float(np.mean(err)), float(np.mean(ok))
 
 
-def _subtrees(node):
-    """Every subtree of `node`, itself first (preorder)."""
-    out = [node]
-    if isinstance(node, Call):
-        for a in node.args:
-            out += _subtrees(a)
-    return out
-
-
 def _prune_matched(ctx: _Ctx, expr, loss):
     """Occam step on a verified match: while replacing a call by one of its subtrees still
     matches on all points (after a refit), take the smallest such program.
@@ -563,7 +550,7 @@ def _prune_matched(ctx: _Ctx, expr, loss):
     while True:
         best = None
         for path, node in _call_paths(expr):
-            for arg in _subtrees(node)[1:]:
+            for arg in list(iter_nodes(node))[1:]:
                 cand = _replace(expr, path, arg)
                 if not _stats(cand)[1] and not _stats(cand)[2]:
                     continue
@@ -699,7 +686,7 @@ def _expand(ctx, parents, seen: dict, limit: int):
     parameters replaces a nonlinear representative (the closed-form fit finds the optimum LM
     may miss).
     """
-    cfg, spec = ctx.cfg, ctx.spec
+    cfg = ctx.cfg
     n_dup, out = 0, []
     for parent in parents:
         for ch in ctx.props.children(parent):
@@ -708,7 +695,7 @@ def _expand(ctx, parents, seen: dict, limit: int):
             if cfg.linear_fit:
                 ch = _linearise(ch)
             st = _stats(ch)
-            if st[3] > spec.max_size:
+            if st[3] > ctx.max_size:
                 continue
             k = fast_key(ch) if cfg.dedup else str(ch)
             is_lin = cfg.linear_fit and param_degree(ch) <= 1
@@ -750,7 +737,8 @@ def _collect(ctx, frontier, seen: dict, children: list):
 def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                    config: BatchedSearch | None = None, max_iterations: int = 100,
                    max_seconds: float | None = None, verbose: bool = False,
-                   count_compile: bool = True) -> InductionResult:
+                   count_compile: bool = True,
+                   search_config: SearchConfig | None = None) -> InductionResult:
     """Induces a per-step law `y = f(x_1..x_n)` with the batched A* (see the module doc).
 
     Args:
@@ -766,6 +754,8 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
       count_compile: whether JAX compiles of new tape shapes count towards `max_seconds` and
         `found_seconds` (False: both measure search time only, as after a warm-up that
         compiled every shape; the compile time is in `compile_seconds` either way).
+      search_config: a `pm.SearchConfig`; this search uses its `max_size` and `k_best` and
+        rejects the other fields (its own knobs are `config`'s).
 
     Returns:
       `pm.InductionResult`; `history` also holds per-iteration `duplicates`, `linear` and
@@ -784,7 +774,7 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     if max_iterations < 1:
         raise ValueError(f"induce_batched: `max_iterations` must be >= 1, got {max_iterations}.")
     t0 = time.perf_counter()
-    ctx = _Ctx(trace, spec, cfg, key)
+    ctx = _Ctx(trace, spec, cfg, key, search_config or SearchConfig())
     counter = itertools.count()
     queue: list = []
     seen: dict = {}  # dedup key -> whether its representative is linear in its parameters
@@ -869,10 +859,10 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
         for nd in scored:
             best_loss = min(best_loss, nd.loss)
             heapq.heappush(queue, (nd.cost, next(counter), nd))
-            if len(best) < spec.k_best or nd.cost < best[-1].cost:
+            if len(best) < ctx.k_best or nd.cost < best[-1].cost:
                 best.append(nd)
                 best.sort(key=lambda b: b.cost)
-                del best[spec.k_best:]
+                del best[ctx.k_best:]
         # pop the next frontier; a matched program among the popped is verified and returned
         frontier, popped = [], []
         while queue and len(frontier) < cfg.top_k:
@@ -937,7 +927,8 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
       X: dict name -> `[T]` values.
       y: `[T]` targets.
       key: PRNG key.
-      functions: function names (default `pm.SR_FUNCTIONS`).
+      functions: the function set (a `pm.FunctionSet` or built-in names; default
+        `pm.SR_FUNCTIONS`).
       e_max: match threshold on the mean absolute error (default 1% of RMS(y)).
       config, max_iterations, max_seconds: as `induce_batched`.
       output: the action name of the returned program.
@@ -947,11 +938,10 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
       >>> res = pm.regress({"x": x}, 2.5 * np.sin(x), key=jax.random.key(0))
       >>> print(res.program)   # (y (* 2.5 (sin x)))
     """
-    from jaxabs.pimachine._functions_ext import SR_FUNCTIONS, enable_extended_functions
-    enable_extended_functions()
     y = np.asarray(y, np.float32).reshape(-1)
     trace = Trace({k: np.asarray(v, np.float32).reshape(-1) for k, v in X.items()},
                   [output] * len(y), y)
-    spec = Spec(actions={output: 1}, functions=tuple(functions or SR_FUNCTIONS), e_max=e_max)
+    spec = Spec(actions={output: 1}, functions=SR_FUNCTIONS if functions is None else functions,
+                e_max=e_max)
     return induce_batched(trace, spec, key=key, config=config, max_iterations=max_iterations,
                           max_seconds=max_seconds)

@@ -29,13 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabs.pimachine import _search_ckpt as _ckpt
-from jaxabs.pimachine._dsl import FUNCTIONS, Action, Call, Do, Param, Program, Var
+from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_dim, iter_nodes
+from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
-from jaxabs.pimachine._trace import Spec, Trace
+from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
-__all__ = ["induce", "InductionResult", "Scored"]
+__all__ = ["induce", "InductionResult", "Scored", "SearchState", "ThesisRules"]
 
 _HOLE = "__hole__"
 
@@ -90,14 +91,6 @@ def _get(stmts, path):
     return node
 
 
-def _replace(node, sub, new):
-    if not sub:
-        return new
-    args = list(node.args)
-    args[sub[0]] = _replace(args[sub[0]], sub[1:], new)
-    return Call(node.fn, tuple(args))
-
-
 def _replace_in(stmts, path, new):
     stmts = list(stmts)
     k = path[0]
@@ -140,8 +133,9 @@ class _Child:
 
 
 class _Context:
-    def __init__(self, trace: Trace, spec: Spec, key):
+    def __init__(self, trace: Trace, spec: Spec, key, config: SearchConfig):
         self.trace, self.spec = trace, spec
+        self.cfg = cfg = config.resolve(spec.mode)
         self.mode = spec.mode
         self.var_order = list(trace.variables)
         self.var_dims = trace.var_dims
@@ -151,7 +145,7 @@ class _Context:
             self.vars_by_dim.setdefault(self.var_dims[n], []).append(n)
         self.actions = dict(spec.actions)
         self.action_index = {a: i for i, a in enumerate(sorted(self.actions))}
-        self.functions = tuple(spec.functions)
+        self.functions = spec.functions
         self.W = max([*self.var_dims.values(), *self.actions.values()])
         if trace.thetas.shape[1] > self.W:
             raise ValueError(f"induce: trace thetas have D={trace.thetas.shape[1]} > the "
@@ -168,11 +162,11 @@ class _Context:
         self.rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
         self.weights = spec.complexity_weights
         self.loss_weight = spec.resolve_loss_weight(trace)
-        self.snap_steps = int(round(spec.snap_fraction * spec.steps))
+        self.snap_steps = int(round(cfg.snap_fraction * cfg.steps))
         self.evaluations = 0
         self.nonfinite = 0  # candidates dropped because their optimised parameters diverged
         self.compile_seconds = 0.0
-        self.batch_size = spec.resolve_batch_size()
+        self.batch_size = cfg.batch_size
 
     def capacity(self, needs: np.ndarray) -> Capacity:
         """The bucket for a batch of programs' (K, N, S, P, V) needs (few distinct ones)."""
@@ -196,8 +190,7 @@ class _Context:
         out = []
         if leaves_too:
             out += [(k,) for k in self._leaf_kinds(dim, bound)]
-        for fname in self.functions:
-            fn = FUNCTIONS[fname]
+        for fname, fn in self.functions.items():
             for dims in itertools.product(self.dimset, repeat=fn.arity):
                 try:
                     if fn.type_rule(dims) != dim:
@@ -235,7 +228,7 @@ def _bound_params(stmts):
     """Parameters that appear as a function argument (relation parameters), by identity."""
     out, seen = [], set()
     for s in stmts:
-        for n in _iter_call_args(s.arg):
+        for n in list(iter_nodes(s.arg))[1:]:  # function arguments, at any depth
             if isinstance(n, Param):
                 key = n.name if n.name is not None else id(n)
                 if key not in seen:
@@ -244,45 +237,170 @@ def _bound_params(stmts):
     return out
 
 
-def _iter_call_args(node):
-    if isinstance(node, Call):
-        for a in node.args:
-            yield a
-            yield from _iter_call_args(a)
+# ----------------------------------------------------------------------------- state
+@dataclasses.dataclass(frozen=True)
+class ThesisRules:
+    """The thesis's expansion (sec. 5.4.3): pop one program, replace its leaf of largest
+    gradient norm (eq. 57) by every depth-1 subtree, optimise the children by gradient
+    descent (`pm.SearchConfig` sets restarts, steps, ...). The default `search` of
+    `pm.induce`; `pm.BatchedSearch` is the other strategy."""
 
 
-def _leaf_paths(stmts):
-    out = []
+@dataclasses.dataclass(eq=False)
+class SearchState:
+    """A search between two iterations: `SearchState.init(...)`, then `state.step()`.
 
-    def go(node, path):
-        if isinstance(node, Call):
-            for i, a in enumerate(node.args):
-                go(a, path + (i,))
+    The state is host data (ASTs and numbers), serialised by `to_json` (a checkpoint is this
+    text in a checksummed file); what the search compiles or lays out on the device is
+    rebuilt from the trace, spec, key and config. `step` advances the state it is given by
+    one A* iteration and returns it (its containers are reused, as an optimiser's buffers
+    are donated); equal states step to equal states, so a search resumed from `to_json`
+    ends exactly as an uninterrupted one.
+
+    Attributes:
+      iteration: A* iterations (pops) done.
+      queue: the open list, a heap of `(f, tie, node)` (f = C + w L, eq. 56).
+      counter: the next tie-break number.
+      seen: structure key -> lowest loss queued with it.
+      best: the `k_best` lowest-cost `Scored` programs, best first.
+      history: per-iteration lists (see `InductionResult`).
+      best_loss: lowest loss evaluated.
+      found: the matching `Scored` program once one was popped, else None.
+      elapsed: seconds spent in `step` (including steps before a resume).
+    """
+
+    iteration: int
+    queue: list
+    counter: int
+    seen: dict
+    best: list
+    history: dict
+    best_loss: float
+    found: Scored | None
+    elapsed: float
+    ctx: _Context = dataclasses.field(repr=False)
+
+    @classmethod
+    def init(cls, trace: Trace, spec: Spec, *, key: jax.Array, search=None,
+             config: SearchConfig | None = None) -> SearchState:
+        """The state before the first iteration (the empty program in the open list)."""
+        _check_search(search, "SearchState.init")
+        config = SearchConfig() if config is None else config
+        if not isinstance(config, SearchConfig):
+            raise TypeError(f"SearchState.init: `config` must be a pm.SearchConfig, got "
+                            f"{type(config).__name__}.")
+        ctx = _Context(trace, spec, key, config)
+        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
+        history = {k: [] for k in _HISTORY}
+        root = _Node(stmts=roots, scored=None, leaves=[])
+        return cls(0, [(math.inf, 0, root)], 1, {}, [], history, math.inf, None, 0.0, ctx)
+
+    @property
+    def done(self) -> bool:
+        """A program matched, or the open list is empty."""
+        return self.found is not None or not self.queue
+
+    def step(self) -> SearchState:
+        """One A* iteration: pop, return a match, or expand and push the scored children."""
+        if self.done:
+            return self
+        t0 = time.perf_counter()
+        ctx = self.ctx
+        self.iteration += 1
+        _, _, node = heapq.heappop(self.queue)
+        n_eval = 0
+        if node.scored is not None and node.scored.matched:
+            found = node.scored
+            if ctx.mode == "sequence" and ctx.cfg.abstraction:
+                found = _abstract(ctx, node, found, self.iteration, self.best)
+            self.found = found
         else:
-            out.append((path, node))
-    for k, s in enumerate(stmts):
-        go(s.arg, (k,))
-    return out
+            children = _expand(ctx, node)
+            if children:
+                scored_children, n_eval = _evaluate(ctx, children, self.seen, self.iteration)
+                for child in scored_children:
+                    self.best_loss = min(self.best_loss, child.scored.loss)
+                    _keep_best(self.best, child.scored, ctx.cfg.k_best)
+                    self._push(child.scored.cost, child)
+            if node.scored is not None and node.next_leaf < len(node.leaves):
+                self._push(node.scored.cost, node)
+        self.elapsed += time.perf_counter() - t0
+        _record(self.history, self.iteration, node, self.best_loss, self.best, self.elapsed,
+                n_eval)
+        return self
+
+    def _push(self, cost, node):
+        heapq.heappush(self.queue, (cost, self.counter, node))
+        self.counter += 1
+
+    def result(self, seconds: float | None = None) -> InductionResult:
+        """The `InductionResult`: the match if one was found, else the lowest-cost program."""
+        ctx = self.ctx
+        found = self.found
+        if found is None:
+            if not self.best and ctx.nonfinite:
+                raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to "
+                                   "non-finite parameters (float32 overflow?); rescale the "
+                                   "trace's variables and thetas to moderate units.")
+            if not self.best:
+                raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
+            found = self.best[0]
+        return InductionResult(
+            program=found.program, loss=float(found.loss), iterations=self.iteration,
+            seconds=self.elapsed if seconds is None else seconds, history=self.history,
+            best=list(self.best), matched=bool(found.matched), evaluations=ctx.evaluations,
+            compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
+
+    def to_json(self) -> str:
+        """The state as JSON text (ASTs node by node; never a pickle)."""
+        return _ckpt.state_to_json(self)
+
+    @classmethod
+    def from_json(cls, text: str, trace: Trace, spec: Spec, *, key: jax.Array, search=None,
+                  config: SearchConfig | None = None) -> SearchState:
+        """The state `to_json` wrote, for the same trace, spec, key and config."""
+        state = cls.init(trace, spec, key=key, search=search, config=config)
+        return _ckpt.state_from_json(text, state, node_cls=_Node, scored_cls=Scored)
+
+
+_HISTORY = ("iteration", "popped", "popped_loss", "best_loss", "best_cost", "seconds",
+            "candidates")
+
+
+def _check_search(search, where):
+    if search is not None and not isinstance(search, ThesisRules):
+        raise TypeError(f"{where}: `search` must be pm.ThesisRules() (step-wise states of "
+                        f"pm.BatchedSearch run through pm.induce), got {type(search).__name__}.")
 
 
 # ----------------------------------------------------------------------------- induce
-def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 200,
+def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
+           config: SearchConfig | None = None, max_iterations: int = 200,
            max_seconds: float | None = None, verbose: bool = False,
-           checkpoint_dir: str | None = None, checkpoint_every: int = 10) -> InductionResult:
-    """Induces a program explaining `trace` (A* + gradient descent, thesis sec. 5.4).
+           checkpoint_dir: str | None = None, checkpoint_every: int = 10,
+           count_compile: bool = True) -> InductionResult:
+    """Induces a program explaining `trace` (A* + parameter fits, thesis sec. 5.4).
 
     Args:
       trace: the observation trace.
       spec: actions, functions, mode and error functions (eq. 55, 58).
       key: PRNG key (parameter initialisation and variable choices of restarts).
-      max_iterations: most A* iterations (pops).
+      search: the expansion strategy: `pm.ThesisRules()` (the default: the thesis's
+        gradient-guided leaf expansion, any mode and dimensions) or `pm.BatchedSearch(...)`
+        (top-k frontier expansion with canonical-form dedup and closed-form linear fits; per-
+        step scalar laws, see `pm.induce_batched`).
+      config: the search's settings (`pm.SearchConfig`; None: the defaults). The batched
+        search uses `max_size` and `k_best` and rejects the other fields.
+      max_iterations: most A* iterations (pops; `pm.BatchedSearch` pops `top_k` each).
       max_seconds: optional wall-time limit.
       verbose: print one line per iteration.
       checkpoint_dir: directory of `ckpt_<iteration>.msgpack` search checkpoints (None:
-        none). If it holds a checkpoint of the same search (same trace, spec, key and
-        `max_iterations`), the search resumes from it and ends exactly as an
-        uninterrupted run would; a checkpoint of another search is refused.
+        none; thesis rules only), each the serialised `SearchState`. If it holds a checkpoint
+        of the same search (same trace, spec, config, key and `max_iterations`), the search
+        resumes from it and ends exactly as an uninterrupted run would; a checkpoint of
+        another search is refused.
       checkpoint_every: A* iterations between checkpoints.
+      count_compile: `pm.BatchedSearch` only (see `pm.induce_batched`).
 
     Returns:
       `InductionResult` (`.program`, `.loss`, `.iterations`, `.seconds`, `.history`, `.best`).
@@ -292,6 +410,16 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
       >>> res = pm.induce(trace, spec, key=jax.random.key(0), max_iterations=50)
       >>> print(res.program)   # (accel (+ (* -4.0 x) (* -0.3 v)))
     """
+    from jaxabs.pimachine._batched import BatchedSearch, induce_batched
+    if isinstance(search, BatchedSearch):
+        if checkpoint_dir is not None:
+            raise ValueError("induce: `checkpoint_dir` is not supported with "
+                             "pm.BatchedSearch (its state is not serialised yet).")
+        return induce_batched(trace, spec, key=key, config=search,
+                              max_iterations=max_iterations, max_seconds=max_seconds,
+                              verbose=verbose, count_compile=count_compile,
+                              search_config=config)
+    _check_search(search, "induce")
     if not isinstance(trace, Trace):
         raise TypeError(f"induce: `trace` must be a pm.Trace, got {type(trace).__name__}.")
     if not isinstance(spec, Spec):
@@ -316,87 +444,35 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, max_iterations: int = 20
         raise ValueError(f"induce: `checkpoint_every` must be an int >= 1, got "
                          f"{checkpoint_every!r}.")
     t_start = time.perf_counter()
-    ctx = _Context(trace, spec, key)
-    queue: list = []
-    seen: dict = {}
-    best: list[Scored] = []
-    history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss",
-                               "best_cost", "seconds", "candidates")}
-    best_loss = math.inf
-    iterations, first_count = 0, 0
+    state = SearchState.init(trace, spec, key=key, search=search, config=config)
     fp = None
     if checkpoint_dir is not None:
-        fp = _ckpt.fingerprint(trace, spec, key, max_iterations)
-        restored = _ckpt.load_search(checkpoint_dir, fp=fp, node_cls=_Node, scored_cls=Scored,
-                                     ctx=ctx)
+        fp = _ckpt.fingerprint(trace, spec, key, max_iterations, state.ctx.cfg)
+        restored = _ckpt.load_search(checkpoint_dir, fp=fp)
         if restored is not None:
-            queue, seen, history = restored["queue"], restored["seen"], restored["history"]
-            best, best_loss = restored["best"], restored["best_loss"]
-            iterations, first_count = restored["iterations"], restored["counter"]
-            t_start -= restored["elapsed"]
-    counter = itertools.count(first_count)
-    if not iterations:
-        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
-        root = _Node(stmts=roots, scored=None, leaves=[])
-        heapq.heappush(queue, (math.inf, next(counter), root))
-    result_scored: Scored | None = None
-
-    def checkpoint():
-        # Saving spends one tie-break number; only the numbers' order matters to the heap.
-        _ckpt.save_search(checkpoint_dir, fp=fp, iterations=iterations,
-                          elapsed=time.perf_counter() - t_start, queue=queue,
-                          counter_next=next(counter), seen=seen, best=best, history=history,
-                          best_loss=best_loss, ctx=ctx)
-
-    while queue and iterations < max_iterations:
+            state = _ckpt.state_from_json(restored, state, node_cls=_Node, scored_cls=Scored)
+            t_start -= state.elapsed
+    while not state.done and state.iteration < max_iterations:
         if max_seconds is not None and time.perf_counter() - t_start > max_seconds:
             break
-        iterations += 1
-        _, _, node = heapq.heappop(queue)
-        if node.scored is not None and node.scored.matched:
-            result_scored = node.scored
-            if ctx.mode == "sequence" and spec.abstraction:
-                result_scored = _abstract(ctx, node, result_scored, iterations, best)
-            _record(history, iterations, node, best_loss, best, t_start, 0)
-            break
-        children = _expand(ctx, node)
-        n_eval = 0
-        if children:
-            scored_children, n_eval = _evaluate(ctx, children, seen, iterations)
-            for child in scored_children:
-                best_loss = min(best_loss, child.scored.loss)
-                _keep_best(best, child.scored, spec.k_best)
-                heapq.heappush(queue, (child.scored.cost, next(counter), child))
-        if node.scored is not None and node.next_leaf < len(node.leaves):
-            heapq.heappush(queue, (node.scored.cost, next(counter), node))
-        _record(history, iterations, node, best_loss, best, t_start, n_eval)
+        state.step()
         if verbose:
-            print(f"[pm.induce] it {iterations}: popped {history['popped'][-1]} "
-                  f"L={history['popped_loss'][-1]:.4g} best L={best_loss:.4g}", flush=True)
-        if checkpoint_dir is not None and iterations % checkpoint_every == 0:
-            checkpoint()
-    if result_scored is None:
-        if not best and ctx.nonfinite:
-            raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to non-finite "
-                               "parameters (float32 overflow?); rescale the trace's variables "
-                               "and thetas to moderate units.")
-        if not best:
-            raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
-        result_scored = best[0]
-    return InductionResult(
-        program=result_scored.program, loss=float(result_scored.loss), iterations=iterations,
-        seconds=time.perf_counter() - t_start, history=history, best=list(best),
-        matched=bool(result_scored.matched), evaluations=ctx.evaluations,
-        compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
+            h = state.history
+            print(f"[pm.induce] it {state.iteration}: popped {h['popped'][-1]} "
+                  f"L={h['popped_loss'][-1]:.4g} best L={state.best_loss:.4g}", flush=True)
+        if checkpoint_dir is not None and state.iteration % checkpoint_every == 0 \
+                and not state.done:
+            _ckpt.save_search(checkpoint_dir, fp=fp, state=state)
+    return state.result(seconds=time.perf_counter() - t_start)
 
 
-def _record(history, it, node, best_loss, best, t_start, n_eval):
+def _record(history, it, node, best_loss, best, seconds, n_eval):
     history["iteration"].append(it)
     history["popped"].append(str(node.scored.program) if node.scored else "<empty>")
     history["popped_loss"].append(float(node.scored.loss) if node.scored else math.inf)
     history["best_loss"].append(float(best_loss))
     history["best_cost"].append(float(best[0].cost) if best else math.inf)
-    history["seconds"].append(time.perf_counter() - t_start)
+    history["seconds"].append(seconds)
     history["candidates"].append(n_eval)
 
 
@@ -416,7 +492,7 @@ def _keep_best(best: list, s: Scored, k: int):
 def _expand(ctx: _Context, node: _Node) -> list[_Child]:
     children: list[_Child] = []
     stmts = node.stmts
-    bound = _bound_params(stmts) if ctx.spec.reuse else []
+    bound = _bound_params(stmts) if ctx.cfg.reuse else []
     if node.scored is None and ctx.mode == "per_step":
         # the empty program: the root hole of each action
         for s in stmts:
@@ -451,13 +527,11 @@ def _expand(ctx: _Context, node: _Node) -> list[_Child]:
 
 def _wrap_root(ctx: _Context, stmts, k) -> list[_Child]:
     """Children `(f root sub)` / `(f sub root)` of statement k, sub a leaf or depth-1 subtree."""
-    from jaxabs.pimachine._dsl import expr_dim
     root = stmts[k].arg
-    d_root = expr_dim(root, ctx.var_dims, set(FUNCTIONS))
+    d_root = expr_dim(root, ctx.var_dims, ctx.functions)
     target = ctx.actions[stmts[k].name]
     out = []
-    for fname in ctx.functions:
-        fn = FUNCTIONS[fname]
+    for fname, fn in ctx.functions.items():
         if fn.arity != 2:
             continue
         for d_new in ctx.dimset:
@@ -490,8 +564,7 @@ def _redundant_fn(stmts, path):
     if len(path) < 2:
         return None
     parent = _get(stmts, path[:-1])
-    fn = FUNCTIONS[parent.fn]
-    if parent.fn not in ("+", "*") or fn.arity != 2:
+    if parent.fn not in ("+", "*") or len(parent.args) != 2:
         return None
     sibling = parent.args[1 - path[-1]]
     return parent.fn if isinstance(sibling, Param) else None
@@ -503,12 +576,12 @@ def _under(path, prefixes):
 
 def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int):
     """Optimises all children x restarts in one jitted call; returns scored `_Node`s."""
-    spec = ctx.spec
+    cfg = ctx.cfg
     uniq, keys = [], set()
     for c in children:
         prog = _make_program(c.stmts, ctx.mode)
         key = _structure_key(prog)
-        if key in keys or prog.size > spec.max_size:
+        if key in keys or prog.size > cfg.max_size:
             continue
         keys.add(key)
         uniq.append(c)
@@ -531,8 +604,8 @@ def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int)
         choices = [ctx.vars_by_dim[ctx.var_dims[_get(c.stmts, path).name]]
                    for _, path in new_vars]
         total = int(np.prod([len(ch) for ch in choices])) if choices else 1
-        n_rest = max(2, min(spec.restarts, total)) if choices else 2
-        n_rest = min(n_rest, spec.restarts)
+        n_rest = max(2, min(cfg.restarts, total)) if choices else 2
+        n_rest = min(n_rest, cfg.restarts)
         if total <= n_rest:
             combos = [i % total for i in range(n_rest)]
         else:
@@ -611,8 +684,8 @@ def _run_batched(ctx: _Context, cap: Capacity, rows_tape, rows_p, rows_v, rows_n
     newp = np.stack([rows_new[i] for i in idx])
     cfg = OptConfig(EvalConfig(ctx.functions, cap.S, ctx.mode, spec.action_error,
                                spec.resolved_length_error),
-                    steps=spec.steps, learning_rate=spec.learning_rate,
-                    inherited_lr=spec.resolve_inherited_lr(), snap_steps=ctx.snap_steps)
+                    steps=ctx.cfg.steps, learning_rate=ctx.cfg.learning_rate,
+                    inherited_lr=ctx.cfg.inherited_lr, snap_steps=ctx.snap_steps)
     outs = []
     for c in range(n_pad // B):
         sl = slice(c * B, (c + 1) * B)
@@ -685,18 +758,13 @@ def _abstract(ctx: _Context, node: _Node, scored: Scored, iteration: int, best: 
         children = [_Child(r, ()) for r in rows]
         scored_children, _ = _evaluate_keep_values(ctx, children, iteration)
         for ch in scored_children:
-            _keep_best(best, ch.scored, ctx.spec.k_best)
+            _keep_best(best, ch.scored, ctx.cfg.k_best)
             if ch.scored.matched and ch.scored.cost < best_sc.cost:
                 best_sc = ch.scored
         if best_sc is not scored:
             stmts = [s for s in best_sc.program.statements]
             scored = best_sc
     return best_sc
-
-
-def _shared_paths(stmts) -> tuple:
-    return tuple(p for p, leaf in _leaf_paths(stmts)
-                 if isinstance(leaf, Param) and leaf.name is not None)
 
 
 def _evaluate_keep_values(ctx: _Context, children: list[_Child], iteration: int):
