@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 
 __all__ = ["Rule", "Task", "make_tasks", "rules", "run_rule", "run_zoo"]
 
@@ -528,10 +528,21 @@ def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: fl
           description="Perceptor gradients with the library defaults on 8 env x program pairs "
           "(images/vectors, Gaussian/categorical/mixed symbols, discrete/continuous/multi-"
           "discrete actions, horizons 1-200, dense/sparse rewards, host/JAX, stateful), 3 "
-          "seeds; the thesis's literal rule beside it (full mode: every ablation).")
+          "seeds; full mode adds the thesis's literal rule and every ablation.",
+          settings={
+              "rules": Setting("default", "", "comma list of rules (empty: every rule)"),
+              "tasks": Setting("", "", "comma list of task short names (empty: all)"),
+              "scale": Setting(1.0, 2.0, "iteration-budget scale"),
+              "seeds": Setting(3, 3, "seeds per task (vmapped)"),
+              "timing": Setting(True, True, "measure the cost per iteration against the "
+                                "previous default"),
+          })
 def run(ctx):
-    names = QUICK_RULES if ctx.quick else tuple(rules())
-    return run_zoo(ctx.out_dir, rule_names=names, scale=1.0 if ctx.quick else 2.0, log=ctx.log)
+    s = ctx.settings
+    names = tuple(r for r in s["rules"].split(",") if r) or tuple(rules())
+    return run_zoo(ctx.out_dir, rule_names=names, scale=s["scale"], seeds=s["seeds"],
+                   task_names=tuple(t for t in s["tasks"].split(",") if t) or None,
+                   timing=s["timing"], log=ctx.log)
 
 
 def main(argv=None) -> int:
