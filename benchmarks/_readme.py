@@ -52,6 +52,29 @@ HEADLINES = {
          lambda m: f"{m['is_samples_per_s']:.2g}; {m['is_dp_ess_fraction_median']:.2f} of N",
          lambda m: f"prior proposal ESS {m['is_ess_median']:.0f}", ""),
     ],
+    "perceptor-zoo": [
+        ("zoo tasks x seeds reaching 95% of the optimum greedily, without collapse (8 tasks x 3)",
+         lambda m: _pct(m["default_success_fraction"]),
+         lambda m: (f"thesis eq. 39-41: {_pct(m['thesis (eq. 39-41)_success_fraction'])}"
+                    if "thesis (eq. 39-41)_success_fraction" in m else "thesis rule: full mode"),
+         "—"),
+        ("cost per iteration, default / previous default",
+         lambda m: f"{m['default_over_previous_s_per_iteration']:.2f}×", lambda m: "", "—"),
+    ],
+    "perceptor-cartpole": [
+        ("return after the quick run (max 100): perceptor / policy gradients / PPO",
+         lambda m: f"{m['perceptor_final_return']:.1f}",
+         lambda m: f"PG {m['policy_final_return']:.1f}, PPO {m['ppo_final_return']:.1f}",
+         "perceptor 3000 it vs PG 7000 it to 195"),
+        ("rendered env steps/s (twin, pure-JAX program)",
+         lambda m: f"{m['steps_per_s_twin_jax']:.2g}",
+         lambda m: f"host LQR costs {m['host_over_jax_cost_twin']:.2f}×", "—"),
+    ],
+    "perceptor-gridworld": [
+        ("go to pose, greedy return after the quick run (optimum in the thesis column)",
+         lambda m: f"{m['eval_return[go_to_pose_autoencoding]']:.2f}",
+         lambda m: "", lambda m: f"optimum {m['optimal_return_go_to_pose']:.2f}"),
+    ],
     "pimachine-physics": [
         ("oscillator law exact at noise 0 / 1e-3 / 1e-2",
          lambda m: "/".join(_pct(m[f"exact_pi-machine_noise{n}"]) for n in ("0", "0.001", "0.01")),
@@ -120,7 +143,8 @@ def _rows(record: dict) -> list[dict]:
         return rows
     m = record.get("metrics", {})
     if record.get("suite") in HEADLINES:
-        return [{"result": r, "jaxabs": _safe(j, m), "baseline": _safe(b, m), "thesis": t}
+        return [{"result": r, "jaxabs": _safe(j, m), "baseline": _safe(b, m),
+                 "thesis": _safe(t, m)}
                 for r, j, b, t in HEADLINES[record["suite"]]]
     metrics = [(k, v) for k, v in record.get("metrics", {}).items()
                if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
