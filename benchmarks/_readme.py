@@ -154,8 +154,10 @@ def _rows(record: dict) -> list[dict]:
 def render(records: Sequence[dict]) -> str:
     """The markdown between the markers."""
     by_name = {r["suite"]: r for r in records}
+    listed = {n for _, names in METHODS for n in names}
+    others = ("Other suites", tuple(sorted(n for n in by_name if n not in listed)))
     out = []
-    for title, names in METHODS:
+    for title, names in (*METHODS, others):
         present = [by_name[n] for n in names if n in by_name]
         if not present:
             continue
@@ -169,8 +171,11 @@ def render(records: Sequence[dict]) -> str:
         envs = {(r["environment"].get("device_kind", "?"), r["environment"].get("cpu_count", "?"),
                  r["environment"].get("date", "?")[:10], "quick" if r.get("quick") else "full")
                 for r in present if "environment" in r}
-        out += ["", "<sub>" + "; ".join(f"{m} mode on {d} ({c} CPUs), {day}"
-                                        for d, c, day, m in sorted(envs)) + "</sub>", ""]
+        out.append("")
+        if envs:
+            out += ["<sub>" + "; ".join(f"{m} mode on {d} ({c} CPUs), {day}"
+                                        for d, c, day, m in sorted(tuple(map(str, e)) for e in envs))
+                    + "</sub>", ""]
     return "\n".join(out).rstrip() + "\n"
 
 

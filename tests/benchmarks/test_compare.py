@@ -39,14 +39,15 @@ def test_readme_tables_replace_only_the_marked_block(tmp_path):
         "headline": [{"result": "cubes < 10 cm", "jaxabs": 1.0, "baseline": "IS 0.97 | x",
                       "thesis": "73%"}],
         "environment": {"device_kind": "cpu", "cpu_count": 2, "date": "2026-12-18T10:00"}}))
-    (res / "infer.json").write_text(json.dumps({
-        "suite": "infer", "quick": False, "metrics": {"p": 0.2115, "flag": True, "n": 4}}))
+    (res / "toy.json").write_text(json.dumps({
+        "suite": "toy", "quick": False, "metrics": {"p": 0.2115, "flag": True, "n": 4}}))
     readme = tmp_path / "README.md"
     readme.write_text("intro\n<!-- results:begin -->\nold\n<!-- results:end -->\nafter\n")
     text = update_readme(readme, res)
     assert text.startswith("intro\n<!-- results:begin -->\n**GLIDE (ch. 3)**")
     assert "| `glide` | cubes < 10 cm | 1 | IS 0.97 \\| x | 73% |" in text
-    assert "| `infer` | p | 0.2115 |  |  |" in text and "| `infer` | n | 4 |" in text
+    assert "**Other suites**" in text  # a suite no method lists still shows
+    assert "| `toy` | p | 0.2115 |  |  |" in text and "| `toy` | n | 4 |" in text
     assert "flag" not in text and "old" not in text and text.endswith("<!-- results:end -->\nafter\n")
     assert "quick mode on cpu (2 CPUs), 2026-12-18" in text
     readme.write_text("no markers\n")
