@@ -1,0 +1,64 @@
+"""Known answers for GLIDE: the DP's cell length prior and the mixture's hard-EM rounds."""
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import integrate
+
+from jaxabs import glide
+from jaxabs.glide import _dp
+
+# log g(l) at float32: the values are at most ~30 in magnitude (ulp 2e-6 there), so 1e-5 is
+# a few float32 ulp of the result (the closed form is evaluated with expm1/log1p, no cancellation).
+F32_ATOL = 1e-5
+
+
+def _g_by_hand(l, p):
+    """E[(l + D)^p], D = U' - U triangular on [-1, 1]: E[D] = E[D^3] = 0, E[D^2] = 1/6,
+    E[D^4] = 2 (1/5 - 1/6) = 1/15, so the binomial expansion gives these polynomials."""
+    return {1: l, 3: l ** 3 + l / 2, 5: l ** 5 + 5 * l ** 3 / 3 + l / 3}[p]
+
+
+def _g_by_quadrature(l, p):
+    """g(l) = int_{-1}^{1} (1 - |d|) (l + d)^p dd (the density of U' - U is 1 - |d|)."""
+    val, err = integrate.quad(lambda d: (1 - abs(d)) * (l + d) ** p, -1, 1, points=[0.0])
+    assert err < 1e-9 * val
+    return val
+
+
+@pytest.mark.parametrize("p", [1, 3, 5])
+def test_cell_length_prior_is_the_cell_average_of_the_dirichlet_density(p):
+    ls = np.array([1, 2, 3, 7, 40], np.float32)
+    got = np.asarray(_dp.length_prior(jnp.log(ls), jnp.float32(p), jnp.float32(1.0)))
+    quad = np.log([_g_by_quadrature(float(l), p) for l in ls])
+    hand = np.log([_g_by_hand(float(l), p) for l in ls])
+    np.testing.assert_allclose(hand, quad, rtol=1e-12)       # the two references agree
+    np.testing.assert_allclose(got, quad, rtol=0, atol=F32_ATOL)
+    # worked cases: g(1) = 1 for p = 1, 3/2 for p = 3 (so log g(1) = 0 and log 1.5)
+    assert {1: 0.0, 3: np.log(1.5)}.get(p, got[0]) == pytest.approx(got[0], abs=F32_ATOL)
+    # without the cell flag it is the plain Dirichlet term p log l
+    plain = np.asarray(_dp.length_prior(jnp.log(ls), jnp.float32(p), jnp.float32(0.0)))
+    np.testing.assert_allclose(plain, p * np.log(ls), rtol=0, atol=F32_ATOL)
+
+
+def test_chain_log_z_with_the_cell_prior_sums_over_every_segmentation():
+    """Prior-only chain (no likelihood), K = 3 segments (alpha = 4, p = 3), T = 7: log Z is the
+    logsumexp over all C(6, 2) = 15 compositions of sum_j log g(l_j), g(l) = l^3 + l/2."""
+    t, k = 7, 3
+    prefix = jnp.zeros((t + 1,), jnp.float32)
+    terms = []
+    for inner in itertools.combinations(range(1, t), k - 1):
+        lens = np.diff([0, *inner, t])
+        terms.append(sum(np.log(_g_by_hand(float(n), 3)) for n in lens))
+    want = np.logaddexp.reduce(terms)
+    plain_want = np.logaddexp.reduce([3 * np.log(np.diff([0, *c, t])).sum()
+                                      for c in itertools.combinations(range(1, t), k - 1)])
+    for cell, ref in ((True, want), (False, plain_want)):
+        sc = glide.thesis_scores(prefix, k, 60.0, 3.0, 1.2, with_likelihood=False,
+                                 cell_prior=cell)
+        got = float(glide.chain_log_z(sc, t))
+        # a sum of 15 terms of magnitude ~20 in float32: 1e-5 relative (~100 ulp) is the bound
+        assert got == pytest.approx(ref, rel=1e-5), (cell, got, ref)
+    assert abs(want - plain_want) > 0.1   # 0.44 here: far outside the tolerance
