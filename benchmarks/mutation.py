@@ -263,10 +263,15 @@ def run_tests(scratch: Path, tests: list[str], timeout: float) -> tuple[str, flo
 
 
 def run(files: list[str], *, per_module: int | None, seed: int, results_path: Path,
-        timeout: float | None = None, root: Path = ROOT, log=print) -> dict:
-    """Runs the sampled mutants of `files` not yet in `results_path`; returns the results dict."""
+        timeout: float | None = None, root: Path = ROOT, tests_map: dict | None = None,
+        log=print) -> dict:
+    """Runs the sampled mutants of `files` not yet in `results_path`; returns the results dict.
+
+    `tests_map` (default `TESTS`) maps each file to its test files."""
+    tests_map = TESTS if tests_map is None else tests_map
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     scratch = make_scratch(root)
+    baseline: dict[tuple, float] = {}
     try:
         for file in files:
             text = (root / file).read_text()
@@ -274,10 +279,12 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
                     if result_key(file, text, m) not in results]
             if not todo:
                 continue
-            tests = TESTS[file]
-            status, base = run_tests(scratch, tests, timeout or 1800)
-            if status != "survived":
-                raise RuntimeError(f"mutation: the tests of {file} fail unmutated ({tests}).")
+            tests = tests_map[file]
+            if tuple(tests) not in baseline:    # unmutated run: must pass; its time sets the timeout
+                status, baseline[tuple(tests)] = run_tests(scratch, tests, timeout or 1800)
+                if status != "survived":
+                    raise RuntimeError(f"mutation: the tests of {file} fail unmutated ({tests}).")
+            base = baseline[tuple(tests)]
             limit = timeout or max(60.0, 3.0 * base)
             log(f"{file}: {len(todo)} mutants, tests {base:.0f} s, timeout {limit:.0f} s")
             target = scratch / file
@@ -334,7 +341,8 @@ def print_table(summary: dict, log=print) -> None:
 def _select(prefixes: list[str] | None) -> list[str]:
     files = list(TESTS)
     if prefixes:
-        files = [f for f in files if any(f.startswith(p.rstrip("/")) for p in prefixes)]
+        files = [f for p in prefixes for f in files if f.startswith(p.rstrip("/"))]
+        files = list(dict.fromkeys(files))   # in the order of the prefixes, once each
         if not files:
             raise SystemExit(f"mutation: no scoped module matches {prefixes}; scope: {list(TESTS)}")
     return files
