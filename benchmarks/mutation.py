@@ -40,7 +40,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENTS = Path(__file__).with_name("mutation_equivalents.json")
 
-# Module -> the test files that guard it (paths relative to the repository root).
+# Module -> the test files (or pytest node ids) that guard it, relative to the repository root.
+# Known-answer tests first: pytest runs files in the order given and stops at the first failure.
+_KNOWN = "tests/glide/test_known_answers.py"
 _GLIDE = ["tests/glide/test_dp.py", "tests/glide/test_model.py"]
 TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_train.py": ["tests/perceptor/test_train.py"],
@@ -55,16 +57,19 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/pimachine/_batched.py": ["tests/pimachine/test_batched.py"],
     "jaxabs/pimachine/_dsl.py": ["tests/pimachine/test_dsl.py"],
     "jaxabs/glide/_model.py": _GLIDE,
-    "jaxabs/glide/_dp.py": ["tests/glide/test_dp.py"],
+    "jaxabs/glide/_dp.py": [_KNOWN, "tests/glide/test_dp.py"],
     "jaxabs/glide/_infer.py": _GLIDE,
     "jaxabs/glide/_infer_alg1.py": _GLIDE,
     "jaxabs/glide/_infer_dp.py": _GLIDE,
     "jaxabs/glide/_infer_is_dp.py": _GLIDE,
-    "jaxabs/glide/_infer_mixture.py": _GLIDE,
+    "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE],
     "jaxabs/glide/_localise.py": ["tests/glide/test_model.py", "tests/glide/test_pipeline.py"],
     "jaxabs/infer/_importance.py": ["tests/infer/test_importance.py", "tests/infer/test_nonfinite.py"],
     "jaxabs/infer/_weights.py": ["tests/infer/test_weights.py"],
-    "jaxabs/infer/_enumerate.py": ["tests/infer/test_importance.py"],
+    "jaxabs/infer/_enumerate.py": [
+        "tests/infer/test_enumerate_known.py",
+        "tests/infer/test_importance.py::test_enumerate_masked_model_matches_exact_marginals",
+        "tests/infer/test_importance.py::test_enumerate_shape_changing_model"],
     "jaxabs/infer/_examples.py": ["tests/infer/test_importance.py"],
     "jaxabs/_checkpoint.py": ["tests/test_utilities.py", "tests/reliability/test_checkpoint_trust.py"],
     "jaxabs/_host_program.py": ["tests/test_host_program.py"],

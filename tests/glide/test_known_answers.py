@@ -62,3 +62,36 @@ def test_chain_log_z_with_the_cell_prior_sums_over_every_segmentation():
         # a sum of 15 terms of magnitude ~20 in float32: 1e-5 relative (~100 ulp) is the bound
         assert got == pytest.approx(ref, rel=1e-5), (cell, got, ref)
     assert abs(want - plain_want) > 0.1   # 0.44 here: far outside the tolerance
+
+
+# Two actions at A = (0, 0) and B = (0.3, 0), 8 fixations each (jitter <= 2 mm), three
+# transition fixations off the line between them: the exact segmentation is [0, 8, 11, 19].
+_JITTER = np.array([[0.002, -0.001], [-0.001, 0.002], [0.001, 0.001], [-0.002, -0.002],
+                    [0.0, 0.002], [0.002, 0.0], [-0.001, -0.001], [0.0, -0.002]])
+_FIX = np.concatenate([_JITTER, [[0.1, 0.1], [0.15, 0.12], [0.2, 0.1]],
+                       _JITTER + [0.3, 0.0]]).astype(np.float32)
+_EXACT = [0, 8, 11, 19]
+
+
+def test_mixture_hard_em_turns_a_wrong_initial_segmentation_into_the_exact_one():
+    """The candidate peaks put B's item at (0.2, 0.06), near the transition: with no EM round
+    the DP extends action 1 over the transition and starts action 2 at the last B fixation.
+    One round of location updates (responsibility-weighted means, r ~ 0.999 and equal within
+    1e-5 for every cluster fixation) moves both items to their cluster means (0.000125,
+    -0.000125) and (0.300125, -0.000125), after which the DP gives the exact cuts."""
+    from jaxabs.glide import _infer_mixture as mx
+
+    fix = jnp.asarray(_FIX)
+    peaks = jnp.asarray([[0.0, 0.0], [0.2, 0.06]], jnp.float32)
+    out = {}
+    for it in (0, 2):
+        cfg = mx.MixtureConfig(sigma=0.03, iterations=it)
+        cuts, _, _, locs = mx._mixture_run(fix, jnp.int32(19), glide.pair_prefix(fix),
+                                           jnp.arange(2, dtype=jnp.int32), peaks, cfg=cfg,
+                                           num_items=2)
+        out[it] = np.asarray(cuts), np.asarray(locs)
+    np.testing.assert_array_equal(out[0][0], [0, 11, 18, 19])
+    np.testing.assert_allclose(out[0][1], peaks)                  # no round: locations unchanged
+    np.testing.assert_array_equal(out[2][0], _EXACT)
+    means = np.array([[0.000125, -0.000125], [0.300125, -0.000125]])
+    np.testing.assert_allclose(out[2][1], means, rtol=0, atol=1e-5)
