@@ -46,7 +46,8 @@ _KNOWN = "tests/glide/test_known_answers.py"
 _GLIDE = ["tests/glide/test_dp.py", "tests/glide/test_model.py"]
 TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_train.py": ["tests/perceptor/test_train.py"],
-    "jaxabs/perceptor/_ppo.py": ["tests/perceptor/test_train.py", "tests/perceptor/test_baselines.py"],
+    "jaxabs/perceptor/_ppo.py": ["tests/perceptor/test_train.py",
+                                 "tests/perceptor/test_baselines.py"],
     "jaxabs/perceptor/_symbols.py": ["tests/perceptor/test_symbols.py"],
     "jaxabs/pimachine/_interpreter.py": ["tests/pimachine/test_interpreter.py"],
     "jaxabs/pimachine/_tape.py": ["tests/pimachine/test_interpreter.py"],
@@ -64,14 +65,16 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/glide/_infer_is_dp.py": _GLIDE,
     "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE],
     "jaxabs/glide/_localise.py": ["tests/glide/test_model.py", "tests/glide/test_pipeline.py"],
-    "jaxabs/infer/_importance.py": ["tests/infer/test_importance.py", "tests/infer/test_nonfinite.py"],
+    "jaxabs/infer/_importance.py": ["tests/infer/test_importance.py",
+                                    "tests/infer/test_nonfinite.py"],
     "jaxabs/infer/_weights.py": ["tests/infer/test_weights.py"],
     "jaxabs/infer/_enumerate.py": [
         "tests/infer/test_enumerate_known.py",
         "tests/infer/test_importance.py::test_enumerate_masked_model_matches_exact_marginals",
         "tests/infer/test_importance.py::test_enumerate_shape_changing_model"],
     "jaxabs/infer/_examples.py": ["tests/infer/test_importance.py"],
-    "jaxabs/_checkpoint.py": ["tests/test_utilities.py", "tests/reliability/test_checkpoint_trust.py"],
+    "jaxabs/_checkpoint.py": ["tests/test_utilities.py",
+                              "tests/reliability/test_checkpoint_trust.py"],
     "jaxabs/_host_program.py": ["tests/test_host_program.py"],
 }
 
@@ -285,7 +288,7 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
             if not todo:
                 continue
             tests = tests_map[file]
-            if tuple(tests) not in baseline:    # unmutated run: must pass; its time sets the timeout
+            if tuple(tests) not in baseline:   # unmutated: must pass; its time sets the timeout
                 status, baseline[tuple(tests)] = run_tests(scratch, tests, timeout or 1800)
                 if status != "survived":
                     raise RuntimeError(f"mutation: the tests of {file} fail unmutated ({tests}).")

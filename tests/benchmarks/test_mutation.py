@@ -34,7 +34,7 @@ def test_mutants_are_one_line_parse_and_cover_the_operator_kinds(tmp_path):
     for m in ms:
         new = m.source.splitlines()
         assert len(new) == len(orig)
-        diff = [i for i, (a, b) in enumerate(zip(orig, new)) if a != b]
+        diff = [i for i, (a, b) in enumerate(zip(orig, new, strict=True)) if a != b]
         assert diff == [m.line - 1]                       # exactly the stated line changed
         assert new[m.line - 1].strip() == m.mutated and orig[m.line - 1].strip() == m.original
         ast.parse(m.source)

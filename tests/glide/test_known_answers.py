@@ -15,15 +15,15 @@ from jaxabs.glide import _dp
 F32_ATOL = 1e-5
 
 
-def _g_by_hand(l, p):
-    """E[(l + D)^p], D = U' - U triangular on [-1, 1]: E[D] = E[D^3] = 0, E[D^2] = 1/6,
+def _g_by_hand(n, p):
+    """g(n) = E[(n + D)^p], D = U' - U triangular on [-1, 1]: E[D] = E[D^3] = 0, E[D^2] = 1/6,
     E[D^4] = 2 (1/5 - 1/6) = 1/15, so the binomial expansion gives these polynomials."""
-    return {1: l, 3: l ** 3 + l / 2, 5: l ** 5 + 5 * l ** 3 / 3 + l / 3}[p]
+    return {1: n, 3: n ** 3 + n / 2, 5: n ** 5 + 5 * n ** 3 / 3 + n / 3}[p]
 
 
-def _g_by_quadrature(l, p):
-    """g(l) = int_{-1}^{1} (1 - |d|) (l + d)^p dd (the density of U' - U is 1 - |d|)."""
-    val, err = integrate.quad(lambda d: (1 - abs(d)) * (l + d) ** p, -1, 1, points=[0.0])
+def _g_by_quadrature(n, p):
+    """g(n) = int_{-1}^{1} (1 - |d|) (n + d)^p dd (the density of U' - U is 1 - |d|)."""
+    val, err = integrate.quad(lambda d: (1 - abs(d)) * (n + d) ** p, -1, 1, points=[0.0])
     assert err < 1e-9 * val
     return val
 
@@ -32,8 +32,8 @@ def _g_by_quadrature(l, p):
 def test_cell_length_prior_is_the_cell_average_of_the_dirichlet_density(p):
     ls = np.array([1, 2, 3, 7, 40], np.float32)
     got = np.asarray(_dp.length_prior(jnp.log(ls), jnp.float32(p), jnp.float32(1.0)))
-    quad = np.log([_g_by_quadrature(float(l), p) for l in ls])
-    hand = np.log([_g_by_hand(float(l), p) for l in ls])
+    quad = np.log([_g_by_quadrature(float(n), p) for n in ls])
+    hand = np.log([_g_by_hand(float(n), p) for n in ls])
     np.testing.assert_allclose(hand, quad, rtol=1e-12)       # the two references agree
     np.testing.assert_allclose(got, quad, rtol=0, atol=F32_ATOL)
     # worked cases: g(1) = 1 for p = 1, 3/2 for p = 3 (so log g(1) = 0 and log 1.5)
