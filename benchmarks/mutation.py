@@ -272,12 +272,16 @@ def run_tests(scratch: Path, tests: list[str], timeout: float) -> tuple[str, flo
 
 def run(files: list[str], *, per_module: int | None, seed: int, results_path: Path,
         timeout: float | None = None, root: Path = ROOT, tests_map: dict | None = None,
-        log=print) -> dict:
+        retry_survivors: bool = False, log=print) -> dict:
     """Runs the sampled mutants of `files` not yet in `results_path`; returns the results dict.
 
-    `tests_map` (default `TESTS`) maps each file to its test files."""
+    `tests_map` (default `TESTS`) maps each file to its test files; `retry_survivors` runs the
+    survivors of `files` again (after tests were added: results are keyed by module content)."""
     tests_map = TESTS if tests_map is None else tests_map
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    if retry_survivors:
+        results = {k: r for k, r in results.items()
+                   if not (r["status"] == "survived" and r["file"] in files)}
     scratch = make_scratch(root)
     baseline: dict[tuple, float] = {}
     try:
@@ -368,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--summary", type=Path, default=ROOT / "results" / "mutation_summary.json")
     ap.add_argument("--list", action="store_true", help="print the sampled mutants, run nothing")
     ap.add_argument("--report", action="store_true", help="summarise the results file only")
+    ap.add_argument("--retry-survivors", action="store_true",
+                    help="run the selected modules' survivors again (e.g. after adding tests)")
     a = ap.parse_args(argv)
     files = _select(a.modules)
     if a.list:
@@ -379,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
         results = json.loads(a.results.read_text()) if a.results.exists() else {}
     else:
         results = run(files, per_module=a.per_module, seed=a.seed, results_path=a.results,
-                      timeout=a.timeout)
+                      timeout=a.timeout, retry_survivors=a.retry_survivors)
     summary = summarise(results, files)
     a.summary.parent.mkdir(parents=True, exist_ok=True)
     a.summary.write_text(json.dumps(summary, indent=1))

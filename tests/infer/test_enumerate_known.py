@@ -16,6 +16,7 @@ def _model(x):
     z = numpyro.sample("z", dist.Bernoulli(0.3))
     mu = numpyro.sample("mu", dist.Normal(2.0 * z, 1.0))
     numpyro.sample("x", dist.Normal(mu, 1.0), obs=x)
+    return mu
 
 
 # log p(x, z = v) = log P(z = v) - log(2 pi * 2) / 2 - (x - 2 v)^2 / 4, at x = 0.5:
@@ -47,6 +48,9 @@ def test_log_evidence_and_posterior_match_the_closed_form(enum):
     np.testing.assert_allclose(np.exp(enum.log_probs), np.exp(LOG_JOINT - LOG_EVIDENCE),
                                atol=Z_MC * se.max())
     assert float(np.exp(enum.log_probs).sum()) == pytest.approx(1.0, abs=1e-6)
+    for r in enum.results:   # the traced (vectorized) path keeps the model's return value
+        assert r.samples["mu"].shape == (4000,)
+        np.testing.assert_array_equal(r.returns, r.samples["mu"])
 
 
 def test_log_evidence_stderr_is_the_delta_method(enum):
