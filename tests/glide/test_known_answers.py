@@ -82,7 +82,8 @@ def test_mixture_hard_em_turns_a_wrong_initial_segmentation_into_the_exact_one()
     from jaxabs.glide import _infer_mixture as mx
 
     fix = jnp.asarray(_FIX)
-    peaks = jnp.asarray([[0.0, 0.0], [0.2, 0.06]], jnp.float32)
+    # a third, far-away candidate (as `density_peaks` pads with) that no action takes
+    peaks = jnp.asarray([[0.0, 0.0], [0.2, 0.06], [1e3, 1e3]], jnp.float32)
     out = {}
     for it in (0, 2):
         cfg = mx.MixtureConfig(sigma=0.03, iterations=it)
@@ -91,7 +92,38 @@ def test_mixture_hard_em_turns_a_wrong_initial_segmentation_into_the_exact_one()
                                            num_items=2)
         out[it] = np.asarray(cuts), np.asarray(locs)
     np.testing.assert_array_equal(out[0][0], [0, 11, 18, 19])
-    np.testing.assert_allclose(out[0][1], peaks)                  # no round: locations unchanged
+    np.testing.assert_allclose(out[0][1], peaks[:2])              # no round: locations unchanged
     np.testing.assert_array_equal(out[2][0], _EXACT)
     means = np.array([[0.000125, -0.000125], [0.300125, -0.000125]])
     np.testing.assert_allclose(out[2][1], means, rtol=0, atol=1e-5)
+
+
+def test_density_peaks_keeps_modes_one_bin_beyond_the_suppression_radius():
+    """Clusters of 9, 8 and 8 fixations at y = 0.05, 0 and 0.10 (x = 0): 5 bins apart with
+    1 cm bins, one more than the dilation radius r = min_distance / bin = 4. Blurred (sigma 1.5
+    bins), a side cluster peaks at 8 + 9 e^(-25/4.5) = 8.04 and its window's highest other
+    value is at 4 bins, 9 e^(-1/4.5) + 8 e^(-16/4.5) = 7.44, so all three are modes (strongest
+    first) and the fourth slot is the far-away padding; a window one bin wider would reach the
+    middle peak (9.03) and drop a side mode. Each mode is a bin centre: within half a bin."""
+    f = np.array([[0.0, 0.05]] * 9 + [[0.0, 0.0]] * 8 + [[0.0, 0.10]] * 8)
+    peaks = glide.density_peaks(f, 4)
+    np.testing.assert_allclose(peaks[0], [0.0, 0.05], atol=0.005)
+    np.testing.assert_allclose(np.sort(peaks[1:3, 1]), [0.0, 0.10], atol=0.005)
+    np.testing.assert_allclose(peaks[1:3, 0], 0.0, atol=0.005)
+    np.testing.assert_array_equal(peaks[3], [1e3, 1e3])
+
+
+def test_fit_diagonal_normal_by_hand():
+    """x = 0, 1, 2, 3, 100 and y = 0, 10, 20, 30, -50. Robust: medians (2, 10), absolute
+    deviations x 2, 1, 0, 1, 98 (median 1) and y 10, 0, 10, 20, 60 (median 10), so variances
+    1.4826^2 = 2.19810 and 14.826^2 = 219.810. Plain: means (21.2, 2), population variances
+    2002.8 - 21.2^2 = 1553.36 and 780 - 2^2 = 776. Identical points get the `min_var` floor."""
+    p = np.array([[0, 0], [1, 10], [2, 20], [3, 30], [100, -50]], float)
+    mu, cov = glide.fit_diagonal_normal(p, robust=True)
+    np.testing.assert_allclose(mu, [2.0, 10.0], rtol=1e-12)
+    np.testing.assert_allclose(cov, np.diag([1.4826 ** 2, 14.826 ** 2]), rtol=1e-12)
+    mu, cov = glide.fit_diagonal_normal(p)
+    np.testing.assert_allclose(mu, [21.2, 2.0], rtol=1e-12)
+    np.testing.assert_allclose(cov, np.diag([1553.36, 776.0]), rtol=1e-12)
+    mu, cov = glide.fit_diagonal_normal(np.ones((3, 2)), robust=True, min_var=1e-4)
+    np.testing.assert_allclose(cov, np.diag([1e-4, 1e-4]), rtol=1e-12)
