@@ -22,11 +22,43 @@ from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
+from jaxabs._validate import MAX_MESSAGE, check_name
 from jaxabs.pimachine._functions import BUILTINS, KEYWORDS, FunctionSet, as_function_set
 from jaxabs.pimachine._functions import NUMBER as _NUMBER
 
 __all__ = ["Var", "Param", "Call", "Action", "Do", "Program", "parse", "ParseError",
-           "ProgramTypeError", "Node"]
+           "ProgramTypeError", "Node", "MAX_DEPTH", "MAX_TEXT", "check_symbol"]
+
+MAX_DEPTH = 100
+"""The deepest nesting a program may have: brackets in `parse`, nodes in a constructed tree.
+
+`parse` raises `ParseError` on text nested deeper; `Call`, `Action` and `Do` raise
+`ValueError` when built deeper. Every tree walk (printing, `==`, `hash`, depth,
+complexity, execution) is therefore bounded far below Python's recursion limit.
+"""
+
+MAX_TEXT = 100_000
+"""The longest program text `parse` reads, in characters (longer is a `ParseError`)."""
+
+_SYMBOL_RX = re.compile(r"(?!" + _NUMBER.pattern + r"\Z)[^\s()\[\]]+")
+
+
+def check_symbol(where: str, name: str, value, *, reserved=()) -> str:
+    """A name that `str(program)` prints and `parse` reads back: a printable token without
+    whitespace or brackets that is not a number, a keyword (`do`, `let`) or in `reserved`."""
+    return check_name(where, name, value, reserved=(*KEYWORDS, *reserved), pattern=_SYMBOL_RX)
+
+
+def _nest(node) -> int:
+    return getattr(node, "_nest", 0)
+
+
+def _set_nest(node, children) -> None:
+    n = 1 + max((_nest(c) for c in children), default=0)
+    if n > MAX_DEPTH:
+        raise ValueError(f"{type(node).__name__}: the program is nested {n} levels deep, more "
+                         f"than pm.MAX_DEPTH = {MAX_DEPTH}.")
+    object.__setattr__(node, "_nest", n)
 
 
 # ----------------------------------------------------------------------------- AST
@@ -89,6 +121,11 @@ class Call:
     fn: str
     args: tuple[Node, ...]
 
+    def __post_init__(self):
+        _set_nest(self, self.args)
+        object.__setattr__(self, "_depth", 1 + max(
+            (getattr(a, "_depth", 0) for a in self.args), default=-1))  # (pi): depth 0
+
     def __str__(self) -> str:
         return "(" + " ".join([self.fn, *map(str, self.args)]) + ")"
 
@@ -100,6 +137,9 @@ class Action:
     name: str
     arg: Node
 
+    def __post_init__(self):
+        _set_nest(self, (self.arg,))
+
     def __str__(self) -> str:
         return f"({self.name} {self.arg})"
 
@@ -110,6 +150,9 @@ class Do:
 
     body: tuple[Action, ...]
 
+    def __post_init__(self):
+        _set_nest(self, self.body)
+
     def __str__(self) -> str:
         return "(" + " ".join(["do", *map(str, self.body)]) + ")"
 
@@ -119,15 +162,16 @@ Node = Var | Param | Call
 
 def iter_nodes(node) -> Iterator:
     """All nodes of an expression/action/sequence, parents before children (preorder)."""
-    yield node
-    if isinstance(node, Call):
-        for a in node.args:
-            yield from iter_nodes(a)
-    elif isinstance(node, Action):
-        yield from iter_nodes(node.arg)
-    elif isinstance(node, Do):
-        for s in node.body:
-            yield from iter_nodes(s)
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        yield n
+        if isinstance(n, Call):
+            stack.extend(reversed(n.args))
+        elif isinstance(n, Action):
+            stack.append(n.arg)
+        elif isinstance(n, Do):
+            stack.extend(reversed(n.body))
 
 
 def replace_at(node, path, new):
@@ -141,13 +185,14 @@ def replace_at(node, path, new):
 
 def expr_depth(node) -> int:
     """Depth of an expression: a leaf is 0, a call is 1 + its deepest argument."""
-    if isinstance(node, Call):
-        return 1 + max((expr_depth(a) for a in node.args), default=-1)  # (pi): depth 0
-    return 0
+    return getattr(node, "_depth", 0) if isinstance(node, Call) else 0
 
 
 # ----------------------------------------------------------------------------- tokenizer
 _TOKEN = re.compile(r"\s*(?:(?P<open>[(\[])|(?P<close>[)\]])|(?P<atom>[^\s()\[\]]+))")
+
+
+_WINDOW = 40  # characters of the offending line shown either side of the error
 
 
 class ParseError(ValueError):
@@ -156,11 +201,18 @@ class ParseError(ValueError):
     def __init__(self, msg: str, text: str, pos: int):
         line_start = text.rfind("\n", 0, pos) + 1
         line_end = text.find("\n", pos)
-        line = text[line_start:line_end if line_end >= 0 else len(text)]
+        line_end = line_end if line_end >= 0 else len(text)
         self.line = text.count("\n", 0, pos) + 1  # 1-based
         self.column = pos - line_start + 1  # 1-based
+        lo, hi = max(line_start, pos - _WINDOW), min(line_end, pos + _WINDOW)
+        shown = ("..." if lo > line_start else "") + text[lo:hi] + (
+            "..." if hi < line_end else "")
+        caret = pos - lo + (3 if lo > line_start else 0)
+        if len(msg) > MAX_MESSAGE - 2 * _WINDOW - 60:
+            keep = (MAX_MESSAGE - 2 * _WINDOW - 65) // 2
+            msg = msg[:keep] + " ... " + msg[-keep:]
         super().__init__(f"{msg} at line {self.line}, column {self.column} (position {pos}):"
-                         f"\n  {line}\n  {' ' * (pos - line_start)}^")
+                         f"\n  {shown}\n  {' ' * caret}^")
         self.pos = pos
 
 
@@ -169,13 +221,19 @@ class ProgramTypeError(TypeError):
 
     def __init__(self, msg: str, node=None):
         where = f" in `{node}`" if node is not None else ""
-        super().__init__(f"{msg}{where}")
+        text = f"{msg}{where}"
+        if len(text) > MAX_MESSAGE:
+            text = text[:MAX_MESSAGE // 2 - 3] + " ... " + text[-(MAX_MESSAGE // 2 - 3):]
+        super().__init__(text)
         self.node = node
 
 
 def _tokenize(text: str):
-    toks, pos = [], 0
+    toks, pos, depth = [], 0, 0
     text_len = len(text)
+    if text_len > MAX_TEXT:
+        raise ParseError(f"the program text has {text_len} characters, more than pm.MAX_TEXT = "
+                         f"{MAX_TEXT}", text, MAX_TEXT)
     while pos < text_len:
         m = _TOKEN.match(text, pos)
         if m is None:
@@ -183,8 +241,13 @@ def _tokenize(text: str):
                 break
             raise ParseError("unexpected character", text, pos)
         if m.group("open"):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ParseError(f"the program is nested more than pm.MAX_DEPTH = {MAX_DEPTH} "
+                                 "brackets deep", text, m.start("open"))
             toks.append((m.group("open"), m.start("open")))
         elif m.group("close"):
+            depth -= 1
             toks.append((m.group("close"), m.start("close")))
         elif m.group("atom"):
             toks.append((m.group("atom"), m.start("atom")))
@@ -355,7 +418,8 @@ def parse(text: str, *, functions=None) -> Program:
       A `Program`; `str(program)` prints it back (canonical spacing and numbers).
 
     Raises:
-      ParseError (a ValueError) with the position of the offending token.
+      ParseError (a ValueError) with the position of the offending token; also for text
+        longer than `pm.MAX_TEXT` characters or nested deeper than `pm.MAX_DEPTH` brackets.
 
     Example:
       >>> str(parse("(accel (* -4.0 x))"))
