@@ -47,6 +47,22 @@ FORMULA_FUNCTIONS = {
     "div": lambda a, b: a / b, "neg": lambda a: -a, "inv": lambda a: 1 / a,
 }
 _CONST = {"pi": sympy.pi}
+MAX_FORMULA = 10_000  # characters of a formula
+MAX_NESTING = 100  # nested brackets, function calls, unary signs and exponents
+MAX_EXPONENT = 1000  # |exponent| of a numeric power
+MAX_DIGITS = 10_000  # decimal digits of an exact number a power may build
+
+
+def _short(text: str, limit: int = 80) -> str:
+    r = repr(text)
+    return r if len(r) <= limit else r[:limit - 3] + "..."
+
+
+def _numeric_digits(x) -> float:
+    """Decimal digits of an exact rational's numerator and denominator (0 otherwise)."""
+    if not x.is_Rational:
+        return 0.0
+    return 0.30103 * max(abs(int(x.p)).bit_length(), abs(int(x.q)).bit_length())
 _TOK = re.compile(r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<name>[A-Za-z_]"
                   r"[A-Za-z_0-9]*)|(?P<op>\*\*|[-+*/^(),]))")
 
@@ -58,7 +74,7 @@ def _tokens(text: str):
         m = _TOK.match(text, pos)
         if m is None or m.end() == pos:
             raise ValueError(f"parse_formula: unexpected character {text[pos]!r} at {pos} in "
-                             f"{text!r}.")
+                             f"{_short(text)}.")
         kind = m.lastgroup
         out.append((kind, m.group(kind)))
         pos = m.end()
@@ -71,8 +87,11 @@ class _FormulaParser:
     atom := number | name | name '(' expr (',' expr)* ')' | '(' expr ')'."""
 
     def __init__(self, text, symbols, functions):
-        self.text, self.toks, self.i, self.symbols = text, _tokens(text), 0, symbols
-        self.functions = functions
+        if len(text) > MAX_FORMULA:
+            raise ValueError(f"parse_formula: `text` must have at most {MAX_FORMULA} "
+                             f"characters, got {len(text)}.")
+        self.text, self.toks, self.i, self.symbols = _short(text), _tokens(text), 0, symbols
+        self.functions, self.depth = functions, 0
 
     def peek(self):
         return self.toks[self.i] if self.i < len(self.toks) else (None, None)
@@ -81,14 +100,14 @@ class _FormulaParser:
         tok = self.peek()
         if tok[0] is None or (value is not None and tok[1] != value):
             raise ValueError(f"parse_formula: expected {value or 'more input'!r} in "
-                             f"{self.text!r}.")
+                             f"{self.text}.")
         self.i += 1
         return tok
 
     def parse(self):
         e = self.expr()
         if self.peek()[0] is not None:
-            raise ValueError(f"parse_formula: unexpected {self.peek()[1]!r} in {self.text!r}.")
+            raise ValueError(f"parse_formula: unexpected {self.peek()[1]!r} in {self.text}.")
         return e
 
     def expr(self):
@@ -108,18 +127,40 @@ class _FormulaParser:
         return e
 
     def unary(self):
-        if self.peek()[1] in ("-", "+"):
-            op = self.take()[1]
-            u = self.unary()
-            return -u if op == "-" else u
-        return self.power()
+        # every recursion of the grammar passes here: bound it
+        self.depth += 1
+        if self.depth > MAX_NESTING:
+            raise ValueError(f"parse_formula: `text` is nested more than {MAX_NESTING} levels "
+                             f"deep (brackets, calls, signs, exponents) in {self.text}.")
+        try:
+            if self.peek()[1] in ("-", "+"):
+                op = self.take()[1]
+                u = self.unary()
+                return -u if op == "-" else u
+            return self.power()
+        finally:
+            self.depth -= 1
 
     def power(self):
         base = self.atom()
         if self.peek()[1] in ("**", "^"):
             self.take()
-            return base ** self.unary()
+            ex = self.unary()
+            self._check_power(base, ex)
+            return base ** ex
         return base
+
+    def _check_power(self, base, ex):
+        """Refuses exponent bombs (`9**9**9**9`) before sympy evaluates them exactly."""
+        if ex.is_Number:
+            if abs(float(ex)) > MAX_EXPONENT:
+                raise ValueError(f"parse_formula: exponents must be at most {MAX_EXPONENT} in "
+                                 f"magnitude, got {_short(str(ex))} in {self.text}.")
+            if base.is_Rational and ex.is_Rational and \
+                    _numeric_digits(base) * abs(float(ex)) > MAX_DIGITS:
+                raise ValueError(f"parse_formula: the power {_short(str(base))}**"
+                                 f"{_short(str(ex))} would have more than {MAX_DIGITS} digits "
+                                 f"in {self.text}.")
 
     def atom(self):
         kind, val = self.take()
@@ -130,8 +171,8 @@ class _FormulaParser:
         if kind == "name":
             if self.peek()[1] == "(":
                 if val not in self.functions:
-                    raise ValueError(f"parse_formula: unknown function {val!r} in "
-                                     f"{self.text!r}.")
+                    raise ValueError(f"parse_formula: unknown function {_short(val)} in "
+                                     f"{self.text}.")
                 self.take("(")
                 args = [self.expr()]
                 while self.peek()[1] == ",":
@@ -143,13 +184,13 @@ class _FormulaParser:
                 return self.symbols[val]
             if val in _CONST:
                 return _CONST[val]
-            raise ValueError(f"parse_formula: unknown name {val!r} in {self.text!r} (known: "
+            raise ValueError(f"parse_formula: unknown name {_short(val)} in {self.text} (known: "
                              f"{', '.join(sorted(self.symbols))}).")
         if val == "(":
             e = self.expr()
             self.take(")")
             return e
-        raise ValueError(f"parse_formula: unexpected {val!r} in {self.text!r}.")
+        raise ValueError(f"parse_formula: unexpected {val!r} in {self.text}.")
 
 
 def parse_formula(text: str, variables: Sequence[str] | Mapping[str, sympy.Symbol], *,

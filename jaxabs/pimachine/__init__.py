@@ -20,10 +20,10 @@ from jaxabs.pimachine._batched import BatchedSearch as BatchedSearch
 from jaxabs.pimachine._batched import induce_batched as induce_batched
 from jaxabs.pimachine._batched import param_degree as param_degree
 from jaxabs.pimachine._batched import regress as regress
-from jaxabs.pimachine._dsl import Action as Action
-from jaxabs.pimachine._dsl import Call as Call
 from jaxabs.pimachine._dsl import MAX_DEPTH as MAX_DEPTH
 from jaxabs.pimachine._dsl import MAX_TEXT as MAX_TEXT
+from jaxabs.pimachine._dsl import Action as Action
+from jaxabs.pimachine._dsl import Call as Call
 from jaxabs.pimachine._dsl import Do as Do
 from jaxabs.pimachine._dsl import Param as Param
 from jaxabs.pimachine._dsl import ParseError as ParseError

@@ -46,13 +46,16 @@ import heapq
 import itertools
 import math
 import time
+from collections.abc import Mapping
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, iter_nodes
+from jaxabs._validate import check_array, check_float, check_same_length, fail
+from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, check_symbol, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
+from jaxabs.pimachine._entry import check_search_args, supported_match
 from jaxabs.pimachine._functions import SR_FUNCTIONS, as_function_set
 from jaxabs.pimachine._host import numpy_eval
 from jaxabs.pimachine._interpreter import EvalConfig, run_tape
@@ -767,12 +770,13 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
       >>> res = pm.induce_batched(trace, spec, key=jax.random.key(0), max_seconds=10)
       >>> print(res.program)   # (y (* 1.5 (* pr V)))
     """
+    check_search_args("induce_batched", trace, spec, key=key, max_iterations=max_iterations,
+                      max_seconds=max_seconds, verbose=verbose, config=search_config,
+                      count_compile=count_compile)
     _check(trace, spec)
-    cfg = config or BatchedSearch()
+    cfg = BatchedSearch() if config is None else config
     if not isinstance(cfg, BatchedSearch):
         raise TypeError("induce_batched: `config` must be a pm.BatchedSearch.")
-    if max_iterations < 1:
-        raise ValueError(f"induce_batched: `max_iterations` must be >= 1, got {max_iterations}.")
     t0 = time.perf_counter()
     ctx = _Ctx(trace, spec, cfg, key, search_config or SearchConfig())
     counter = itertools.count()
@@ -914,7 +918,8 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
     return InductionResult(program=result.program, loss=float(result.loss),
                            iterations=iterations, seconds=time.perf_counter() - t0,
                            history=history, best=[b.scored(ctx) for b in best],
-                           matched=bool(result.matched), evaluations=ctx.evaluations,
+                           matched=supported_match(result.matched, result.loss, ctx.e_max,
+                                                   count=1), evaluations=ctx.evaluations,
                            compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
 
 
@@ -924,8 +929,9 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
     """Symbolic regression `y ~ f(X)` with `induce_batched` (a convenience wrapper).
 
     Args:
-      X: dict name -> `[T]` values.
-      y: `[T]` targets.
+      X: dict name -> `[T]` values (1-D; a 2-D entry is refused: split its columns into
+        named variables).
+      y: `[T]` targets (1-D).
       key: PRNG key.
       functions: the function set (a `pm.FunctionSet` or built-in names; default
         `pm.SR_FUNCTIONS`).
@@ -938,9 +944,18 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
       >>> res = pm.regress({"x": x}, 2.5 * np.sin(x), key=jax.random.key(0))
       >>> print(res.program)   # (y (* 2.5 (sin x)))
     """
-    y = np.asarray(y, np.float32).reshape(-1)
-    trace = Trace({k: np.asarray(v, np.float32).reshape(-1) for k, v in X.items()},
-                  [output] * len(y), y)
+    w = "pm.regress"
+    if not isinstance(X, Mapping):
+        fail(w, "X", "a dict name -> [T] values (one entry per input variable)", X,
+             exc=TypeError)
+    if not X:
+        fail(w, "X", "a non-empty dict name -> [T] values", X)
+    xs = {k: check_array(w, f"X[{k!r}]", v, ndim=1) for k, v in X.items()}
+    y = check_array(w, "y", y, ndim=1)
+    check_same_length(w, **{f"X[{k!r}]": v for k, v in xs.items()}, y=y)
+    check_float(w, "e_max", e_max, min=0.0, min_open=True, allow_none=True)
+    check_symbol(w, "output", output)
+    trace = Trace(xs, [output] * len(y), y)
     spec = Spec(actions={output: 1}, functions=SR_FUNCTIONS if functions is None else functions,
                 e_max=e_max)
     return induce_batched(trace, spec, key=key, config=config, max_iterations=max_iterations,

@@ -22,7 +22,7 @@ from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
-from jaxabs._validate import MAX_MESSAGE, check_name
+from jaxabs._validate import MAX_MESSAGE, check_name, fail
 from jaxabs.pimachine._functions import BUILTINS, KEYWORDS, FunctionSet, as_function_set
 from jaxabs.pimachine._functions import NUMBER as _NUMBER
 
@@ -46,6 +46,10 @@ _SYMBOL_RX = re.compile(r"(?!" + _NUMBER.pattern + r"\Z)[^\s()\[\]]+")
 def check_symbol(where: str, name: str, value, *, reserved=()) -> str:
     """A name that `str(program)` prints and `parse` reads back: a printable token without
     whitespace or brackets that is not a number, a keyword (`do`, `let`) or in `reserved`."""
+    if isinstance(value, str) and value and value.isprintable() and len(value) <= 64 \
+            and not _SYMBOL_RX.fullmatch(value):
+        fail(where, name, "a symbol that prints and parses back (no whitespace or brackets, "
+             "not a number)", value)
     return check_name(where, name, value, reserved=(*KEYWORDS, *reserved), pattern=_SYMBOL_RX)
 
 

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs._validate import fail
 from jaxabs.pimachine._dsl import Call, Program, expr_dim, iter_nodes
 from jaxabs.pimachine._functions import BUILTINS, FunctionSet, as_function_set
 from jaxabs.pimachine._tape import OP_FN0, OP_PAD, Capacity, Tape, bucket, encode
@@ -247,9 +248,11 @@ def execute(program: Program, trace: Trace, spec: Spec | None = None, *, functio
       >>> acts, th = execute(parse("(accel (* -4.0 x))"), trace)
     """
     if not isinstance(program, Program):
-        raise TypeError(f"execute: `program` must be a pm.Program, got {type(program)}.")
+        fail("execute", "program", "a pm.Program (pm.parse(text))", program, exc=TypeError)
     if not isinstance(trace, Trace):
-        raise TypeError(f"execute: `trace` must be a pm.Trace, got {type(trace)}.")
+        fail("execute", "trace", "a pm.Trace", trace, exc=TypeError)
+    if spec is not None and not isinstance(spec, Spec):
+        fail("execute", "spec", "a pm.Spec or None", spec, exc=TypeError)
     mode = program.mode
     if functions is not None:
         fs = as_function_set(functions, "execute")

@@ -31,6 +31,7 @@ import numpy as np
 from jaxabs.pimachine import _search_ckpt as _ckpt
 from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var, expr_dim, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
+from jaxabs.pimachine._entry import check_search_args, supported_match
 from jaxabs.pimachine._interpreter import EvalConfig, make_trace_arrays
 from jaxabs.pimachine._optimise import OptConfig, optimise
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
@@ -348,7 +349,9 @@ class SearchState:
         return InductionResult(
             program=found.program, loss=float(found.loss), iterations=self.iteration,
             seconds=self.elapsed if seconds is None else seconds, history=self.history,
-            best=list(self.best), matched=bool(found.matched), evaluations=ctx.evaluations,
+            best=list(self.best), evaluations=ctx.evaluations,
+            matched=supported_match(found.matched, found.loss, ctx.e_max, count=(
+                ctx.trace.length if ctx.mode == "per_step" else None)),
             compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
 
     def to_json(self) -> str:
@@ -420,18 +423,11 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
                               verbose=verbose, count_compile=count_compile,
                               search_config=config)
     _check_search(search, "induce")
-    if not isinstance(trace, Trace):
-        raise TypeError(f"induce: `trace` must be a pm.Trace, got {type(trace).__name__}.")
-    if not isinstance(spec, Spec):
-        raise TypeError(f"induce: `spec` must be a pm.Spec, got {type(spec).__name__}.")
-    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) \
-            or max_iterations < 1:
-        raise ValueError(f"induce: `max_iterations` must be an int >= 1, got {max_iterations!r}.")
-    k = getattr(key, "dtype", None)
-    if k is None or not (jnp.issubdtype(k, jax.dtypes.prng_key) or
-                         (k == jnp.uint32 and tuple(key.shape) == (2,))):
-        raise TypeError("induce: `key` must be a PRNG key (jax.random.key(seed)), got "
-                        f"{type(key).__name__}{'' if k is None else f' of dtype {k}'}.")
+    checkpoint_dir = check_search_args(
+        "induce", trace, spec, key=key, max_iterations=max_iterations,
+        max_seconds=max_seconds, verbose=verbose, config=config,
+        checkpoint_dir=checkpoint_dir, checkpoint_every=checkpoint_every,
+        count_compile=count_compile)
     unknown = sorted(set(trace.actions) - set(spec.actions))
     if unknown:
         raise ValueError(f"induce: trace actions {unknown} are not in `spec.actions`.")
@@ -439,10 +435,6 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
     if unused:
         warnings.warn(f"induce: `spec.actions` {unused} never occur in the trace; a program "
                       "using them cannot match it (they only widen the search).", stacklevel=2)
-    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) \
-            or checkpoint_every < 1:
-        raise ValueError(f"induce: `checkpoint_every` must be an int >= 1, got "
-                         f"{checkpoint_every!r}.")
     t_start = time.perf_counter()
     state = SearchState.init(trace, spec, key=key, search=search, config=config)
     fp = None

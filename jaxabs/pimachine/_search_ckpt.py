@@ -23,6 +23,8 @@ import jax
 import numpy as np
 
 from jaxabs._checkpoint import latest_checkpoint, read_checkpoint_meta, save_checkpoint
+from jaxabs._validate import FingerprintError, _bounded
+from jaxabs._validate import fingerprint as content_fingerprint
 from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var
 from jaxabs.pimachine._functions import FunctionSet
 from jaxabs.pimachine._trace import Spec, Trace
@@ -110,7 +112,14 @@ def _describe_spec_value(v) -> Any:
     if isinstance(v, FunctionSet):
         return [[f.name, f.arity, _describe_spec_value(f.impl)] for f in v.values()]
     if callable(v):
-        return f"{getattr(v, '__module__', '?')}.{getattr(v, '__qualname__', repr(v))}"
+        try:
+            return content_fingerprint(v, where="induce")
+        except FingerprintError as e:
+            raise ValueError(f"induce: `checkpoint_dir` cannot be used: {_bounded(str(e))} "
+                             "A callable in the search (a function of the set, an action or "
+                             "length error) must be fingerprinted by content so that a "
+                             "checkpoint of another search is never resumed; pass "
+                             "checkpoint_dir=None or use plain Python functions.") from None
     if isinstance(v, dict):
         return {str(k): _describe_spec_value(x) for k, x in sorted(v.items())}
     if isinstance(v, (tuple, list)):

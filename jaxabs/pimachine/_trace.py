@@ -7,31 +7,37 @@ dimension.
 from __future__ import annotations
 
 import dataclasses
-import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from jaxabs._validate import check_bool, check_float, check_int
-from jaxabs.pimachine._functions import (
-    KEYWORDS,
-    NUMBER,
-    THESIS_FUNCTIONS,
-    FunctionSet,
-    as_function_set,
+from jaxabs._validate import (
+    check_array,
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    check_same_length,
+    fail,
 )
+from jaxabs.pimachine._dsl import check_symbol
+from jaxabs.pimachine._functions import BUILTINS, THESIS_FUNCTIONS, FunctionSet, as_function_set
 
 __all__ = ["Trace", "Spec", "SearchConfig"]
 
-_SYMBOL = re.compile(r"[^\s()\[\]]+")
+_T = "pm.Trace"
 
 
-def _as_float_array(value, what: str) -> np.ndarray:
-    try:
-        return np.asarray(value, dtype=np.float32)
-    except (TypeError, ValueError) as e:
-        raise TypeError(f"Trace: {what} must be a numeric array, got "
-                        f"{type(value).__name__} ({e}).") from None
+def _as_trace_array(name: str, value) -> np.ndarray:
+    """A finite real `[T, d]` (or `[T]`) array as float32; complex, bool, str, NaN/inf,
+    zero-width axes and values beyond float32's range are refused, naming the argument."""
+    a = check_array(_T, name, value, ndim=(1, 2), kind="number")
+    with np.errstate(over="ignore"):
+        out = np.asarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(out)):
+        fail(_T, name, "values within float32's range (|x| < 3.4e38)",
+             got="values that overflow float32")
+    return out[:, None] if out.ndim == 1 else out
 
 
 class Trace:
@@ -39,10 +45,15 @@ class Trace:
 
     Args:
       variables: name -> array `[T, d]` (or `[T]` for d = 1): the state symbols at each step.
-        In sequence mode, step k's memory is what statement k reads.
-      actions: the `T` observed action names.
+        In sequence mode, step k's memory is what statement k reads. Names must print and
+        parse back (`pm.parse`): a token without whitespace or brackets that is not a number
+        or a keyword (`do`, `let`).
+      actions: the `T` observed action names (same rule as variable names).
       thetas: `[T, D]` (or `[T]`) observed action parameters; D is the largest action dimension
         (shorter action parameters are zero-padded).
+
+    Every array must be real (float or int; complex is refused, never truncated), finite and
+    without zero-width axes; the variables share one length T >= len(actions).
 
     Example:
       >>> tr = Trace({"x": np.ones((100, 1))}, ["accel"] * 100, np.zeros((100, 1)))
@@ -50,50 +61,33 @@ class Trace:
 
     def __init__(self, variables: Mapping[str, np.ndarray], actions: Sequence[str],
                  thetas: np.ndarray):
-        if not isinstance(variables, Mapping) or not variables:
-            raise TypeError("Trace: `variables` must be a non-empty dict name -> array [T, d].")
+        if not isinstance(variables, Mapping):
+            fail(_T, "variables", "a dict name -> array [T, d]", variables, exc=TypeError)
+        if not variables:
+            fail(_T, "variables", "a non-empty dict name -> array [T, d]", variables)
         vs = {}
         for name, v in variables.items():
-            if not isinstance(name, str):
-                raise TypeError(f"Trace: variable names must be str, got {name!r}.")
-            if not _SYMBOL.fullmatch(name) or NUMBER.fullmatch(name) or name in KEYWORDS:
-                raise ValueError(f"Trace: variable name {name!r} cannot appear in a program "
-                                 "(expected a symbol without spaces or brackets that is not a "
-                                 "number or a keyword).")
-            a = _as_float_array(v, f"variable {name!r}")
-            if a.ndim == 1:
-                a = a[:, None]
-            if a.ndim != 2:
-                raise ValueError(f"Trace: variable {name!r} must be [T, d], got shape {a.shape}.")
-            vs[name] = a
-        lengths = {a.shape[0] for a in vs.values()}
-        if len(lengths) != 1:
-            raise ValueError(f"Trace: `variables` have different lengths {sorted(lengths)}.")
-        if isinstance(actions, str):
-            raise TypeError("Trace: `actions` must be a sequence of action names, not a str.")
+            check_symbol(_T, "variables", name)
+            vs[name] = _as_trace_array(f"variables[{name!r}]", v)
+        check_same_length(_T, **{f"variables[{k!r}]": v for k, v in vs.items()})
+        if isinstance(actions, (str, bytes)) or not isinstance(actions, Iterable):
+            fail(_T, "actions", "a sequence of action names", actions, exc=TypeError)
         actions = list(actions)
         if not actions:
-            raise ValueError("Trace: `actions` must hold at least one observed action, got none.")
-        bad = [a for a in actions if not isinstance(a, str)]
-        if bad:
-            raise TypeError(f"Trace: `actions` must be action names (str), got {bad[0]!r} of "
-                            f"type {type(bad[0]).__name__}.")
-        th = _as_float_array(thetas, "`thetas`")
-        if th.ndim == 1:
-            th = th[:, None]
-        if th.ndim != 2:
-            raise ValueError(f"Trace: `thetas` must be [T, D], got shape {th.shape}.")
+            fail(_T, "actions", "at least one observed action", got="none")
+        for i, a in enumerate(actions):
+            if not isinstance(a, str) or a not in actions[:i]:
+                check_symbol(_T, f"actions[{i}]", a)
+        th = _as_trace_array("thetas", thetas)
         if th.shape[0] != len(actions):
-            raise ValueError(f"Trace: `thetas` has {th.shape[0]} rows but `actions` has "
-                             f"{len(actions)} entries.")
-        (t_mem,) = lengths
+            fail(_T, "thetas", f"one row per action ({len(actions)} rows)",
+                 got=f"{th.shape[0]} rows")
+        t_mem = next(iter(vs.values())).shape[0]
         if t_mem < len(actions):
-            raise ValueError(f"Trace: memory has {t_mem} steps, fewer than the "
-                             f"{len(actions)} actions.")
-        if not np.all(np.isfinite(th)) or not all(np.all(np.isfinite(a)) for a in vs.values()):
-            raise ValueError("Trace: `variables` and `thetas` must be finite.")
+            fail(_T, "variables", f"at least as many steps as `actions` ({len(actions)})",
+                 got=f"{t_mem} steps")
         self.variables = vs
-        self.actions = actions
+        self.actions = [str(a) for a in actions]
         self.thetas = th
 
     @property
@@ -163,35 +157,35 @@ class Spec:
     loss_weight: float | None = None
 
     def __post_init__(self):
-        if not isinstance(self.actions, Mapping) or not self.actions:
-            raise TypeError("Spec: `actions` must be a non-empty dict name -> dimension.")
+        w = "pm.Spec"
+        if not isinstance(self.actions, Mapping):
+            fail(w, "actions", "a dict action name -> dimension", self.actions, exc=TypeError)
+        if not self.actions:
+            fail(w, "actions", "a non-empty dict action name -> dimension", self.actions)
+        object.__setattr__(self, "functions", as_function_set(self.functions, "Spec"))
+        reserved = (*BUILTINS, *self.functions)  # `(sin x)` would parse as a call
         acts = {}
         for k, d in self.actions.items():
-            if not isinstance(k, str) or isinstance(d, bool) \
-                    or not isinstance(d, (int, np.integer)) or int(d) < 1:
-                raise ValueError(f"Spec: `actions` entry {k!r}: {d!r} must map a name to a "
-                                 "positive dimension.")
-            acts[k] = int(d)
+            check_symbol(w, "actions", k, reserved=reserved)
+            acts[k] = check_int(w, f"actions[{k!r}]", d, min=1)
         object.__setattr__(self, "actions", acts)
-        object.__setattr__(self, "functions", as_function_set(self.functions, "Spec"))
-        if self.mode not in ("per_step", "sequence"):
-            raise ValueError(f"Spec: `mode` must be 'per_step' or 'sequence', got {self.mode!r}.")
-        if isinstance(self.action_error, str) and self.action_error not in ("l2", "sq"):
-            raise ValueError(f"Spec: `action_error` must be 'l2', 'sq' or a callable, got "
-                             f"{self.action_error!r}.")
-        if isinstance(self.length_error, str) and self.length_error not in ("none", "sq"):
-            raise ValueError(f"Spec: `length_error` must be None, 'none', 'sq' or a callable, "
-                             f"got {self.length_error!r}.")
-        if self.e_max is not None and not self.e_max > 0:
-            raise ValueError(f"Spec: `e_max` must be positive, got {self.e_max}.")
-        if self.d_max is not None and not (np.isfinite(self.d_max) and self.d_max > 0):
-            raise ValueError(f"Spec: `d_max` must be positive and finite, got {self.d_max}.")
-        check_float("Spec", "loss_weight", self.loss_weight, min=0.0, min_open=True,
+        check_choice(w, "mode", self.mode, ("per_step", "sequence"))
+        if not callable(self.action_error):
+            check_choice(w, "action_error", self.action_error, ("l2", "sq"))
+        if self.length_error is not None and not callable(self.length_error):
+            check_choice(w, "length_error", self.length_error, ("none", "sq"))
+        check_float(w, "e_max", self.e_max, min=0.0, min_open=True, allow_none=True)
+        check_float(w, "d_max", self.d_max, min=0.0, min_open=True, allow_none=True)
+        check_float(w, "loss_weight", self.loss_weight, min=0.0, min_open=True,
                     allow_none=True)
-        object.__setattr__(self, "complexity_weights",
-                           tuple(float(w) for w in self.complexity_weights))
-        if len(self.complexity_weights) != 3:
-            raise ValueError("Spec: `complexity_weights` needs 3 weights (depth, params, vars).")
+        cw = self.complexity_weights
+        if isinstance(cw, (str, bytes)) or not isinstance(cw, Iterable):
+            fail(w, "complexity_weights", "3 weights (depth, params, vars)", cw, exc=TypeError)
+        cw = tuple(cw)
+        if len(cw) != 3:
+            fail(w, "complexity_weights", "3 weights (depth, params, vars)", cw)
+        object.__setattr__(self, "complexity_weights", tuple(
+            check_float(w, f"complexity_weights[{i}]", x, min=0.0) for i, x in enumerate(cw)))
 
     def __hash__(self):
         return hash((tuple(self.actions.items()), self.functions, self.mode))
@@ -265,15 +259,19 @@ class SearchConfig:
 
     def __post_init__(self):
         w = "pm.SearchConfig"
-        for name in ("restarts", "steps", "max_size", "batch_size", "k_best"):
-            check_int(w, name, getattr(self, name), min=1, allow_none=True)
-        check_float(w, "learning_rate", self.learning_rate, min=0.0, min_open=True,
-                    allow_none=True)
-        check_float(w, "inherited_lr", self.inherited_lr, min=0.0, allow_none=True)
-        check_float(w, "snap_fraction", self.snap_fraction, min=0.0, max=1.0, allow_none=True)
+        checked = {name: check_int(w, name, getattr(self, name), min=1, allow_none=True)
+                   for name in ("restarts", "steps", "max_size", "batch_size", "k_best")}
+        checked["learning_rate"] = check_float(w, "learning_rate", self.learning_rate, min=0.0,
+                                               min_open=True, allow_none=True)
+        checked["inherited_lr"] = check_float(w, "inherited_lr", self.inherited_lr, min=0.0,
+                                              allow_none=True)
+        checked["snap_fraction"] = check_float(w, "snap_fraction", self.snap_fraction,
+                                               min=0.0, max=1.0, allow_none=True)
         for name in ("reuse", "abstraction"):
             if getattr(self, name) is not None:
-                check_bool(w, name, getattr(self, name))
+                checked[name] = check_bool(w, name, getattr(self, name))
+        for name, value in checked.items():  # plain Python numbers (np.int64(3) -> 3)
+            object.__setattr__(self, name, value)
 
     def given(self) -> tuple[str, ...]:
         """The fields set (not None)."""

@@ -98,7 +98,7 @@ def test_bad_inputs():
         pm.Spec(actions={"a": 1}, mode="batch")
     with pytest.raises(ValueError, match="unknown function"):
         pm.Spec(actions={"a": 1}, functions=("sinh",))
-    with pytest.raises(ValueError, match="lengths"):
+    with pytest.raises(ValueError, match="must have the same length"):
         pm.Trace({"x": np.zeros(3), "v": np.zeros(4)}, ["a"] * 3, np.zeros(3))
     with pytest.raises(ValueError, match="rows"):
         pm.Trace({"x": np.zeros(3)}, ["a"] * 2, np.zeros(3))
