@@ -121,50 +121,51 @@ def pimachine_cases() -> list[Case]:
         Case("pm.parse", "text not a str", TypeError, r"parse: `text` must be a str, got int",
              lambda: pm.parse(3)),
         Case("pm.Trace", "thetas rows != actions", ValueError,
-             r"`thetas` has 9 rows but `actions` has 10", lambda: _trace(thetas=np.zeros(T - 1))),
+             r"`thetas` must be an array with one row per action \(10 rows\), got 9 rows", lambda: _trace(thetas=np.zeros(T - 1))),
         Case("pm.Trace", "memory shorter than actions", ValueError,
-             r"memory has 10 steps, fewer than the 11 actions",
+             r"`variables` must be as long as `actions` \(at least 11 steps\), got 10 steps",
              lambda: _trace(actions=["accel"] * (T + 1), thetas=np.zeros(T + 1))),
         Case("pm.Trace", "variables of different lengths", ValueError,
-             r"`variables` have different lengths \[5, 10\]",
+             r"`variables\['x'\]`, `variables\['v'\]` must have the same length along axis 0, got "
+             r"`variables\['x'\]` 10, `variables\['v'\]` 5",
              lambda: _trace(variables={"x": _x(), "v": _x()[:5]})),
         Case("pm.Trace", "NaN in a variable", ValueError, r"must be finite",
              lambda: _trace(variables={"x": np.where(_x() > 0.5, np.nan, _x())})),
         Case("pm.Trace", "inf in thetas", ValueError, r"must be finite",
              lambda: _trace(thetas=np.full(T, np.inf))),
-        Case("pm.Trace", "3-D variable", ValueError, r"variable 'x' must be \[T, d\]",
+        Case("pm.Trace", "3-D variable", ValueError, r"`variables\['x'\]` must be an array of rank 1 or 2, got shape \(10, 1, 1\)",
              lambda: _trace(variables={"x": np.zeros((T, 1, 1))})),
         Case("pm.Trace", "non-numeric variable", TypeError,
-             r"variable 'x' must be a numeric array", lambda: _trace(variables={"x": ["a"] * T})),
-        Case("pm.Trace", "no actions", ValueError, r"`actions` must hold at least one",
+             r"`variables\['x'\]` must be a numeric \(float or int\) array, got dtype <U1", lambda: _trace(variables={"x": ["a"] * T})),
+        Case("pm.Trace", "no actions", ValueError, r"`actions` must be a non-empty sequence of action names, got none",
              lambda: _trace(variables={"x": np.zeros((1, 1))}, actions=[],
                             thetas=np.zeros((0, 1)))),
         Case("pm.Trace", "action name not a str", TypeError,
-             r"`actions` must be action names \(str\), got 1", lambda: _trace(actions=[1] * T)),
-        Case("pm.Trace", "actions given as one str", TypeError, r"not a str",
+             r"`actions\[0\]` must be a str name, got int 1", lambda: _trace(actions=[1] * T)),
+        Case("pm.Trace", "actions given as one str", TypeError, r"`actions` must be a sequence of action names, got str",
              lambda: _trace(actions="a" * T)),
         Case("pm.Trace", "variable named like a keyword", ValueError,
-             r"variable name 'let' cannot appear in a program",
+             r"`variables` must be a name that is not reserved, got str 'let'",
              lambda: _trace(variables={"let": _x()})),
-        Case("pm.Trace", "empty variables", TypeError, r"`variables` must be a non-empty dict",
+        Case("pm.Trace", "empty variables", ValueError, r"`variables` must be a non-empty dict",
              lambda: _trace(variables={})),
-        Case("pm.Spec", "no actions", TypeError, r"`actions` must be a non-empty dict",
+        Case("pm.Spec", "no actions", ValueError, r"`actions` must be a non-empty dict",
              spec(actions={})),
-        Case("pm.Spec", "action dimension 0", ValueError, r"'accel': 0 must map a name to a "
-             r"positive dimension", spec(actions={"accel": 0})),
+        Case("pm.Spec", "action dimension 0", ValueError, r"`actions\['accel'\]` must be an int >= 1, "
+             r"got int 0", spec(actions={"accel": 0})),
         Case("pm.Spec", "unknown function", ValueError, r"unknown function 'sinh'",
              spec(functions=("sinh",))),
-        Case("pm.Spec", "unknown mode", ValueError, r"`mode` must be 'per_step' or 'sequence'",
+        Case("pm.Spec", "unknown mode", ValueError, r"`mode` must be one of 'per_step', 'sequence'",
              spec(mode="seq")),
-        Case("pm.Spec", "e_max NaN", ValueError, r"`e_max` must be positive, got nan",
+        Case("pm.Spec", "e_max NaN", ValueError, r"`e_max` must be a finite real number, got float nan",
              spec(e_max=float("nan"))),
-        Case("pm.Spec", "d_max negative", ValueError, r"`d_max` must be positive",
+        Case("pm.Spec", "d_max negative", ValueError, r"`d_max` must be a real number > 0.0, got float -1.0",
              spec(d_max=-1.0)),
         Case("pm.SearchConfig", "restarts not an int", TypeError, r"`restarts` must be an int "
              r".*got float 2.5", lambda: pm.SearchConfig(restarts=2.5)),
         Case("pm.SearchConfig", "batch_size 0", ValueError, r"`batch_size` must be an int >= 1",
              lambda: pm.SearchConfig(batch_size=0)),
-        Case("pm.Spec", "two complexity weights", ValueError, r"needs 3 weights",
+        Case("pm.Spec", "two complexity weights", ValueError, r"`complexity_weights` must be 3 weights",
              spec(complexity_weights=(1.0, 2.0))),
         Case("pm.induce", "trace action missing from the Spec", ValueError,
              r"trace actions \['accel'\] are not in `spec.actions`",
@@ -187,6 +188,158 @@ def pimachine_cases() -> list[Case]:
                                                 pm.Spec(actions={"accel": 1}))),
         Case("pm.execute", "program given as text", TypeError, r"`program` must be a pm.Program",
              lambda: pm.execute("(accel x)", _trace())),
+    ]
+
+
+def _deep_call(n):
+    from jaxabs import pimachine as pm
+    e = pm.Var("x")
+    for _ in range(n):
+        e = pm.Call("sin", (e,))
+    return pm.Program(pm.Action("accel", e))
+
+
+def _err_lambda(scale):
+    # a JAX-traceable action error; two of them differ only in a closed-over constant
+    return lambda th, t, m, d: jnp.where(m, scale * jnp.sqrt(jnp.sum((th - t) ** 2, -1)), d)
+
+
+def _resume_other_lambda():
+    """A checkpoint written with one action-error lambda must not resume with another."""
+    import tempfile
+
+    from jaxabs import pimachine as pm
+    x = _x()
+    tr = pm.Trace({"x": x}, ["accel"] * T, np.exp(3 * x) * np.cos(7 * x))
+    cfg = pm.SearchConfig(restarts=1, steps=5, batch_size=8)
+    with tempfile.TemporaryDirectory() as d:
+        for scale in (1.0, 2.0):
+            pm.induce(tr, pm.Spec(actions={"accel": 1}, action_error=_err_lambda(scale)),
+                      key=jax.random.key(0), config=cfg, max_iterations=2,
+                      checkpoint_every=1, checkpoint_dir=d)
+
+
+def _ckpt_file_dir():
+    """`checkpoint_dir` naming a file: refused before the search runs."""
+    import tempfile
+
+    from jaxabs import pimachine as pm
+    with tempfile.NamedTemporaryFile() as f:
+        pm.induce(_trace(), pm.Spec(actions={"accel": 1}), key=jax.random.key(0),
+                  max_iterations=1, checkpoint_dir=f.name)
+
+
+def _formula(text):
+    from benchmarks.suites._srbench import parse_formula
+    return lambda: parse_formula(text, ["x"])
+
+
+def pimachine_hostile_cases() -> list[Case]:
+    """Issue 24's classes in the pi-machine's entry points (pm.*, the formula parser)."""
+    from jaxabs import pimachine as pm
+
+    spec = lambda **kw: (lambda: pm.Spec(**{"actions": {"accel": 1}, **kw}))  # noqa: E731
+    induce = lambda **kw: (lambda: pm.induce(  # noqa: E731
+        _trace(), pm.Spec(actions={"accel": 1}),
+        **{"key": jax.random.key(0), "max_iterations": 1, **kw}))
+    deep = "(accel " + "(sin " * 500 + "x" + ")" * 501
+    ok_deep = _deep_call(pm.MAX_DEPTH - 1)
+    x = _x()
+    return [
+        # silent wrong results -> a clear error
+        Case("pm.Spec", "e_max inf (matched any law)", ValueError,
+             r"pm.Spec: `e_max` must be a finite real number, got float inf",
+             spec(e_max=float("inf")), cls=SILENT),
+        Case("pm.Spec", "loss_weight NaN", ValueError, r"`loss_weight` must be a finite",
+             spec(loss_weight=float("nan")), cls=SILENT),
+        Case("pm.Spec", "complexity_weights with NaN", ValueError,
+             r"`complexity_weights\[0\]` must be a finite real number",
+             spec(complexity_weights=(float("nan"), 5.0, 1.0)), cls=SILENT),
+        Case("pm.Trace", "complex variable (was truncated)", TypeError,
+             r"`variables\['x'\]` must be a real array \(complex is never truncated",
+             lambda: _trace(variables={"x": x + 1j * x}), cls=SILENT),
+        Case("pm.Trace", "complex thetas", TypeError, r"`thetas` must be a real array",
+             lambda: _trace(thetas=np.zeros(T, np.complex64)), cls=SILENT),
+        Case("pm.Trace", "zero-width variable [T, 0]", ValueError,
+             r"`variables\['x'\]` must be an array without zero-width axes, got shape \(10, 0\)",
+             lambda: _trace(variables={"x": np.zeros((T, 0))}), cls=SILENT),
+        Case("pm.Trace", "zero-width thetas [T, 0]", ValueError,
+             r"`thetas` must be an array without zero-width axes",
+             lambda: _trace(thetas=np.zeros((T, 0))), cls=SILENT),
+        Case("pm.induce", "a batch of PRNG keys", ValueError,
+             r"induce: `key` must be one PRNG key, not a batch",
+             induce(key=jax.random.split(jax.random.key(0), 3)), cls=SILENT),
+        Case("pm.induce", "resume with a different action-error lambda", ValueError,
+             r"holds ckpt_\d+.msgpack of a different search", _resume_other_lambda, cls=SILENT),
+        # crashes deep inside -> a bounded error at the boundary
+        Case("pm.parse", "program nested 500 levels", pm.ParseError,
+             r"nested more than pm.MAX_DEPTH = 100 brackets deep", lambda: pm.parse(deep),
+             cls=DEEP),
+        Case("pm.Call", "constructed tree nested 1000 levels", ValueError,
+             r"Call: the program is nested 101 levels deep, more than pm.MAX_DEPTH",
+             lambda: _deep_call(1000), cls=DEEP),
+        Case("pm.Program", "str / == / depth / complexity at MAX_DEPTH", None,
+             "print, re-parse, compare and measure at the largest depth",
+             lambda: (pm.parse(str(ok_deep)) == ok_deep, ok_deep.depth, ok_deep.complexity()),
+             check=lambda r: r == (True, 99, 991.0), show=str, cls=DEEP),
+        Case("pm.parse", "text over MAX_TEXT", pm.ParseError,
+             r"has 150000 characters, more than pm.MAX_TEXT",
+             lambda: pm.parse("(a x)" * 30000), cls=DEEP),
+        Case("parse_formula", "exponent bomb 9**9**9**9", ValueError,
+             r"exponents must be at most 1000 in magnitude", _formula("9**9**9**9"), cls=DEEP),
+        Case("parse_formula", "digit bomb (9**1000)**1000", ValueError,
+             r"would have more than 10000 digits", _formula("(9**1000)**1000"), cls=DEEP),
+        Case("parse_formula", "2000 nested brackets", ValueError,
+             r"nested more than 100 levels deep", _formula("(" * 2000 + "x" + ")" * 2000),
+             cls=DEEP),
+        Case("pm.regress", "2-D input (was flattened)", ValueError,
+             r"pm.regress: `X\['x'\]` must be an array of rank 1, got shape \(10, 2\)",
+             lambda: pm.regress({"x": np.ones((T, 2))}, x, key=jax.random.key(0)), cls=DEEP),
+        Case("pm.regress", "X and y of different lengths", ValueError,
+             r"must have the same length along axis 0",
+             lambda: pm.regress({"x": x}, x[:5], key=jax.random.key(0)), cls=DEEP),
+        # late errors -> checked before any work
+        Case("pm.induce", "checkpoint_dir is a file", ValueError,
+             r"induce: `checkpoint_dir` must be a directory, got .*an existing file",
+             _ckpt_file_dir, cls=LATE),
+        # raw errors -> named
+        Case("pm.Spec", "e_max given as a str", TypeError,
+             r"pm.Spec: `e_max` must be a real number, got str '0.1'", spec(e_max="0.1"),
+             cls=RAW),
+        Case("pm.induce", "max_iterations given as a str", TypeError,
+             r"induce: `max_iterations` must be an int", induce(max_iterations="5"), cls=RAW),
+        Case("pm.SearchConfig", "steps given as a str", TypeError,
+             r"pm.SearchConfig: `steps` must be an int", lambda: pm.SearchConfig(steps="100"),
+             cls=RAW),
+        Case("pm.induce", "max_seconds given as a str", TypeError,
+             r"induce: `max_seconds` must be a real number", induce(max_seconds="1"), cls=RAW),
+        # lenient conversions -> refused
+        Case("pm.Trace", "action name with a space", ValueError,
+             r"`actions\[0\]` must be a symbol that prints and parses back",
+             lambda: _trace(actions=["a b"] * T), cls=LENIENT),
+        Case("pm.Trace", "empty action name", ValueError, r"`actions\[0\]` must be a non-empty",
+             lambda: _trace(actions=[""] * T), cls=LENIENT),
+        Case("pm.Trace", "action named `do`", ValueError,
+             r"`actions\[0\]` must be a name that is not reserved, got str 'do'",
+             lambda: _trace(actions=["do"] * T), cls=LENIENT),
+        Case("pm.Trace", "non-printable variable name", ValueError,
+             r"`variables` must be a name matching", lambda: _trace(variables={"x\x00": x}),
+             cls=LENIENT),
+        Case("pm.Spec", "action name with a space", ValueError,
+             r"pm.Spec: `actions` must be a symbol that prints and parses back",
+             lambda: pm.Spec(actions={"a b": 1}), cls=LENIENT),
+        Case("pm.Spec", "action named like a function", ValueError,
+             r"pm.Spec: `actions` must be a name that is not reserved, got str 'sin'",
+             lambda: pm.Spec(actions={"sin": 1}), cls=LENIENT),
+        Case("pm.Spec", "action dimension 1.0 (float)", TypeError,
+             r"`actions\['accel'\]` must be an int \(a float is never truncated",
+             lambda: pm.Spec(actions={"accel": 1.0}), cls=LENIENT),
+        Case("pm.SearchConfig", "restarts True (bool)", TypeError,
+             r"`restarts` must be an int, not a bool", lambda: pm.SearchConfig(restarts=True),
+             cls=LENIENT),
+        Case("pm.induce", "max_iterations 2.7", TypeError,
+             r"`max_iterations` must be an int \(a float is never truncated",
+             induce(max_iterations=2.7), cls=LENIENT),
     ]
 
 
@@ -658,5 +811,5 @@ def _boom(s):
 
 def subpackage_cases() -> list[Case]:
     """All bad-input and numerical cases of pimachine, perceptor, glide and infer."""
-    return (pimachine_cases() + perceptor_cases() + glide_cases() + infer_cases()
+    return (pimachine_cases() + pimachine_hostile_cases() + perceptor_cases() + glide_cases() + infer_cases()
             + numerical_cases() + hostile_cases())

@@ -74,17 +74,17 @@ class Trace:
             fail(_T, "actions", "a sequence of action names", actions, exc=TypeError)
         actions = list(actions)
         if not actions:
-            fail(_T, "actions", "at least one observed action", got="none")
+            fail(_T, "actions", "a non-empty sequence of action names", got="none")
         for i, a in enumerate(actions):
             if not isinstance(a, str) or a not in actions[:i]:
                 check_symbol(_T, f"actions[{i}]", a)
         th = _as_trace_array("thetas", thetas)
         if th.shape[0] != len(actions):
-            fail(_T, "thetas", f"one row per action ({len(actions)} rows)",
+            fail(_T, "thetas", f"an array with one row per action ({len(actions)} rows)",
                  got=f"{th.shape[0]} rows")
         t_mem = next(iter(vs.values())).shape[0]
         if t_mem < len(actions):
-            fail(_T, "variables", f"at least as many steps as `actions` ({len(actions)})",
+            fail(_T, "variables", f"as long as `actions` (at least {len(actions)} steps)",
                  got=f"{t_mem} steps")
         self.variables = vs
         self.actions = [str(a) for a in actions]

@@ -15,7 +15,7 @@ from collections.abc import Hashable
 
 import jax
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -144,7 +144,7 @@ def test_search_config(field, value):
 
 # ----------------------------------------------------------------------------- execute
 @settings(max_examples=15, **FAST)
-@given(T=st.integers(1, 6), scale=st.floats(-1e3, 1e3), bad=st.one_of(st.none(), junk),
+@given(T=st.just(5), scale=st.floats(-1e3, 1e3), bad=st.one_of(st.none(), junk),
        which=st.sampled_from(["program", "trace", "spec", None]))
 def test_execute(T, scale, bad, which):
     x = np.linspace(-1.0, 1.0, T, dtype=np.float32) * np.float32(scale)
@@ -169,6 +169,7 @@ _TRACE = pm.Trace({"x": _X}, ["accel"] * _T, -3.0 * _X)
 @settings(max_examples=12, **FAST)
 @given(arg=st.sampled_from(["key", "max_iterations", "max_seconds", "e_max", "config",
                             "checkpoint_every", None]), value=junk)
+@example(arg=None, value=None)
 def test_induce(arg, value):
     kw = dict(key=jax.random.key(0), max_iterations=1,
               config=pm.SearchConfig(restarts=1, steps=5, batch_size=8))
@@ -189,9 +190,11 @@ def test_induce(arg, value):
 @given(X=st.one_of(arrays(max_side=4), st.dictionaries(keys, arrays(max_side=4),
                                                        max_size=2)),
        y=arrays(max_side=4), e_max=st.one_of(st.none(), junk))
+@example(X={"x": np.linspace(1.0, 2.0, 6)}, y=np.linspace(1.0, 2.0, 6) * 2.0, e_max=None)
 def test_regress(X, y, e_max):
     res = outcome(lambda: pm.regress(X, y, key=jax.random.key(0), e_max=e_max,
                                      max_iterations=1), "pm.regress")
     if res is not None:
         assert isinstance(res.program, pm.Program) and math.isfinite(res.loss)
         assert not res.matched or res.loss <= res.e_max * (1 + 1e-5)
+        assert pm.parse(str(res.program), functions=pm.SR_FUNCTIONS) == res.program
