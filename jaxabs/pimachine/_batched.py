@@ -52,7 +52,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabs._validate import check_array, check_float, check_same_length, fail
+from jaxabs._validate import (
+    check_array,
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    check_same_length,
+    fail,
+)
 from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, check_symbol, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._entry import check_search_args, supported_match
@@ -121,13 +129,15 @@ class BatchedSearch:
     defer_nonlinear: int = 0
 
     def __post_init__(self):
-        if (self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1
-                or self.lm_points < 2 or self.defer_nonlinear < 0):
-            raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1, "
-                             "`fit_points`, `lm_points` >= 2 and `defer_nonlinear` >= 0.")
-        if self.wrap_partners not in ("unary", "all"):
-            raise ValueError(f"BatchedSearch: `wrap_partners` must be 'unary' or 'all', got "
-                             f"{self.wrap_partners!r}.")
+        w = "pm.BatchedSearch"
+        for name, lo in (("top_k", 1), ("fit_points", 2), ("lm_steps", 1), ("lm_points", 2),
+                         ("restarts", 1), ("max_children", 1), ("max_nonlinear", 0),
+                         ("batch", 1), ("defer_nonlinear", 0)):
+            object.__setattr__(self, name, check_int(w, name, getattr(self, name), min=lo))
+        for name in ("dedup", "linear_fit", "early_exit", "host_basis"):
+            object.__setattr__(self, name, check_bool(w, name, getattr(self, name)))
+        object.__setattr__(self, "penalty", check_float(w, "penalty", self.penalty, min=0.0))
+        check_choice(w, "wrap_partners", self.wrap_partners, ("unary", "all"))
 
 
 # ----------------------------------------------------------------------------- structure
