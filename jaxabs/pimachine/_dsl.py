@@ -196,7 +196,7 @@ def expr_depth(node) -> int:
 _TOKEN = re.compile(r"\s*(?:(?P<open>[(\[])|(?P<close>[)\]])|(?P<atom>[^\s()\[\]]+))")
 
 
-_WINDOW = 40  # characters of the offending line shown either side of the error
+_WINDOW = 100  # a longer line is shown this many characters either side of the error
 
 
 class ParseError(ValueError):
@@ -208,13 +208,16 @@ class ParseError(ValueError):
         line_end = line_end if line_end >= 0 else len(text)
         self.line = text.count("\n", 0, pos) + 1  # 1-based
         self.column = pos - line_start + 1  # 1-based
-        lo, hi = max(line_start, pos - _WINDOW), min(line_end, pos + _WINDOW)
+        if line_end - line_start <= 2 * _WINDOW:  # the whole line, caret under the column
+            lo, hi = line_start, line_end
+        else:  # a window of a long line
+            lo, hi = max(line_start, pos - _WINDOW), min(line_end, pos + _WINDOW)
         shown = ("..." if lo > line_start else "") + text[lo:hi] + (
             "..." if hi < line_end else "")
         caret = pos - lo + (3 if lo > line_start else 0)
-        if len(msg) > MAX_MESSAGE - 2 * _WINDOW - 60:
-            keep = (MAX_MESSAGE - 2 * _WINDOW - 65) // 2
-            msg = msg[:keep] + " ... " + msg[-keep:]
+        keep = MAX_MESSAGE - 2 * _WINDOW - 70  # room for the position, the line and the caret
+        if len(msg) > keep:
+            msg = msg[:keep // 2 - 3] + " ... " + msg[-(keep // 2 - 3):]
         super().__init__(f"{msg} at line {self.line}, column {self.column} (position {pos}):"
                          f"\n  {shown}\n  {' ' * caret}^")
         self.pos = pos
