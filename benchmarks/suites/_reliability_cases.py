@@ -680,16 +680,7 @@ def numerical_cases() -> list[Case]:
 # The hostile classes of issue 24 in the perceptor, infer and host-program entry points
 # (this module's scope). The pimachine and GLIDE cases of the same classes are added with
 # their fixes by the helpers of those subpackages; they are listed in `PENDING_ELSEWHERE`.
-PENDING_ELSEWHERE = (
-    "pm: program parser/printer/==/depth/complexity at 500 levels of nesting (crash deep)",
-    "pm: formula parser exponent bomb 9**9**9**9 and unbounded nesting (crash deep)",
-    "pm.Spec: e_max=inf/nan, loss_weight=nan, complexity_weights with nan (silent)",
-    "pm.Spec: e_max='0.1' (raw error), action names 'a b', '', 'do' (lenient)",
-    "pm.induce: resuming a checkpoint of a search with another lambda (silent; fingerprint)",
-    "pm.Trace: complex data, zero-width [T, 0] variables (silent)",
-    "pm.regress: 2-D input (crash deep)",
-    "pm.induce: checkpoint_dir a file, validated before the search (late)",
-)
+PENDING_ELSEWHERE: tuple[str, ...] = ()  # the pi-machine's are `pimachine_hostile_cases`
 
 
 class _Bandit:

@@ -428,9 +428,9 @@ def run(ctx):
     by_class = [{"class": c, "cases": sum(r["class"] == c for r in rows),
                  "passed": sum(r["class"] == c and r["pass"] == "PASS" for r in rows)}
                 for c in CLASSES if any(r["class"] == c for r in rows)]
-    notes = ["Rows are grouped by issue 24's failure classes (column `class`). Cases of "
-             "these classes for pimachine and GLIDE come with those subpackages' fixes: "
-             + "; ".join(PENDING_ELSEWHERE) + ".",
+    notes = ["Rows are grouped by issue 24's failure classes (column `class`)." + (
+             " Cases of these classes still to come with their subpackages' fixes: "
+             + "; ".join(PENDING_ELSEWHERE) + "." if PENDING_ELSEWHERE else ""),
              "pm.induce resumes from a copied mid-run checkpoint (atomic writes make that "
              "the state a SIGKILL leaves); pc.train is SIGKILLed in a subprocess (full mode)."]
     if ctx.quick:
