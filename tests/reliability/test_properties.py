@@ -259,7 +259,7 @@ def test_trace_accepts_exactly_consistent_inputs(args):
         assert tr.thetas.shape == (len(actions), 2) and tr.thetas.dtype == np.float32
         assert tr.d_max() > 0 and np.isfinite(tr.d_max())
     else:
-        with pytest.raises((ValueError, TypeError), match=r"^Trace: "):
+        with pytest.raises((ValueError, TypeError), match=r"^pm\.Trace: `"):
             pm.Trace(variables, actions, thetas)
     assert list(variables) == list(before[0]) and actions == before[1]
     for a, b in zip([*variables.values(), thetas], [*before[0].values(), before[2]],
