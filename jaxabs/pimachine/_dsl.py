@@ -22,7 +22,7 @@ from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
-from jaxabs._validate import MAX_MESSAGE, check_name, fail
+from jaxabs._validate import MAX_MESSAGE, check_array, check_name, fail
 from jaxabs.pimachine._functions import BUILTINS, KEYWORDS, FunctionSet, as_function_set
 from jaxabs.pimachine._functions import NUMBER as _NUMBER
 
@@ -67,7 +67,8 @@ def _set_nest(node, children) -> None:
 
 # ----------------------------------------------------------------------------- AST
 def _f32(v: float) -> float:
-    return float(np.float32(v))
+    with np.errstate(over="ignore"):  # out of float32 range -> inf, refused by the caller
+        return float(np.float32(v))
 
 
 def _fmt_num(v: float) -> str:
@@ -82,6 +83,11 @@ class Var:
     """A memory variable (state symbol), read at the current time step."""
 
     name: str
+
+    def __post_init__(self):
+        if not (type(self.name) is str and _SYMBOL_RX.fullmatch(self.name)
+                and self.name.isprintable() and self.name not in KEYWORDS):
+            check_symbol("pm.Var", "name", self.name)
 
     def __str__(self) -> str:
         return self.name
@@ -98,11 +104,17 @@ class Param:
     name: str | None = None
 
     def __post_init__(self):
-        vals = tuple(_f32(v) for v in np.ravel(np.asarray(self.value, dtype=np.float64)))
+        value = self.value
+        if not (type(value) is tuple and all(type(v) is float for v in value)):
+            value = check_array("pm.Param", "value", value, ndim=(0, 1), kind="number",
+                                finite=False)  # no str, bool or complex; finiteness below
+        if self.name is not None:
+            check_symbol("pm.Param", "name", self.name)
+        vals = tuple(_f32(v) for v in np.ravel(np.asarray(value, dtype=np.float64)))
         if not vals:
             raise ValueError("a parameter needs at least one value.")
         if not all(np.isfinite(vals)):
-            raise ValueError(f"parameter values must be finite, got {vals}.")
+            fail("pm.Param", "value", "finite in float32 (no NaN or inf)", vals)
         object.__setattr__(self, "value", vals)
 
     @property
@@ -142,6 +154,9 @@ class Action:
     arg: Node
 
     def __post_init__(self):
+        if not (type(self.name) is str and _SYMBOL_RX.fullmatch(self.name)
+                and self.name.isprintable() and self.name not in KEYWORDS):
+            check_symbol("pm.Action", "name", self.name)
         _set_nest(self, (self.arg,))
 
     def __str__(self) -> str:
@@ -247,6 +262,9 @@ def _tokenize(text: str):
             if text[pos:].strip() == "":
                 break
             raise ParseError("unexpected character", text, pos)
+        if m.group("atom") and not m.group("atom").isprintable():
+            raise ParseError(f"symbol {m.group('atom')!r} is not printable", text,
+                             m.start("atom"))
         if m.group("open"):
             depth += 1
             if depth > MAX_DEPTH:

@@ -125,3 +125,21 @@ def test_fingerprint_tells_lambdas_apart_and_refuses_what_it_cannot_hash():
         with pytest.raises(ValueError, match=r"induce: `checkpoint_dir` cannot be used: .*"
                            r"fingerprinted by content"):
             ckpt.fingerprint(tr, spec, key, 5)
+
+
+def test_constructed_nodes_refuse_unprintable_names_and_lenient_values():
+    with pytest.raises(ValueError, match=r"pm.Var: `name` must be a symbol that prints"):
+        pm.Var("a b")
+    with pytest.raises(ValueError, match=r"pm.Action: `name` must be a non-empty name"):
+        pm.Action("", pm.Var("x"))
+    with pytest.raises(TypeError, match=r"pm.Param: `value` must be an array, got str"):
+        pm.Param("1.0")
+    with pytest.raises(TypeError, match=r"pm.Param: `value` must be a real array \(complex"):
+        pm.Param(1 + 2j)
+    with pytest.raises(TypeError, match=r"pm.Param: `value` must be a numeric"):
+        pm.Param(True)
+    with pytest.raises(ValueError, match=r"pm.Param: `value` must be finite in float32"):
+        pm.Param(1e39)
+    with pytest.raises(pm.ParseError, match=r"symbol 'x\\x00' is not printable at line 1"):
+        pm.parse("(accel x\x00)")
+    assert pm.Param(np.float32(2.5)).value == (2.5,) and pm.Param([1, 2]).value == (1.0, 2.0)
