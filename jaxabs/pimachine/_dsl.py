@@ -138,6 +138,16 @@ class Call:
     args: tuple[Node, ...]
 
     def __post_init__(self):
+        if type(self.fn) is not str or not self.fn:
+            fail("pm.Call", "fn", "a function name (a non-empty str)", self.fn, exc=TypeError)
+        if type(self.args) is not tuple:
+            if not isinstance(self.args, (tuple, list)):
+                fail("pm.Call", "args", "a tuple of expressions", self.args, exc=TypeError)
+            object.__setattr__(self, "args", tuple(self.args))
+        for i, a in enumerate(self.args):
+            if not isinstance(a, (Var, Param, Call)):
+                fail("pm.Call", f"args[{i}]", "an expression (pm.Var, pm.Param or pm.Call)", a,
+                     exc=TypeError)
         _set_nest(self, self.args)
         object.__setattr__(self, "_depth", 1 + max(
             (getattr(a, "_depth", 0) for a in self.args), default=-1))  # (pi): depth 0
@@ -157,6 +167,9 @@ class Action:
         if not (type(self.name) is str and _SYMBOL_RX.fullmatch(self.name)
                 and self.name.isprintable() and self.name not in KEYWORDS):
             check_symbol("pm.Action", "name", self.name)
+        if not isinstance(self.arg, (Var, Param, Call)):
+            fail("pm.Action", "arg", "an expression (pm.Var, pm.Param or pm.Call)", self.arg,
+                 exc=TypeError)
         _set_nest(self, (self.arg,))
 
     def __str__(self) -> str:
@@ -170,6 +183,10 @@ class Do:
     body: tuple[Action, ...]
 
     def __post_init__(self):
+        if not isinstance(self.body, (tuple, list)) or not all(
+                isinstance(a, Action) for a in self.body):
+            fail("pm.Do", "body", "a tuple of pm.Action statements", self.body, exc=TypeError)
+        object.__setattr__(self, "body", tuple(self.body))
         _set_nest(self, self.body)
 
     def __str__(self) -> str:

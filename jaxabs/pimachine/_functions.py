@@ -189,6 +189,9 @@ def as_function_set(functions, where: str) -> FunctionSet:
         return functions
     if isinstance(functions, (str, Function)):
         functions = (functions,)
+    if isinstance(functions, (bytes, Mapping)) or not isinstance(functions, Iterable):
+        raise TypeError(f"{where}: `functions` must be a pm.FunctionSet, a function name or a "
+                        f"sequence of names / pm.Function, got {type(functions).__name__}.")
     try:
         return function_set(*functions)
     except (TypeError, ValueError) as e:

@@ -143,3 +143,17 @@ def test_constructed_nodes_refuse_unprintable_names_and_lenient_values():
     with pytest.raises(pm.ParseError, match=r"symbol 'x\\x00' is not printable at line 1"):
         pm.parse("(accel x\x00)")
     assert pm.Param(np.float32(2.5)).value == (2.5,) and pm.Param([1, 2]).value == (1.0, 2.0)
+
+
+def test_constructed_calls_and_function_sets_are_checked_at_the_boundary():
+    with pytest.raises(TypeError, match=r"pm.Call: `fn` must be a function name"):
+        pm.Call(3, ())
+    with pytest.raises(TypeError, match=r"pm.Call: `args\[1\]` must be an expression"):
+        pm.Call("+", (pm.Var("x"), 2.0))
+    with pytest.raises(TypeError, match=r"pm.Action: `arg` must be an expression"):
+        pm.Action("accel", "x")
+    with pytest.raises(TypeError, match=r"pm.Do: `body` must be a tuple of pm.Action"):
+        pm.Do((pm.Var("x"),))
+    assert pm.Call("sin", [pm.Var("x")]) == pm.Call("sin", (pm.Var("x"),))  # a list: a tuple
+    with pytest.raises(TypeError, match=r"Spec: `functions` must be a pm.FunctionSet"):
+        pm.Spec(actions={"accel": 1}, functions=3)
