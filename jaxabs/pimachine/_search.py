@@ -286,6 +286,8 @@ class SearchState:
              config: SearchConfig | None = None) -> SearchState:
         """The state before the first iteration (the empty program in the open list)."""
         _check_search(search, "SearchState.init")
+        check_search_args("SearchState.init", trace, spec, key=key, max_iterations=1,
+                          config=config)
         config = SearchConfig() if config is None else config
         if not isinstance(config, SearchConfig):
             raise TypeError(f"SearchState.init: `config` must be a pm.SearchConfig, got "
