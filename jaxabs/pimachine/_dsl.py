@@ -22,16 +22,53 @@ from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
+from jaxabs._validate import MAX_MESSAGE, check_array, check_name, fail
 from jaxabs.pimachine._functions import BUILTINS, KEYWORDS, FunctionSet, as_function_set
 from jaxabs.pimachine._functions import NUMBER as _NUMBER
 
 __all__ = ["Var", "Param", "Call", "Action", "Do", "Program", "parse", "ParseError",
-           "ProgramTypeError", "Node"]
+           "ProgramTypeError", "Node", "MAX_DEPTH", "MAX_TEXT", "check_symbol"]
+
+MAX_DEPTH = 100
+"""The deepest nesting a program may have: brackets in `parse`, nodes in a constructed tree.
+
+`parse` raises `ParseError` on text nested deeper; `Call`, `Action` and `Do` raise
+`ValueError` when built deeper. Every tree walk (printing, `==`, `hash`, depth,
+complexity, execution) is therefore bounded far below Python's recursion limit.
+"""
+
+MAX_TEXT = 100_000
+"""The longest program text `parse` reads, in characters (longer is a `ParseError`)."""
+
+_SYMBOL_RX = re.compile(r"(?!" + _NUMBER.pattern + r"\Z)[^\s()\[\]]+")
+
+
+def check_symbol(where: str, name: str, value, *, reserved=()) -> str:
+    """A name that `str(program)` prints and `parse` reads back: a printable token without
+    whitespace or brackets that is not a number, a keyword (`do`, `let`) or in `reserved`."""
+    if isinstance(value, str) and value and value.isprintable() and len(value) <= 64 \
+            and not _SYMBOL_RX.fullmatch(value):
+        fail(where, name, "a symbol that prints and parses back (no whitespace or brackets, "
+             "not a number)", value)
+    return check_name(where, name, value, reserved=(*KEYWORDS, *reserved), pattern=_SYMBOL_RX)
+
+
+def _nest(node) -> int:
+    return getattr(node, "_nest", 0)
+
+
+def _set_nest(node, children) -> None:
+    n = 1 + max((_nest(c) for c in children), default=0)
+    if n > MAX_DEPTH:
+        raise ValueError(f"{type(node).__name__}: the program is nested {n} levels deep, more "
+                         f"than pm.MAX_DEPTH = {MAX_DEPTH}.")
+    object.__setattr__(node, "_nest", n)
 
 
 # ----------------------------------------------------------------------------- AST
 def _f32(v: float) -> float:
-    return float(np.float32(v))
+    with np.errstate(over="ignore"):  # out of float32 range -> inf, refused by the caller
+        return float(np.float32(v))
 
 
 def _fmt_num(v: float) -> str:
@@ -46,6 +83,11 @@ class Var:
     """A memory variable (state symbol), read at the current time step."""
 
     name: str
+
+    def __post_init__(self):
+        if not (type(self.name) is str and _SYMBOL_RX.fullmatch(self.name)
+                and self.name.isprintable() and self.name not in KEYWORDS):
+            check_symbol("pm.Var", "name", self.name)
 
     def __str__(self) -> str:
         return self.name
@@ -62,11 +104,17 @@ class Param:
     name: str | None = None
 
     def __post_init__(self):
-        vals = tuple(_f32(v) for v in np.ravel(np.asarray(self.value, dtype=np.float64)))
+        value = self.value
+        if not (type(value) is tuple and all(type(v) is float for v in value)):
+            value = check_array("pm.Param", "value", value, ndim=(0, 1), kind="number",
+                                finite=False)  # no str, bool or complex; finiteness below
+        if self.name is not None:
+            check_symbol("pm.Param", "name", self.name)
+        vals = tuple(_f32(v) for v in np.ravel(np.asarray(value, dtype=np.float64)))
         if not vals:
             raise ValueError("a parameter needs at least one value.")
         if not all(np.isfinite(vals)):
-            raise ValueError(f"parameter values must be finite, got {vals}.")
+            fail("pm.Param", "value", "finite in float32 (no NaN or inf)", vals)
         object.__setattr__(self, "value", vals)
 
     @property
@@ -89,6 +137,21 @@ class Call:
     fn: str
     args: tuple[Node, ...]
 
+    def __post_init__(self):
+        if type(self.fn) is not str or not self.fn:
+            fail("pm.Call", "fn", "a function name (a non-empty str)", self.fn, exc=TypeError)
+        if type(self.args) is not tuple:
+            if not isinstance(self.args, (tuple, list)):
+                fail("pm.Call", "args", "a tuple of expressions", self.args, exc=TypeError)
+            object.__setattr__(self, "args", tuple(self.args))
+        for i, a in enumerate(self.args):
+            if not isinstance(a, (Var, Param, Call)):
+                fail("pm.Call", f"args[{i}]", "an expression (pm.Var, pm.Param or pm.Call)", a,
+                     exc=TypeError)
+        _set_nest(self, self.args)
+        object.__setattr__(self, "_depth", 1 + max(
+            (getattr(a, "_depth", 0) for a in self.args), default=-1))  # (pi): depth 0
+
     def __str__(self) -> str:
         return "(" + " ".join([self.fn, *map(str, self.args)]) + ")"
 
@@ -100,6 +163,15 @@ class Action:
     name: str
     arg: Node
 
+    def __post_init__(self):
+        if not (type(self.name) is str and _SYMBOL_RX.fullmatch(self.name)
+                and self.name.isprintable() and self.name not in KEYWORDS):
+            check_symbol("pm.Action", "name", self.name)
+        if not isinstance(self.arg, (Var, Param, Call)):
+            fail("pm.Action", "arg", "an expression (pm.Var, pm.Param or pm.Call)", self.arg,
+                 exc=TypeError)
+        _set_nest(self, (self.arg,))
+
     def __str__(self) -> str:
         return f"({self.name} {self.arg})"
 
@@ -110,6 +182,13 @@ class Do:
 
     body: tuple[Action, ...]
 
+    def __post_init__(self):
+        if not isinstance(self.body, (tuple, list)) or not all(
+                isinstance(a, Action) for a in self.body):
+            fail("pm.Do", "body", "a tuple of pm.Action statements", self.body, exc=TypeError)
+        object.__setattr__(self, "body", tuple(self.body))
+        _set_nest(self, self.body)
+
     def __str__(self) -> str:
         return "(" + " ".join(["do", *map(str, self.body)]) + ")"
 
@@ -119,15 +198,16 @@ Node = Var | Param | Call
 
 def iter_nodes(node) -> Iterator:
     """All nodes of an expression/action/sequence, parents before children (preorder)."""
-    yield node
-    if isinstance(node, Call):
-        for a in node.args:
-            yield from iter_nodes(a)
-    elif isinstance(node, Action):
-        yield from iter_nodes(node.arg)
-    elif isinstance(node, Do):
-        for s in node.body:
-            yield from iter_nodes(s)
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        yield n
+        if isinstance(n, Call):
+            stack.extend(reversed(n.args))
+        elif isinstance(n, Action):
+            stack.append(n.arg)
+        elif isinstance(n, Do):
+            stack.extend(reversed(n.body))
 
 
 def replace_at(node, path, new):
@@ -141,13 +221,14 @@ def replace_at(node, path, new):
 
 def expr_depth(node) -> int:
     """Depth of an expression: a leaf is 0, a call is 1 + its deepest argument."""
-    if isinstance(node, Call):
-        return 1 + max((expr_depth(a) for a in node.args), default=-1)  # (pi): depth 0
-    return 0
+    return getattr(node, "_depth", 0) if isinstance(node, Call) else 0
 
 
 # ----------------------------------------------------------------------------- tokenizer
 _TOKEN = re.compile(r"\s*(?:(?P<open>[(\[])|(?P<close>[)\]])|(?P<atom>[^\s()\[\]]+))")
+
+
+_WINDOW = 100  # a longer line is shown this many characters either side of the error
 
 
 class ParseError(ValueError):
@@ -156,11 +237,21 @@ class ParseError(ValueError):
     def __init__(self, msg: str, text: str, pos: int):
         line_start = text.rfind("\n", 0, pos) + 1
         line_end = text.find("\n", pos)
-        line = text[line_start:line_end if line_end >= 0 else len(text)]
+        line_end = line_end if line_end >= 0 else len(text)
         self.line = text.count("\n", 0, pos) + 1  # 1-based
         self.column = pos - line_start + 1  # 1-based
+        if line_end - line_start <= 2 * _WINDOW:  # the whole line, caret under the column
+            lo, hi = line_start, line_end
+        else:  # a window of a long line
+            lo, hi = max(line_start, pos - _WINDOW), min(line_end, pos + _WINDOW)
+        shown = ("..." if lo > line_start else "") + text[lo:hi] + (
+            "..." if hi < line_end else "")
+        caret = pos - lo + (3 if lo > line_start else 0)
+        keep = MAX_MESSAGE - 2 * _WINDOW - 70  # room for the position, the line and the caret
+        if len(msg) > keep:
+            msg = msg[:keep // 2 - 3] + " ... " + msg[-(keep // 2 - 3):]
         super().__init__(f"{msg} at line {self.line}, column {self.column} (position {pos}):"
-                         f"\n  {line}\n  {' ' * (pos - line_start)}^")
+                         f"\n  {shown}\n  {' ' * caret}^")
         self.pos = pos
 
 
@@ -169,22 +260,36 @@ class ProgramTypeError(TypeError):
 
     def __init__(self, msg: str, node=None):
         where = f" in `{node}`" if node is not None else ""
-        super().__init__(f"{msg}{where}")
+        text = f"{msg}{where}"
+        if len(text) > MAX_MESSAGE:
+            text = text[:MAX_MESSAGE // 2 - 3] + " ... " + text[-(MAX_MESSAGE // 2 - 3):]
+        super().__init__(text)
         self.node = node
 
 
 def _tokenize(text: str):
-    toks, pos = [], 0
+    toks, pos, depth = [], 0, 0
     text_len = len(text)
+    if text_len > MAX_TEXT:
+        raise ParseError(f"the program text has {text_len} characters, more than pm.MAX_TEXT = "
+                         f"{MAX_TEXT}", text, MAX_TEXT)
     while pos < text_len:
         m = _TOKEN.match(text, pos)
         if m is None:
             if text[pos:].strip() == "":
                 break
             raise ParseError("unexpected character", text, pos)
+        if m.group("atom") and not m.group("atom").isprintable():
+            raise ParseError(f"symbol {m.group('atom')!r} is not printable", text,
+                             m.start("atom"))
         if m.group("open"):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ParseError(f"the program is nested more than pm.MAX_DEPTH = {MAX_DEPTH} "
+                                 "brackets deep", text, m.start("open"))
             toks.append((m.group("open"), m.start("open")))
         elif m.group("close"):
+            depth -= 1
             toks.append((m.group("close"), m.start("close")))
         elif m.group("atom"):
             toks.append((m.group("atom"), m.start("atom")))
@@ -355,7 +460,8 @@ def parse(text: str, *, functions=None) -> Program:
       A `Program`; `str(program)` prints it back (canonical spacing and numbers).
 
     Raises:
-      ParseError (a ValueError) with the position of the offending token.
+      ParseError (a ValueError) with the position of the offending token; also for text
+        longer than `pm.MAX_TEXT` characters or nested deeper than `pm.MAX_DEPTH` brackets.
 
     Example:
       >>> str(parse("(accel (* -4.0 x))"))
