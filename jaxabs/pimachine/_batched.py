@@ -58,73 +58,13 @@ from jaxabs.pimachine._host import numpy_eval
 from jaxabs.pimachine._interpreter import EvalConfig, run_tape
 from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._masked import LMConfig, basis_values, levenberg_marquardt
-from jaxabs.pimachine._search import InductionResult, Scored
+from jaxabs.pimachine import _search_ckpt as _ckpt
+from jaxabs.pimachine._search import InductionResult, Scored, _Strategy, induce, score
 from jaxabs.pimachine._simplify import fast_key
 from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
 from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
 __all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree"]
-
-
-@dataclasses.dataclass(frozen=True)
-class BatchedSearch:
-    """Settings of `induce_batched`.
-
-    Attributes:
-      top_k: open-list programs expanded together per iteration.
-      dedup: drop children equal (up to parameter values) to a program already evaluated.
-      linear_fit: closed-form least squares for programs linear in their parameters (else
-        every candidate gets the Levenberg-Marquardt fit).
-      fit_points: subsample of time steps the search fits on (all of them when fewer).
-      lm_steps: Levenberg-Marquardt steps for programs nonlinear in their parameters.
-      lm_points: fit points the LM steps use (evenly spread over the `fit_points`; the fitted
-        candidates are then scored on all `fit_points`).
-      restarts: LM restarts for nonlinear programs (new parameters from 1, then N(0, 1);
-        inherited ones warm-start from the parent's fitted values).
-      max_children: most children evaluated per iteration (children of better parents first).
-      max_nonlinear: most nonlinear children fitted per iteration (better parents first; the
-        rest are dropped: LM costs ~10x a closed-form fit).
-      wrap_partners: `"unary"`: the root is wrapped with leaves and unary subtrees;
-        `"all"`: with every depth-1 subtree as well (larger expansions).
-      penalty: loss charged per masked (out-of-domain) point, in units of RMS(target).
-      batch: candidates per jitted call (padded; one compile per tape bucket).
-      early_exit: children are fitted in chunks of `batch` (closed-form ones first, better
-        parents first); once a child matches, the remaining chunks of the iteration are
-        deferred (fitted next iteration only if the match fails its full-data check).
-      host_basis: closed-form fits evaluate their basis functions in float64 numpy with every
-        parameter-free subtree cached for the whole search (`LinearBasis`: no compile, each
-        distinct subtree computed once); False: the jitted tape pass (`basis_values`).
-      defer_nonlinear: the nonlinear children of the first `defer_nonlinear` iterations get
-        their LM fits one iteration later, after the next iteration's closed-form children (a
-        shallow law reachable with closed-form fits is found without waiting for LM; 0, the
-        default: never). On the medium SRBench slice, 2 found mid-depth Feynman laws ~2x
-        sooner but changed the search path enough to lose one Strogatz target in 20 s.
-    """
-
-    top_k: int = 8
-    dedup: bool = True
-    linear_fit: bool = True
-    fit_points: int = 256
-    lm_steps: int = 12
-    lm_points: int = 64
-    restarts: int = 2
-    max_children: int = 6000
-    max_nonlinear: int = 384
-    wrap_partners: str = "unary"
-    penalty: float = 10.0
-    batch: int = 512
-    early_exit: bool = True
-    host_basis: bool = True
-    defer_nonlinear: int = 0
-
-    def __post_init__(self):
-        if (self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1
-                or self.lm_points < 2 or self.defer_nonlinear < 0):
-            raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1, "
-                             "`fit_points`, `lm_points` >= 2 and `defer_nonlinear` >= 0.")
-        if self.wrap_partners not in ("unary", "all"):
-            raise ValueError(f"BatchedSearch: `wrap_partners` must be 'unary' or 'all', got "
-                             f"{self.wrap_partners!r}.")
 
 
 # ----------------------------------------------------------------------------- structure
@@ -276,7 +216,7 @@ class _Ctx:
         (self.action,) = spec.actions
         search_config.reject("induce_batched", ("max_size", "k_best"),
                              " (the batched search's own knobs are pm.BatchedSearch fields)")
-        sc = search_config.resolve(spec.mode)
+        sc = self.search_config = search_config.resolve(spec.mode)
         self.max_size, self.k_best = sc.max_size, sc.k_best
         self.trace, self.spec, self.cfg = trace, spec, cfg
         self.var_order = list(trace.variables)
@@ -734,12 +674,248 @@ def _collect(ctx, frontier, seen: dict, children: list):
     return lin, _cap_nonlinear(ctx, non, seen), n_dup
 
 
+def _enc_child(c):
+    return None if c is None else [_ckpt.enc(c[0]), c[1], list(c[2])]
+
+
+def _dec_child(d):
+    return None if d is None else (_ckpt.dec(d[0]), d[1], tuple(d[2]))
+
+
+def _enc_expr(e):
+    return None if e is None else _ckpt.enc(e)
+
+
+def _dec_expr(d):
+    return None if d is None else _ckpt.dec(d)
+
+
+_MEMORY = {"frontier": (_enc_expr, _dec_expr), "pending_parents": (_enc_expr, _dec_expr),
+           "pending": (_enc_child, _dec_child), "backlog": (_enc_child, _dec_child)}
+
+
+class _Batched(_Strategy):
+    """`BatchedSearch`'s iteration on the shared `SearchState` (its base class)."""
+
+    history_keys = ("duplicates", "linear", "nonlinear")
+    counters = ("evaluations", "linear_evals", "nonlinear_evals", "duplicates",
+                "compile_seconds")
+
+    def validate(self, trace, spec):
+        _check(trace, spec)
+
+    def start(self, trace, spec, key, config):
+        ctx = _Ctx(trace, spec, self, key, config)
+        memory = {"frontier": [None], "pending": [], "pending_parents": [], "backlog": [],
+                  "rejected": set(), "found_at": {}, "timing": {}}
+        return ctx, [], memory
+
+    def settings(self, ctx):
+        return (self, ctx.search_config)
+
+    def done(self, state):
+        m = state.memory
+        return state.found is not None or not (m["frontier"] or m["pending"] or
+                                               m["pending_parents"] or m["backlog"])
+
+    def expand(self, state, max_seconds, count_compile):
+        """Expand the frontier (deferred work first), fit, push, pop the next `top_k`."""
+        ctx, m, it, w = state.ctx, state.memory, state.iteration, state.ctx.weights
+        scored: list[_Node] = []
+        todo, pending = m["pending"], []  # deferred children come first
+        parents = m["pending_parents"] + m["frontier"]
+        m["pending"], m["pending_parents"] = pending, []
+
+        def halt():
+            late = max_seconds is not None and state.clock(count_compile) > max_seconds
+            # a child already matches: the rest (worse parents, or LM fits) only if needed
+            return late or (self.early_exit and any(nd.matched for nd in scored))
+
+        def fit_chunks(items, fit, size):
+            for i in range(0, len(items), size):
+                group = items[i:i + size]
+                if halt():
+                    pending.extend(group)
+                    continue
+                tg = time.perf_counter()
+                loss, params, _ = fit(ctx, [c[0] for c in group])
+                n_rows = len(group) * (self.restarts if fit is _fit_nonlinear else 1)
+                ctx.evaluations += n_rows
+                if fit is _fit_linear:
+                    ctx.linear_evals += len(group)
+                else:
+                    ctx.nonlinear_evals += n_rows
+                now = state.clock(count_compile)
+                m["timing"][fit.__name__] = m["timing"].get(fit.__name__, 0.0) + \
+                    time.perf_counter() - tg
+                for (tmpl, k, st), lo, p in zip(group, loss, params, strict=True):
+                    lo = float(lo)
+                    c = w[0] * st[0] + w[1] * st[1] + w[2] * st[2]  # C(rho), as Program's
+                    scored.append(_Node(tmpl, p, lo, c, c + ctx.loss_weight * lo,
+                                        lo <= ctx.e_max, it, k))
+                    m["found_at"].setdefault(k, now)
+
+        lin, non = _partition(ctx, todo)
+        fit_chunks(lin, _fit_linear, self.batch)
+        n_dup, n_lin, budget = 0, len(lin), self.max_children - len(todo)
+        # parents one at a time (best first), their closed-form children fitted at once: a
+        # match stops the expansion (the other parents are expanded later, if still needed)
+        for i, parent in enumerate(parents):
+            if halt():
+                m["pending_parents"] = parents[i:]
+                break
+            if budget <= 0:
+                break
+            new, d = _expand(ctx, [parent], state.seen, budget)
+            budget -= len(new)
+            n_dup += d
+            lin_p, non_p = _partition(ctx, new)
+            non += non_p
+            n_lin += len(lin_p)
+            fit_chunks(lin_p, _fit_linear, self.batch)
+        ctx.duplicates += n_dup
+        non = _cap_nonlinear(ctx, non, state.seen)
+        if it <= self.defer_nonlinear:  # LM fits wait for the next closed forms
+            non, m["backlog"] = m["backlog"], non
+        else:
+            non, m["backlog"] = m["backlog"] + non, []
+        fit_chunks(non, _fit_nonlinear, max(1, self.batch // self.restarts))
+        best = state.best
+        for nd in scored:
+            state.best_loss = min(state.best_loss, nd.loss)
+            state.push(nd.cost, nd)
+            if len(best) < ctx.k_best or nd.cost < best[-1].cost:
+                best.append(nd)
+                best.sort(key=lambda b: b.cost)
+                del best[ctx.k_best:]
+        # pop the next frontier; a matched program among the popped is verified and returned
+        frontier, popped = [], []
+        while state.queue and len(frontier) < self.top_k:
+            _, _, nd = heapq.heappop(state.queue)
+            if nd.matched and nd.key not in m["rejected"]:
+                expr, loss_full, _ = _refit_full(ctx, nd.expr)
+                if loss_full <= ctx.e_max:
+                    expr, loss_full = _prune_matched(ctx, expr, loss_full)
+                    state.found = score(ctx, ctx.program(expr), loss_full, True, nd.iteration)
+                    m["found_at"]["__result__"] = m["found_at"].get(nd.key, 0.0)
+                    break
+                m["rejected"].add(nd.key)
+            frontier.append(nd.expr)
+            popped.append(nd)
+        m["frontier"] = frontier
+        return (str(ctx.program(popped[0].expr)) if popped else "<none>",
+                float(popped[0].loss) if popped else math.inf, n_lin + len(non),
+                {"duplicates": n_dup, "linear": n_lin, "nonlinear": len(non)})
+
+    def finish(self, state):
+        ctx, m, found = state.ctx, state.memory, state.found
+        if found is None:
+            if not state.best:
+                raise RuntimeError("induce_batched: nothing was evaluated (max_seconds too "
+                                   "small?).")
+            b = state.best[0]
+            expr, loss_full, _ = _refit_full(ctx, b.expr)
+            found = score(ctx, ctx.program(expr), loss_full, loss_full <= ctx.e_max,
+                          b.iteration)
+            m["found_at"]["__result__"] = m["found_at"].get(b.key, math.nan)
+        state.history.update(
+            found_seconds=m["found_at"]["__result__"], fit_seconds=dict(m["timing"]),
+            compile_seconds=ctx.compile_seconds, total_duplicates=ctx.duplicates,
+            linear_fits=ctx.linear_evals, nonlinear_fits=ctx.nonlinear_evals)
+        return found, [b.scored(ctx) for b in state.best]
+
+    @staticmethod
+    def node_to_json(n) -> list:
+        return [_ckpt.enc(n.template), [float(x) for x in n.params], n.loss, n.complexity,
+                n.cost, bool(n.matched), n.iteration, n.key]
+
+    @staticmethod
+    def node_from_json(d) -> _Node:
+        return _Node(_ckpt.dec(d[0]), d[1], *d[2:])
+
+    best_to_json, best_from_json = node_to_json, node_from_json
+
+    def memory_to_json(self, memory):
+        out = {k: [enc(x) for x in memory[k]] for k, (enc, _) in _MEMORY.items()}
+        return {**out, "rejected": sorted(memory["rejected"]), "found_at": memory["found_at"],
+                "timing": memory["timing"]}
+
+    def memory_from_json(self, doc):
+        out = {k: [dec(x) for x in doc[k]] for k, (_, dec) in _MEMORY.items()}
+        return {**out, "rejected": set(doc["rejected"]), "found_at": doc["found_at"],
+                "timing": doc["timing"]}
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchedSearch(_Batched):
+    """Settings of `induce_batched`.
+
+    Attributes:
+      top_k: open-list programs expanded together per iteration.
+      dedup: drop children equal (up to parameter values) to a program already evaluated.
+      linear_fit: closed-form least squares for programs linear in their parameters (else
+        every candidate gets the Levenberg-Marquardt fit).
+      fit_points: subsample of time steps the search fits on (all of them when fewer).
+      lm_steps: Levenberg-Marquardt steps for programs nonlinear in their parameters.
+      lm_points: fit points the LM steps use (evenly spread over the `fit_points`; the fitted
+        candidates are then scored on all `fit_points`).
+      restarts: LM restarts for nonlinear programs (new parameters from 1, then N(0, 1);
+        inherited ones warm-start from the parent's fitted values).
+      max_children: most children evaluated per iteration (children of better parents first).
+      max_nonlinear: most nonlinear children fitted per iteration (better parents first; the
+        rest are dropped: LM costs ~10x a closed-form fit).
+      wrap_partners: `"unary"`: the root is wrapped with leaves and unary subtrees;
+        `"all"`: with every depth-1 subtree as well (larger expansions).
+      penalty: loss charged per masked (out-of-domain) point, in units of RMS(target).
+      batch: candidates per jitted call (padded; one compile per tape bucket).
+      early_exit: children are fitted in chunks of `batch` (closed-form ones first, better
+        parents first); once a child matches, the remaining chunks of the iteration are
+        deferred (fitted next iteration only if the match fails its full-data check).
+      host_basis: closed-form fits evaluate their basis functions in float64 numpy with every
+        parameter-free subtree cached for the whole search (`LinearBasis`: no compile, each
+        distinct subtree computed once); False: the jitted tape pass (`basis_values`).
+      defer_nonlinear: the nonlinear children of the first `defer_nonlinear` iterations get
+        their LM fits one iteration later, after the next iteration's closed-form children (a
+        shallow law reachable with closed-form fits is found without waiting for LM; 0, the
+        default: never). On the medium SRBench slice, 2 found mid-depth Feynman laws ~2x
+        sooner but changed the search path enough to lose one Strogatz target in 20 s.
+    """
+
+    top_k: int = 8
+    dedup: bool = True
+    linear_fit: bool = True
+    fit_points: int = 256
+    lm_steps: int = 12
+    lm_points: int = 64
+    restarts: int = 2
+    max_children: int = 6000
+    max_nonlinear: int = 384
+    wrap_partners: str = "unary"
+    penalty: float = 10.0
+    batch: int = 512
+    early_exit: bool = True
+    host_basis: bool = True
+    defer_nonlinear: int = 0
+
+    def __post_init__(self):
+        if (self.top_k < 1 or self.fit_points < 2 or self.lm_steps < 1 or self.restarts < 1
+                or self.lm_points < 2 or self.defer_nonlinear < 0):
+            raise ValueError("BatchedSearch: `top_k`, `lm_steps`, `restarts` must be >= 1, "
+                             "`fit_points`, `lm_points` >= 2 and `defer_nonlinear` >= 0.")
+        if self.wrap_partners not in ("unary", "all"):
+            raise ValueError(f"BatchedSearch: `wrap_partners` must be 'unary' or 'all', got "
+                             f"{self.wrap_partners!r}.")
+
+
 def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                    config: BatchedSearch | None = None, max_iterations: int = 100,
                    max_seconds: float | None = None, verbose: bool = False,
                    count_compile: bool = True,
                    search_config: SearchConfig | None = None) -> InductionResult:
     """Induces a per-step law `y = f(x_1..x_n)` with the batched A* (see the module doc).
+
+    The same as `pm.induce(trace, spec, search=config, config=search_config, ...)` (which
+    also takes `checkpoint_dir`); `pm.SearchState` runs it one iteration at a time.
 
     Args:
       trace: per-step trace with scalar variables and one scalar action.
@@ -767,155 +943,11 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
       >>> res = pm.induce_batched(trace, spec, key=jax.random.key(0), max_seconds=10)
       >>> print(res.program)   # (y (* 1.5 (* pr V)))
     """
-    _check(trace, spec)
-    cfg = config or BatchedSearch()
-    if not isinstance(cfg, BatchedSearch):
+    if config is not None and not isinstance(config, BatchedSearch):
         raise TypeError("induce_batched: `config` must be a pm.BatchedSearch.")
-    if max_iterations < 1:
-        raise ValueError(f"induce_batched: `max_iterations` must be >= 1, got {max_iterations}.")
-    t0 = time.perf_counter()
-    ctx = _Ctx(trace, spec, cfg, key, search_config or SearchConfig())
-    counter = itertools.count()
-    queue: list = []
-    seen: dict = {}  # dedup key -> whether its representative is linear in its parameters
-    best: list[_Node] = []
-    found_at: dict = {}
-    history = {k: [] for k in ("iteration", "popped", "popped_loss", "best_loss", "best_cost",
-                               "seconds", "candidates", "duplicates", "linear", "nonlinear")}
-    best_loss = math.inf
-    result: Scored | None = None
-    frontier = [None]  # the empty program
-    iterations = 0
-    rejected: set = set()
-    pending: list = []  # children deferred (a sibling matched, or out of time)
-    pending_parents: list = []  # parents not expanded yet (a child of a better one matched)
-    backlog: list = []  # nonlinear children waiting for their LM fit (`defer_nonlinear`)
-    timing: dict = {}
-    w = ctx.weights
-
-    def elapsed():
-        return time.perf_counter() - t0 - (0.0 if count_compile else ctx.compile_seconds)
-    while iterations < max_iterations:
-        if max_seconds is not None and elapsed() > max_seconds:
-            break
-        iterations += 1
-        scored: list[_Node] = []
-        todo, pending = pending, []  # deferred children come first
-        parents, pending_parents = pending_parents + frontier, []
-
-        def halt(scored=scored):
-            late = max_seconds is not None and elapsed() > max_seconds
-            # a child already matches: the rest (worse parents, or LM fits) only if needed
-            return late or (cfg.early_exit and any(nd.matched for nd in scored))
-
-        def fit_chunks(items, fit, size, scored=scored, pending=pending, it=iterations):
-            for i in range(0, len(items), size):
-                group = items[i:i + size]
-                if halt():
-                    pending.extend(group)
-                    continue
-                tg = time.perf_counter()
-                loss, params, _ = fit(ctx, [c[0] for c in group])
-                n_rows = len(group) * (cfg.restarts if fit is _fit_nonlinear else 1)
-                ctx.evaluations += n_rows
-                if fit is _fit_linear:
-                    ctx.linear_evals += len(group)
-                else:
-                    ctx.nonlinear_evals += n_rows
-                now = elapsed()
-                timing[fit.__name__] = timing.get(fit.__name__, 0.0) + time.perf_counter() - tg
-                for (tmpl, k, st), lo, p in zip(group, loss, params, strict=True):
-                    lo = float(lo)
-                    c = w[0] * st[0] + w[1] * st[1] + w[2] * st[2]  # C(rho), as Program's
-                    scored.append(_Node(tmpl, p, lo, c, c + ctx.loss_weight * lo,
-                                        lo <= ctx.e_max, it, k))
-                    found_at.setdefault(k, now)
-
-        lin, non = _partition(ctx, todo)
-        fit_chunks(lin, _fit_linear, cfg.batch)
-        n_dup, n_lin, budget = 0, len(lin), cfg.max_children - len(todo)
-        # parents one at a time (best first), their closed-form children fitted at once: a
-        # match stops the expansion (the other parents are expanded later, if still needed)
-        for i, parent in enumerate(parents):
-            if halt():
-                pending_parents = parents[i:]
-                break
-            if budget <= 0:
-                break
-            new, d = _expand(ctx, [parent], seen, budget)
-            budget -= len(new)
-            n_dup += d
-            lin_p, non_p = _partition(ctx, new)
-            non += non_p
-            n_lin += len(lin_p)
-            fit_chunks(lin_p, _fit_linear, cfg.batch)
-        ctx.duplicates += n_dup
-        non = _cap_nonlinear(ctx, non, seen)
-        if iterations <= cfg.defer_nonlinear:  # LM fits wait for the next closed forms
-            non, backlog = backlog, non
-        else:
-            non, backlog = backlog + non, []
-        fit_chunks(non, _fit_nonlinear, max(1, cfg.batch // cfg.restarts))
-        for nd in scored:
-            best_loss = min(best_loss, nd.loss)
-            heapq.heappush(queue, (nd.cost, next(counter), nd))
-            if len(best) < ctx.k_best or nd.cost < best[-1].cost:
-                best.append(nd)
-                best.sort(key=lambda b: b.cost)
-                del best[ctx.k_best:]
-        # pop the next frontier; a matched program among the popped is verified and returned
-        frontier, popped = [], []
-        while queue and len(frontier) < cfg.top_k:
-            _, _, nd = heapq.heappop(queue)
-            if nd.matched and nd.key not in rejected:
-                expr, loss_full, _ = _refit_full(ctx, nd.expr)
-                if loss_full <= ctx.e_max:
-                    expr, loss_full = _prune_matched(ctx, expr, loss_full)
-                    prog = ctx.program(expr)
-                    c = ctx.complexity(prog)
-                    result = Scored(prog, loss_full, c, True, nd.iteration,
-                                    c + ctx.loss_weight * loss_full)
-                    found_at["__result__"] = found_at.get(nd.key, 0.0)
-                    break
-                rejected.add(nd.key)
-            frontier.append(nd.expr)
-            popped.append(nd)
-        history["iteration"].append(iterations)
-        history["popped"].append(str(ctx.program(popped[0].expr)) if popped else "<none>")
-        history["popped_loss"].append(float(popped[0].loss) if popped else math.inf)
-        history["best_loss"].append(float(best_loss))
-        history["best_cost"].append(float(best[0].cost) if best else math.inf)
-        history["seconds"].append(time.perf_counter() - t0)
-        history["candidates"].append(n_lin + len(non))
-        history["duplicates"].append(n_dup)
-        history["linear"].append(n_lin)
-        history["nonlinear"].append(len(non))
-        if verbose:
-            print(f"[pm.induce_batched] it {iterations}: {n_lin + len(non)} children "
-                  f"({n_dup} duplicates), best L={best_loss:.4g}, popped "
-                  f"{history['popped'][-1]}", flush=True)
-        if result is not None or not (frontier or pending or pending_parents or backlog):
-            break
-    if result is None:
-        if not best:
-            raise RuntimeError("induce_batched: nothing was evaluated (max_seconds too small?).")
-        expr, loss_full, _ = _refit_full(ctx, best[0].expr)
-        prog = ctx.program(expr)
-        c = ctx.complexity(prog)
-        result = Scored(prog, loss_full, c, loss_full <= ctx.e_max, best[0].iteration,
-                        c + ctx.loss_weight * loss_full)
-        found_at["__result__"] = found_at.get(best[0].key, math.nan)
-    history["found_seconds"] = found_at["__result__"]
-    history["fit_seconds"] = timing
-    history["compile_seconds"] = ctx.compile_seconds
-    history["total_duplicates"] = ctx.duplicates
-    history["linear_fits"] = ctx.linear_evals
-    history["nonlinear_fits"] = ctx.nonlinear_evals
-    return InductionResult(program=result.program, loss=float(result.loss),
-                           iterations=iterations, seconds=time.perf_counter() - t0,
-                           history=history, best=[b.scored(ctx) for b in best],
-                           matched=bool(result.matched), evaluations=ctx.evaluations,
-                           compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
+    return induce(trace, spec, key=key, search=config or BatchedSearch(), config=search_config,
+                  max_iterations=max_iterations, max_seconds=max_seconds, verbose=verbose,
+                  count_compile=count_compile)
 
 
 def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,

@@ -173,10 +173,6 @@ class _Context:
         return Capacity(self.K, bucket(needs[:, 1].max(), 8), bucket(needs[:, 2].max(), 4),
                         bucket(needs[:, 3].max(), 4), bucket(needs[:, 4].max(), 4), self.W)
 
-    def score(self, prog: Program, loss: float, matched: bool, iteration: int) -> Scored:
-        c = prog.complexity(self.weights)
-        return Scored(prog, loss, c, matched, iteration, c + self.loss_weight * loss)
-
     # -- proposals ---------------------------------------------------------------------
     def _leaf_kinds(self, dim, bound):
         kinds = [("P", dim)]
@@ -237,36 +233,139 @@ def _bound_params(stmts):
     return out
 
 
-# ----------------------------------------------------------------------------- state
+# ----------------------------------------------------------------------------- the A* core
+class _Strategy:
+    """What differs between searches: the context `start` builds (with the first open list
+    and the strategy's own host data, `memory`) and one iteration, `expand`. The state,
+    history, result and checkpoint are shared (`SearchState`)."""
+
+    history_keys: tuple = ()
+    counters: tuple = ("evaluations", "compile_seconds")  # context counters a checkpoint keeps
+
+    def validate(self, trace, spec) -> None:
+        """Raises for a problem this strategy cannot search (before the common checks)."""
+
+    def done(self, state) -> bool:
+        return state.found is not None or not state.queue
+
+    def settings(self, ctx):
+        """What a checkpoint's fingerprint holds of the settings (dataclasses)."""
+        return ctx.cfg
+
+    def finish(self, state) -> tuple[Scored, list]:
+        """`(returned program, best list)` of a finished (or stopped) search."""
+        ctx = state.ctx
+        if state.found is not None:
+            return state.found, list(state.best)
+        if not state.best and getattr(ctx, "nonfinite", 0):
+            raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to "
+                               "non-finite parameters (float32 overflow?); rescale the "
+                               "trace's variables and thetas to moderate units.")
+        if not state.best:
+            raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
+        return state.best[0], list(state.best)
+
+    # JSON codecs of the state's parts (defaults: `Scored` best lists, JSON-ready memory)
+    best_to_json = staticmethod(_ckpt.enc_scored)
+    best_from_json = staticmethod(lambda d: _ckpt.dec_scored(d, Scored))
+
+    def memory_to_json(self, memory):
+        return memory
+
+    def memory_from_json(self, doc):
+        return doc
+
+
+def score(ctx, prog: Program, loss: float, matched: bool, iteration: int) -> Scored:
+    """`prog` scored with f = C(rho) + w L (eq. 56; `ctx.weights`, `ctx.loss_weight`)."""
+    c = prog.complexity(ctx.weights)
+    return Scored(prog, loss, c, matched, iteration, c + ctx.loss_weight * loss)
+
+
 @dataclasses.dataclass(frozen=True)
-class ThesisRules:
+class ThesisRules(_Strategy):
     """The thesis's expansion (sec. 5.4.3): pop one program, replace its leaf of largest
     gradient norm (eq. 57) by every depth-1 subtree, optimise the children by gradient
     descent (`pm.SearchConfig` sets restarts, steps, ...). The default `search` of
     `pm.induce`; `pm.BatchedSearch` is the other strategy."""
+
+    counters = ("evaluations", "nonfinite", "compile_seconds")
+
+    def start(self, trace, spec, key, config):
+        ctx = _Context(trace, spec, key, config)
+        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
+        return ctx, [_Node(stmts=roots, scored=None, leaves=[])], {}
+
+    def expand(self, state, max_seconds, count_compile):
+        """Pop one program: a match ends the search, else its children are pushed."""
+        ctx = state.ctx
+        _, _, node = heapq.heappop(state.queue)
+        n_eval = 0
+        if node.scored is not None and node.scored.matched:
+            found = node.scored
+            if ctx.mode == "sequence" and ctx.cfg.abstraction:
+                found = _abstract(ctx, node, found, state.iteration, state.best)
+            state.found = found
+        else:
+            children = _expand(ctx, node)
+            if children:
+                scored_children, n_eval = _evaluate(ctx, children, state.seen, state.iteration)
+                for child in scored_children:
+                    state.best_loss = min(state.best_loss, child.scored.loss)
+                    _keep_best(state.best, child.scored, ctx.cfg.k_best)
+                    state.push(child.scored.cost, child)
+            if node.scored is not None and node.next_leaf < len(node.leaves):
+                state.push(node.scored.cost, node)
+        sc = node.scored
+        return (str(sc.program) if sc else "<empty>", float(sc.loss) if sc else math.inf,
+                n_eval, {})
+
+    @staticmethod
+    def node_to_json(n) -> dict:
+        return {"stmts": [_ckpt.enc(s) for s in n.stmts], "scored": _ckpt.enc_scored(n.scored),
+                "leaves": [[float(g), _ckpt.enc_path(p), int(d)] for g, p, d in n.leaves],
+                "next_leaf": n.next_leaf, "expanded_append": n.expanded_append,
+                "first_fail": n.first_fail}
+
+    @staticmethod
+    def node_from_json(d) -> _Node:
+        return _Node(stmts=[_ckpt.dec(s) for s in d["stmts"]],
+                     scored=_ckpt.dec_scored(d["scored"], Scored),
+                     leaves=[(g, _ckpt.dec_path(p), dim) for g, p, dim in d["leaves"]],
+                     next_leaf=d["next_leaf"], expanded_append=d["expanded_append"],
+                     first_fail=d["first_fail"])
+
+
+_HISTORY = ("iteration", "popped", "popped_loss", "best_loss", "best_cost", "seconds",
+            "candidates")
 
 
 @dataclasses.dataclass(eq=False)
 class SearchState:
     """A search between two iterations: `SearchState.init(...)`, then `state.step()`.
 
-    The state is host data (ASTs and numbers), serialised by `to_json` (a checkpoint is this
-    text in a checksummed file); what the search compiles or lays out on the device is
-    rebuilt from the trace, spec, key and config. `step` advances the state it is given by
-    one A* iteration and returns it (its containers are reused, as an optimiser's buffers
-    are donated); equal states step to equal states, so a search resumed from `to_json`
-    ends exactly as an uninterrupted one.
+    One state for every strategy (`pm.ThesisRules`, `pm.BatchedSearch`): the strategy only
+    decides how an iteration expands the open list. The state is host data (ASTs and
+    numbers), serialised by `to_json` (a checkpoint is this text in a checksummed file);
+    what the search compiles or lays out on the device is rebuilt from the trace, spec, key,
+    search and config. `step` advances the state it is given by one iteration and returns
+    it (its containers are reused, as an optimiser's buffers are donated); equal states step
+    to equal states, so a search resumed from `to_json` ends exactly as an uninterrupted one
+    (without a `max_seconds` budget, which a step may stop at).
 
     Attributes:
-      iteration: A* iterations (pops) done.
+      iteration: iterations done (thesis rules: pops; batched: pops of `top_k`).
       queue: the open list, a heap of `(f, tie, node)` (f = C + w L, eq. 56).
       counter: the next tie-break number.
-      seen: structure key -> lowest loss queued with it.
-      best: the `k_best` lowest-cost `Scored` programs, best first.
+      seen: structure key -> what the strategy keeps of it (lowest loss, or whether its
+        representative is linear in its parameters).
+      best: the `k_best` lowest-cost programs, best first.
       history: per-iteration lists (see `InductionResult`).
       best_loss: lowest loss evaluated.
       found: the matching `Scored` program once one was popped, else None.
       elapsed: seconds spent in `step` (including steps before a resume).
+      search: the strategy.
+      memory: the strategy's own host data (the batched search's frontier, deferred work).
     """
 
     iteration: int
@@ -278,77 +377,65 @@ class SearchState:
     best_loss: float
     found: Scored | None
     elapsed: float
-    ctx: _Context = dataclasses.field(repr=False)
+    search: _Strategy
+    memory: dict
+    ctx: object = dataclasses.field(repr=False)
+    started: float = dataclasses.field(repr=False, default=0.0)  # perf_counter of elapsed 0
 
     @classmethod
     def init(cls, trace: Trace, spec: Spec, *, key: jax.Array, search=None,
              config: SearchConfig | None = None) -> SearchState:
         """The state before the first iteration (the empty program in the open list)."""
-        _check_search(search, "SearchState.init")
+        search = _check_search(search, "SearchState.init")
         config = SearchConfig() if config is None else config
         if not isinstance(config, SearchConfig):
             raise TypeError(f"SearchState.init: `config` must be a pm.SearchConfig, got "
                             f"{type(config).__name__}.")
-        ctx = _Context(trace, spec, key, config)
-        roots = [] if ctx.mode == "sequence" else [Action(a, Var(_HOLE)) for a in ctx.actions]
-        history = {k: [] for k in _HISTORY}
-        root = _Node(stmts=roots, scored=None, leaves=[])
-        return cls(0, [(math.inf, 0, root)], 1, {}, [], history, math.inf, None, 0.0, ctx)
+        ctx, roots, memory = search.start(trace, spec, key, config)
+        history = {k: [] for k in _HISTORY + search.history_keys}
+        return cls(0, [(math.inf, i, n) for i, n in enumerate(roots)], len(roots), {}, [],
+                   history, math.inf, None, 0.0, search, memory, ctx, time.perf_counter())
 
     @property
     def done(self) -> bool:
-        """A program matched, or the open list is empty."""
-        return self.found is not None or not self.queue
+        """A program matched, or nothing is left to expand."""
+        return self.search.done(self)
 
-    def step(self) -> SearchState:
-        """One A* iteration: pop, return a match, or expand and push the scored children."""
+    def clock(self, count_compile: bool = True) -> float:
+        """Seconds since the search started (less compile time unless `count_compile`)."""
+        return time.perf_counter() - self.started - (
+            0.0 if count_compile else self.ctx.compile_seconds)
+
+    def step(self, *, max_seconds: float | None = None,
+             count_compile: bool = True) -> SearchState:
+        """One iteration of the strategy (the batched search may stop it at `max_seconds`)."""
         if self.done:
             return self
         t0 = time.perf_counter()
-        ctx = self.ctx
         self.iteration += 1
-        _, _, node = heapq.heappop(self.queue)
-        n_eval = 0
-        if node.scored is not None and node.scored.matched:
-            found = node.scored
-            if ctx.mode == "sequence" and ctx.cfg.abstraction:
-                found = _abstract(ctx, node, found, self.iteration, self.best)
-            self.found = found
-        else:
-            children = _expand(ctx, node)
-            if children:
-                scored_children, n_eval = _evaluate(ctx, children, self.seen, self.iteration)
-                for child in scored_children:
-                    self.best_loss = min(self.best_loss, child.scored.loss)
-                    _keep_best(self.best, child.scored, ctx.cfg.k_best)
-                    self._push(child.scored.cost, child)
-            if node.scored is not None and node.next_leaf < len(node.leaves):
-                self._push(node.scored.cost, node)
+        popped, popped_loss, n_eval, extra = self.search.expand(self, max_seconds,
+                                                                count_compile)
         self.elapsed += time.perf_counter() - t0
-        _record(self.history, self.iteration, node, self.best_loss, self.best, self.elapsed,
-                n_eval)
+        h = self.history
+        for k, v in (("iteration", self.iteration), ("popped", popped),
+                     ("popped_loss", popped_loss), ("best_loss", float(self.best_loss)),
+                     ("best_cost", float(self.best[0].cost) if self.best else math.inf),
+                     ("seconds", self.elapsed), ("candidates", n_eval), *extra.items()):
+            h[k].append(v)
         return self
 
-    def _push(self, cost, node):
+    def push(self, cost, node):
         heapq.heappush(self.queue, (cost, self.counter, node))
         self.counter += 1
 
     def result(self, seconds: float | None = None) -> InductionResult:
         """The `InductionResult`: the match if one was found, else the lowest-cost program."""
+        found, best = self.search.finish(self)
         ctx = self.ctx
-        found = self.found
-        if found is None:
-            if not self.best and ctx.nonfinite:
-                raise RuntimeError(f"induce: all {ctx.nonfinite} candidates diverged to "
-                                   "non-finite parameters (float32 overflow?); rescale the "
-                                   "trace's variables and thetas to moderate units.")
-            if not self.best:
-                raise RuntimeError("induce: no candidate was evaluated (max_seconds too small?).")
-            found = self.best[0]
         return InductionResult(
             program=found.program, loss=float(found.loss), iterations=self.iteration,
             seconds=self.elapsed if seconds is None else seconds, history=self.history,
-            best=list(self.best), matched=bool(found.matched), evaluations=ctx.evaluations,
+            best=best, matched=bool(found.matched), evaluations=ctx.evaluations,
             compile_seconds=ctx.compile_seconds, e_max=ctx.e_max)
 
     def to_json(self) -> str:
@@ -358,19 +445,20 @@ class SearchState:
     @classmethod
     def from_json(cls, text: str, trace: Trace, spec: Spec, *, key: jax.Array, search=None,
                   config: SearchConfig | None = None) -> SearchState:
-        """The state `to_json` wrote, for the same trace, spec, key and config."""
+        """The state `to_json` wrote, for the same trace, spec, key, search and config."""
         state = cls.init(trace, spec, key=key, search=search, config=config)
-        return _ckpt.state_from_json(text, state, node_cls=_Node, scored_cls=Scored)
+        state = _ckpt.state_from_json(text, state)
+        state.started = time.perf_counter() - state.elapsed
+        return state
 
 
-_HISTORY = ("iteration", "popped", "popped_loss", "best_loss", "best_cost", "seconds",
-            "candidates")
-
-
-def _check_search(search, where):
-    if search is not None and not isinstance(search, ThesisRules):
-        raise TypeError(f"{where}: `search` must be pm.ThesisRules() (step-wise states of "
-                        f"pm.BatchedSearch run through pm.induce), got {type(search).__name__}.")
+def _check_search(search, where) -> _Strategy:
+    if search is None:
+        return ThesisRules()
+    if not isinstance(search, _Strategy):
+        raise TypeError(f"{where}: `search` must be pm.ThesisRules() or pm.BatchedSearch(...), "
+                        f"got {type(search).__name__}.")
+    return search
 
 
 # ----------------------------------------------------------------------------- induce
@@ -391,16 +479,17 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
         step scalar laws, see `pm.induce_batched`).
       config: the search's settings (`pm.SearchConfig`; None: the defaults). The batched
         search uses `max_size` and `k_best` and rejects the other fields.
-      max_iterations: most A* iterations (pops; `pm.BatchedSearch` pops `top_k` each).
+      max_iterations: most iterations (pops; `pm.BatchedSearch` pops `top_k` each).
       max_seconds: optional wall-time limit.
       verbose: print one line per iteration.
       checkpoint_dir: directory of `ckpt_<iteration>.msgpack` search checkpoints (None:
-        none; thesis rules only), each the serialised `SearchState`. If it holds a checkpoint
-        of the same search (same trace, spec, config, key and `max_iterations`), the search
-        resumes from it and ends exactly as an uninterrupted run would; a checkpoint of
-        another search is refused.
-      checkpoint_every: A* iterations between checkpoints.
-      count_compile: `pm.BatchedSearch` only (see `pm.induce_batched`).
+        none), each the serialised `SearchState`. If it holds a checkpoint of the same search
+        (same trace, spec, search, config, key and `max_iterations`), the search resumes from
+        it and ends exactly as an uninterrupted run would; a checkpoint of another search is
+        refused.
+      checkpoint_every: iterations between checkpoints.
+      count_compile: whether JAX compiles count towards `max_seconds` (and the batched
+        search's `found_seconds`; False: search time only, as after a warm-up).
 
     Returns:
       `InductionResult` (`.program`, `.loss`, `.iterations`, `.seconds`, `.history`, `.best`).
@@ -410,16 +499,8 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
       >>> res = pm.induce(trace, spec, key=jax.random.key(0), max_iterations=50)
       >>> print(res.program)   # (accel (+ (* -4.0 x) (* -0.3 v)))
     """
-    from jaxabs.pimachine._batched import BatchedSearch, induce_batched
-    if isinstance(search, BatchedSearch):
-        if checkpoint_dir is not None:
-            raise ValueError("induce: `checkpoint_dir` is not supported with "
-                             "pm.BatchedSearch (its state is not serialised yet).")
-        return induce_batched(trace, spec, key=key, config=search,
-                              max_iterations=max_iterations, max_seconds=max_seconds,
-                              verbose=verbose, count_compile=count_compile,
-                              search_config=config)
-    _check_search(search, "induce")
+    search = _check_search(search, "induce")
+    search.validate(trace, spec)
     if not isinstance(trace, Trace):
         raise TypeError(f"induce: `trace` must be a pm.Trace, got {type(trace).__name__}.")
     if not isinstance(spec, Spec):
@@ -443,37 +524,27 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
             or checkpoint_every < 1:
         raise ValueError(f"induce: `checkpoint_every` must be an int >= 1, got "
                          f"{checkpoint_every!r}.")
-    t_start = time.perf_counter()
     state = SearchState.init(trace, spec, key=key, search=search, config=config)
     fp = None
     if checkpoint_dir is not None:
-        fp = _ckpt.fingerprint(trace, spec, key, max_iterations, state.ctx.cfg)
+        fp = _ckpt.fingerprint(trace, spec, key, max_iterations, search.settings(state.ctx))
         restored = _ckpt.load_search(checkpoint_dir, fp=fp)
         if restored is not None:
-            state = _ckpt.state_from_json(restored, state, node_cls=_Node, scored_cls=Scored)
-            t_start -= state.elapsed
+            state = _ckpt.state_from_json(restored, state)
+            state.started -= state.elapsed
     while not state.done and state.iteration < max_iterations:
-        if max_seconds is not None and time.perf_counter() - t_start > max_seconds:
+        if max_seconds is not None and state.clock(count_compile) > max_seconds:
             break
-        state.step()
+        state.step(max_seconds=max_seconds, count_compile=count_compile)
         if verbose:
             h = state.history
-            print(f"[pm.induce] it {state.iteration}: popped {h['popped'][-1]} "
-                  f"L={h['popped_loss'][-1]:.4g} best L={state.best_loss:.4g}", flush=True)
+            print(f"[pm.induce] it {state.iteration}: {h['candidates'][-1]} candidates, popped "
+                  f"{h['popped'][-1]} L={h['popped_loss'][-1]:.4g} best L={state.best_loss:.4g}",
+                  flush=True)
         if checkpoint_dir is not None and state.iteration % checkpoint_every == 0 \
                 and not state.done:
             _ckpt.save_search(checkpoint_dir, fp=fp, state=state)
-    return state.result(seconds=time.perf_counter() - t_start)
-
-
-def _record(history, it, node, best_loss, best, seconds, n_eval):
-    history["iteration"].append(it)
-    history["popped"].append(str(node.scored.program) if node.scored else "<empty>")
-    history["popped_loss"].append(float(node.scored.loss) if node.scored else math.inf)
-    history["best_loss"].append(float(best_loss))
-    history["best_cost"].append(float(best[0].cost) if best else math.inf)
-    history["seconds"].append(seconds)
-    history["candidates"].append(n_eval)
+    return state.result(seconds=state.clock())
 
 
 def _keep_best(best: list, s: Scored, k: int):
@@ -642,7 +713,7 @@ def _evaluate(ctx: _Context, children: list[_Child], seen: dict, iteration: int)
             continue
         stmts = _decode(c.stmts, enc, res.params[r], res.vidx[r], ctx.var_order)
         prog = _make_program(stmts, ctx.mode)
-        sc = ctx.score(prog, float(loss[r]), bool(res.matched[r]), iteration)
+        sc = score(ctx, prog, float(loss[r]), bool(res.matched[r]), iteration)
         leaves = []
         for j, paths in enumerate(enc.param_paths):
             if len(paths) == 1 and _get(stmts, paths[0]).name is None:
@@ -783,6 +854,6 @@ def _evaluate_keep_values(ctx: _Context, children: list[_Child], iteration: int)
     for i in range(n):
         stmts = _decode(children[i].stmts, encs[i], res.params[i], res.vidx[i], ctx.var_order)
         prog = _make_program(stmts, ctx.mode)
-        sc = ctx.score(prog, float(res.loss[i]), bool(res.matched[i]), iteration)
+        sc = score(ctx, prog, float(res.loss[i]), bool(res.matched[i]), iteration)
         out.append(_Node(stmts, sc, []))
     return out, n

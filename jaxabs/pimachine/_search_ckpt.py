@@ -27,9 +27,10 @@ from jaxabs.pimachine._dsl import Action, Call, Do, Param, Program, Var
 from jaxabs.pimachine._functions import FunctionSet
 from jaxabs.pimachine._trace import Spec, Trace
 
-__all__ = ["fingerprint", "load_search", "save_search", "state_to_json", "state_from_json"]
+__all__ = ["dec", "dec_path", "dec_scored", "enc", "enc_path", "enc_scored", "fingerprint",
+           "load_search", "save_search", "state_from_json", "state_to_json"]
 
-_FORMAT = "jaxabs.pimachine.search/1"
+_FORMAT = "jaxabs.pimachine.search/2"
 
 
 def _json_default(x):
@@ -38,72 +39,57 @@ def _json_default(x):
     raise TypeError(f"save_search: cannot write {type(x).__name__} to JSON.")
 
 
-def _enc(node) -> list:
+def enc(node) -> list:
     if isinstance(node, Var):
         return ["var", node.name]
     if isinstance(node, Param):
         return ["param", list(node.value), node.name]
     if isinstance(node, Call):
-        return ["call", node.fn, [_enc(a) for a in node.args]]
+        return ["call", node.fn, [enc(a) for a in node.args]]
     if isinstance(node, Action):
-        return ["action", node.name, _enc(node.arg)]
+        return ["action", node.name, enc(node.arg)]
     if isinstance(node, Do):
-        return ["do", [_enc(a) for a in node.body]]
+        return ["do", [enc(a) for a in node.body]]
     raise TypeError(f"save_search: cannot encode {type(node).__name__}.")
 
 
-def _dec(obj):
+def dec(obj):
     tag = obj[0]
     if tag == "var":
         return Var(obj[1])
     if tag == "param":
         return Param(tuple(obj[1]), obj[2])
     if tag == "call":
-        return Call(obj[1], tuple(_dec(a) for a in obj[2]))
+        return Call(obj[1], tuple(dec(a) for a in obj[2]))
     if tag == "action":
-        return Action(obj[1], _dec(obj[2]))
+        return Action(obj[1], dec(obj[2]))
     if tag == "do":
-        return Do(tuple(_dec(a) for a in obj[1]))
+        return Do(tuple(dec(a) for a in obj[1]))
     raise ValueError(f"load_search: unknown node tag {tag!r} in the checkpoint.")
 
 
-def _enc_scored(s) -> dict | None:
+def enc_scored(s) -> dict | None:
     if s is None:
         return None
     d = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
-    d["program"] = _enc(s.program.root)
+    d["program"] = enc(s.program.root)
     return d
 
 
-def _dec_scored(d, scored_cls):
+def dec_scored(d, scored_cls):
     if d is None:
         return None
     d = dict(d)
-    d["program"] = Program(_dec(d["program"]))
+    d["program"] = Program(dec(d["program"]))
     return scored_cls(**d)
 
 
-def _enc_node(n) -> dict:
-    return {"stmts": [_enc(s) for s in n.stmts], "scored": _enc_scored(n.scored),
-            "leaves": [[float(g), _enc_path(path), int(dim)] for g, path, dim in n.leaves],
-            "next_leaf": n.next_leaf, "expanded_append": n.expanded_append,
-            "first_fail": n.first_fail}
+def enc_path(path):
+    return [enc_path(p) if isinstance(p, tuple) else p for p in path]
 
 
-def _enc_path(path):
-    return [_enc_path(p) if isinstance(p, tuple) else p for p in path]
-
-
-def _dec_path(path):
-    return tuple(_dec_path(p) if isinstance(p, list) else p for p in path)
-
-
-def _dec_node(d, node_cls, scored_cls):
-    return node_cls(stmts=[_dec(s) for s in d["stmts"]],
-                    scored=_dec_scored(d["scored"], scored_cls),
-                    leaves=[(g, _dec_path(p), dim) for g, p, dim in d["leaves"]],
-                    next_leaf=d["next_leaf"], expanded_append=d["expanded_append"],
-                    first_fail=d["first_fail"])
+def dec_path(path):
+    return tuple(dec_path(p) if isinstance(p, list) else p for p in path)
 
 
 def _describe_spec_value(v) -> Any:
@@ -129,8 +115,9 @@ def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int,
     h.update(np.ascontiguousarray(np.asarray(trace.thetas, np.float32)).tobytes())
     spec_desc = {f.name: _describe_spec_value(getattr(spec, f.name))
                  for f in dataclasses.fields(spec)}
-    if config is not None:
-        spec_desc["config"] = dataclasses.asdict(config)
+    if config is not None:  # a settings dataclass, or a tuple of them
+        spec_desc["config"] = [dataclasses.asdict(c) for c in config] \
+            if isinstance(config, tuple) else dataclasses.asdict(config)
     h.update(json.dumps(spec_desc, sort_keys=True, default=str).encode())
     h.update(np.asarray(jax.random.key_data(key)).tobytes())
     h.update(str(int(max_iterations)).encode())
@@ -139,36 +126,39 @@ def fingerprint(trace: Trace, spec: Spec, key: jax.Array, max_iterations: int,
 
 def state_to_json(state) -> str:
     """A `SearchState` as JSON text (with the context's generator state and counters)."""
-    ctx = state.ctx
+    ctx, search = state.ctx, state.search
     doc = {
-        "format": _FORMAT, "iterations": state.iteration, "elapsed": state.elapsed,
-        "queue": [[c, i, _enc_node(n)] for c, i, n in state.queue], "counter": state.counter,
-        "seen": state.seen, "best": [_enc_scored(s) for s in state.best],
-        "history": state.history, "best_loss": state.best_loss,
-        "found": _enc_scored(state.found), "rng": ctx.rng.bit_generator.state,
-        "evaluations": ctx.evaluations, "nonfinite": ctx.nonfinite,
-        "compile_seconds": ctx.compile_seconds,
+        "format": _FORMAT, "search": type(search).__name__, "iterations": state.iteration,
+        "elapsed": state.elapsed, "counter": state.counter, "seen": state.seen,
+        "queue": [[c, i, search.node_to_json(n)] for c, i, n in state.queue],
+        "best": [search.best_to_json(s) for s in state.best], "history": state.history,
+        "best_loss": state.best_loss, "found": enc_scored(state.found),
+        "rng": ctx.rng.bit_generator.state, "memory": search.memory_to_json(state.memory),
+        "counters": {k: getattr(ctx, k) for k in search.counters},
     }
     return json.dumps(doc, allow_nan=True, default=_json_default)
 
 
-def state_from_json(text: str, state, *, node_cls, scored_cls):
+def state_from_json(text: str, state):
     """Fills a fresh `SearchState` (from `SearchState.init`) with the state in `text`."""
+    from jaxabs.pimachine._search import Scored
     doc = json.loads(text)
-    if doc.get("format") != _FORMAT:
-        raise ValueError(f"SearchState: the text has format {doc.get('format')!r}, expected "
-                         f"{_FORMAT!r}.")
+    search = state.search
+    if doc.get("format") != _FORMAT or doc.get("search") != type(search).__name__:
+        raise ValueError(f"SearchState: the text has format {doc.get('format')!r} of search "
+                         f"{doc.get('search')!r}, expected {_FORMAT!r} of "
+                         f"{type(search).__name__!r}.")
     ctx = state.ctx
     ctx.rng.bit_generator.state = doc["rng"]
-    ctx.evaluations = doc["evaluations"]
-    ctx.nonfinite = doc["nonfinite"]
-    ctx.compile_seconds = doc["compile_seconds"]
+    for k, v in doc["counters"].items():
+        setattr(ctx, k, v)
     state.iteration, state.elapsed = doc["iterations"], doc["elapsed"]
-    state.queue = [(c, i, _dec_node(n, node_cls, scored_cls)) for c, i, n in doc["queue"]]
+    state.queue = [(c, i, search.node_from_json(n)) for c, i, n in doc["queue"]]
     state.counter, state.seen, state.history = doc["counter"], doc["seen"], doc["history"]
-    state.best = [_dec_scored(s, scored_cls) for s in doc["best"]]
+    state.best = [search.best_from_json(s) for s in doc["best"]]
     state.best_loss = doc["best_loss"]
-    state.found = _dec_scored(doc.get("found"), scored_cls)
+    state.found = dec_scored(doc["found"], Scored)
+    state.memory = search.memory_from_json(doc["memory"])
     return state
 
 

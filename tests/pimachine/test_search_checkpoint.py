@@ -87,5 +87,33 @@ def test_induce_takes_the_batched_strategy():
     a = pm.induce(tr, spec, key=jax.random.key(0), search=cfg, max_iterations=2)
     b = pm.induce_batched(tr, spec, key=jax.random.key(0), config=cfg, max_iterations=2)
     assert a.matched and str(a.program.rounded(3)) == "(y (* 3.0 x))" == str(b.program.rounded(3))
-    with pytest.raises(ValueError, match="checkpoint_dir"):
-        pm.induce(tr, spec, key=jax.random.key(0), search=cfg, checkpoint_dir="/tmp/x")
+
+
+def test_batched_search_resumes_from_a_checkpoint_exactly(tmp_path):
+    """The batched search is a `SearchState` too: its checkpoint (frontier, deferred work,
+    dedup keys, generator) resumes to the uninterrupted result, LM fits included."""
+    rng = np.random.default_rng(1)
+    x, z = rng.uniform(0.5, 2.0, 64), rng.uniform(0.5, 2.0, 64)
+    tr = pm.Trace({"x": x, "z": z}, ["y"] * 64, np.sin(1.3 * x) * z)
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-3)
+    cfg = pm.BatchedSearch(fit_points=48, top_k=3, max_children=300, max_nonlinear=40,
+                           defer_nonlinear=1)
+    key, its = jax.random.key(2), 4
+    full, part = tmp_path / "full", tmp_path / "part"
+    straight = pm.induce(tr, spec, key=key, search=cfg, max_iterations=its,
+                         checkpoint_dir=str(full), checkpoint_every=1)
+    assert straight.iterations >= 3 and straight.history["nonlinear_fits"] > 0
+    part.mkdir()
+    shutil.copy(full / "ckpt_2.msgpack", part / "ckpt_2.msgpack")
+    resumed = pm.induce(tr, spec, key=key, search=cfg, max_iterations=its,
+                        checkpoint_dir=str(part), checkpoint_every=1)
+    _same(straight, resumed)
+    assert resumed.history["candidates"] == straight.history["candidates"]
+    st = pm.SearchState.init(tr, spec, key=key, search=cfg).step()
+    text = st.to_json()
+    assert '"BatchedSearch"' in text and '"frontier"' in text
+    with pytest.raises(ValueError, match="of search 'BatchedSearch', expected .* 'ThesisRules'"):
+        pm.SearchState.from_json(text, tr, spec, key=key)
+    with pytest.raises(ValueError, match="different search"):  # other settings, other search
+        pm.induce(tr, spec, key=key, search=pm.BatchedSearch(top_k=2), max_iterations=its,
+                  checkpoint_dir=str(part))
