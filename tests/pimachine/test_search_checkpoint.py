@@ -89,20 +89,23 @@ def test_induce_takes_the_batched_strategy():
     assert a.matched and str(a.program.rounded(3)) == "(y (* 3.0 x))" == str(b.program.rounded(3))
 
 
-def test_batched_search_resumes_from_a_checkpoint_exactly(tmp_path):
+@pytest.mark.parametrize("lm", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_batched_search_resumes_from_a_checkpoint_exactly(lm, tmp_path):
     """The batched search is a `SearchState` too: its checkpoint (frontier, deferred work,
-    dedup keys, generator) resumes to the uninterrupted result, LM fits included."""
+    dedup keys, generator) resumes to the uninterrupted result (LM fits included: slow)."""
     rng = np.random.default_rng(1)
-    x, z = rng.uniform(0.5, 2.0, 64), rng.uniform(0.5, 2.0, 64)
-    tr = pm.Trace({"x": x, "z": z}, ["y"] * 64, np.sin(1.3 * x) * z)
+    n = 64 if lm else 32
+    x, z = rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 2.0, n)
+    tr = pm.Trace({"x": x, "z": z}, ["y"] * n, np.sin(1.3 * x) * z if lm else x * z * z + 3 * x)
     spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-3)
     cfg = pm.BatchedSearch(fit_points=48, top_k=3, max_children=300, max_nonlinear=40,
-                           defer_nonlinear=1)
-    key, its = jax.random.key(2), 4
+                           defer_nonlinear=1) if lm else \
+        pm.BatchedSearch(fit_points=32, top_k=2, max_children=80, max_nonlinear=0)
+    key, its = jax.random.key(2), 4 if lm else 3
     full, part = tmp_path / "full", tmp_path / "part"
     straight = pm.induce(tr, spec, key=key, search=cfg, max_iterations=its,
                          checkpoint_dir=str(full), checkpoint_every=1)
-    assert straight.iterations >= 3 and straight.history["nonlinear_fits"] > 0
+    assert straight.iterations == its and (straight.history["nonlinear_fits"] > 0) == lm
     part.mkdir()
     shutil.copy(full / "ckpt_2.msgpack", part / "ckpt_2.msgpack")
     resumed = pm.induce(tr, spec, key=key, search=cfg, max_iterations=its,
@@ -115,5 +118,5 @@ def test_batched_search_resumes_from_a_checkpoint_exactly(tmp_path):
     with pytest.raises(ValueError, match="of search 'BatchedSearch', expected .* 'ThesisRules'"):
         pm.SearchState.from_json(text, tr, spec, key=key)
     with pytest.raises(ValueError, match="different search"):  # other settings, other search
-        pm.induce(tr, spec, key=key, search=pm.BatchedSearch(top_k=2), max_iterations=its,
+        pm.induce(tr, spec, key=key, search=pm.BatchedSearch(top_k=5), max_iterations=its,
                   checkpoint_dir=str(part))
