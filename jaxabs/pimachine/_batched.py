@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs.pimachine import _search_ckpt as _ckpt
 from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._functions import SR_FUNCTIONS, as_function_set
@@ -58,10 +59,9 @@ from jaxabs.pimachine._host import numpy_eval
 from jaxabs.pimachine._interpreter import EvalConfig, run_tape
 from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._masked import LMConfig, basis_values, levenberg_marquardt
-from jaxabs.pimachine import _search_ckpt as _ckpt
-from jaxabs.pimachine._search import InductionResult, Scored, _Strategy, induce, score
+from jaxabs.pimachine._search import InductionResult, Scored, _Problem, _Strategy, induce, score
 from jaxabs.pimachine._simplify import fast_key
-from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
+from jaxabs.pimachine._tape import Tape, bucket, encode, measure
 from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
 __all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree"]
@@ -88,25 +88,20 @@ def param_degree(node) -> float:
     return 0.0 if all(d == 0 for d in ds) else math.inf
 
 
-def _leaf_paths(node, path=()):
-    if isinstance(node, Call):
-        if not node.args:
-            return []
-        out = []
-        for i, a in enumerate(node.args):
-            out += _leaf_paths(a, path + (i,))
-        return out
-    return [path]
+def _paths(node, path=()):
+    """(path, node) of every node, preorder."""
+    yield path, node
+    for i, a in enumerate(node.args if isinstance(node, Call) else ()):
+        yield from _paths(a, path + (i,))
 
 
-def _call_paths(node, path=()):
+def _leaf_paths(node):
+    return [p for p, n in _paths(node) if not isinstance(n, Call) or not n.args]
+
+
+def _call_paths(node):
     """(path, node) of every call with arguments, root included."""
-    if not isinstance(node, Call) or not node.args:
-        return []
-    out = [(path, node)]
-    for i, a in enumerate(node.args):
-        out += _call_paths(a, path + (i,))
-    return out
+    return [(p, n) for p, n in _paths(node) if isinstance(n, Call) and n.args]
 
 
 _NEW = "__new"  # name prefix marking a new parameter until it is fitted (unique per leaf)
@@ -197,35 +192,25 @@ def _finalise_params(expr, values):
 
 
 def _param_values(expr):
-    out = []
-
-    def go(n):
-        if isinstance(n, Param):
-            out.append((n.value[0], _is_new(n)))
-        elif isinstance(n, Call):
-            for a in n.args:
-                go(a)
-    go(expr)
-    return out
+    return [(n.value[0], _is_new(n)) for n in iter_nodes(expr) if isinstance(n, Param)]
 
 
 # ----------------------------------------------------------------------------- context
-class _Ctx:
+class _Ctx(_Problem):
+    """The batched search's context: the fit subsample, the LM's subset, the host basis."""
+
+    K = W = 1  # one scalar statement
+
     def __init__(self, trace: Trace, spec: Spec, cfg: BatchedSearch, key,
                  search_config: SearchConfig):
+        super().__init__(trace, spec, key)
         (self.action,) = spec.actions
         search_config.reject("induce_batched", ("max_size", "k_best"),
                              " (the batched search's own knobs are pm.BatchedSearch fields)")
         sc = self.search_config = search_config.resolve(spec.mode)
         self.max_size, self.k_best = sc.max_size, sc.k_best
-        self.trace, self.spec, self.cfg = trace, spec, cfg
-        self.var_order = list(trace.variables)
-        self.var_index = {n: i for i, n in enumerate(self.var_order)}
-        self.var_dims = trace.var_dims
-        self.functions = spec.functions
+        self.cfg, rng = cfg, self.rng
         self.props = _Proposals(self.var_order, self.functions, cfg.wrap_partners)
-        rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
-        self.rng = rng
         T = trace.length
         y_all = trace.thetas[:, 0].astype(np.float64)
         idx = np.sort(rng.choice(T, size=cfg.fit_points, replace=False)) \
@@ -243,26 +228,18 @@ class _Ctx:
         self.mem = mem
         self.y_all = y_all
         self.rms = float(np.sqrt(np.mean(y_all ** 2))) or 1.0
-        self.e_max = spec.resolve_e_max(trace)
         lw = spec.loss_weight
         self.loss_weight = 1000.0 / self.rms if lw is None else float(lw) * T
         self.penalty = cfg.penalty * self.rms
-        self.weights = spec.complexity_weights
-        self.evaluations = 0
         self.linear_evals = 0
         self.nonlinear_evals = 0
         self.duplicates = 0
-        self.compile_seconds = 0.0
         self.basis = LinearBasis(mem, self.var_index, self.functions)
         if self.n_fit > cfg.lm_points:  # the LM's (evenly spread) subset of the fit points
             sub = np.round(np.linspace(0, self.n_fit - 1, cfg.lm_points)).astype(int)
         else:
             sub = np.arange(self.Tt)
         self.lm_mem, self.lm_y, self.lm_w = mem[:, sub], self.y[sub], self.w[sub]
-
-    def capacity(self, needs):
-        return Capacity(1, bucket(needs[:, 1].max(), 8), bucket(needs[:, 2].max(), 4),
-                        bucket(needs[:, 3].max(), 4), bucket(needs[:, 4].max(), 4), 1)
 
     def program(self, expr) -> Program:
         return Program(Action(self.action, expr))
@@ -539,10 +516,6 @@ def _stats(e):
 
 
 def _check(trace, spec):
-    if not isinstance(trace, Trace):
-        raise TypeError(f"induce_batched: `trace` must be a pm.Trace, got {type(trace).__name__}.")
-    if not isinstance(spec, Spec):
-        raise TypeError(f"induce_batched: `spec` must be a pm.Spec, got {type(spec).__name__}.")
     if spec.mode != "per_step" or len(spec.actions) != 1:
         raise ValueError("induce_batched: needs a per-step `spec` with exactly one action "
                          "(use pm.induce for sequences and several actions).")
@@ -664,14 +637,6 @@ def _cap_nonlinear(ctx, non, seen: dict):
         if seen.get(c[1]) is False:
             del seen[c[1]]
     return non[:ctx.cfg.max_nonlinear]
-
-
-def _collect(ctx, frontier, seen: dict, children: list):
-    """Deferred `children` plus the new children of `frontier`: `(linear, nonlinear, n_dup)`
-    with nonlinear children beyond `max_nonlinear` dropped unseen."""
-    new, n_dup = _expand(ctx, frontier, seen, ctx.cfg.max_children - len(children))
-    lin, non = _partition(ctx, children + new)
-    return lin, _cap_nonlinear(ctx, non, seen), n_dup
 
 
 def _enc_child(c):

@@ -132,20 +132,39 @@ class _Child:
     new_paths: tuple       # paths whose leaves are new (under the replaced leaf / statement)
 
 
-class _Context:
-    def __init__(self, trace: Trace, spec: Spec, key, config: SearchConfig):
-        self.trace, self.spec = trace, spec
-        self.cfg = cfg = config.resolve(spec.mode)
-        self.mode = spec.mode
+class _Problem:
+    """The context both strategies share: the trace's variables, the function set, the score
+    (eq. 56), the generator of host-side draws and the counters a checkpoint keeps."""
+
+    def __init__(self, trace: Trace, spec: Spec, key):
+        self.trace, self.spec, self.mode = trace, spec, spec.mode
         self.var_order = list(trace.variables)
         self.var_dims = trace.var_dims
         self.var_index = {n: i for i, n in enumerate(self.var_order)}
+        self.functions = spec.functions
+        self.e_max = spec.resolve_e_max(trace)
+        self.rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
+        self.weights = spec.complexity_weights
+        self.evaluations = 0
+        self.compile_seconds = 0.0
+
+    def capacity(self, needs: np.ndarray) -> Capacity:
+        """The bucket for a batch of programs' (K, N, S, P, V) needs (few distinct ones)."""
+        return Capacity(self.K, bucket(needs[:, 1].max(), 8), bucket(needs[:, 2].max(), 4),
+                        bucket(needs[:, 3].max(), 4), bucket(needs[:, 4].max(), 4), self.W)
+
+
+class _Context(_Problem):
+    """The thesis rules' context: vector dimensions, actions, the device trace arrays."""
+
+    def __init__(self, trace: Trace, spec: Spec, key, config: SearchConfig):
+        super().__init__(trace, spec, key)
+        self.cfg = cfg = config.resolve(spec.mode)
         self.vars_by_dim: dict[int, list[str]] = {}
         for n in self.var_order:
             self.vars_by_dim.setdefault(self.var_dims[n], []).append(n)
         self.actions = dict(spec.actions)
         self.action_index = {a: i for i, a in enumerate(sorted(self.actions))}
-        self.functions = spec.functions
         self.W = max([*self.var_dims.values(), *self.actions.values()])
         if trace.thetas.shape[1] > self.W:
             raise ValueError(f"induce: trace thetas have D={trace.thetas.shape[1]} > the "
@@ -154,24 +173,14 @@ class _Context:
         self.T = trace.length
         self.K = 1 if self.mode == "per_step" else self.T
         self.d_max = spec.resolve_d_max(trace)
-        self.e_max = spec.resolve_e_max(trace)
         self.tr = make_trace_arrays(trace, mode=self.mode, K=self.K, W=self.W,
                                     var_order=self.var_order,
                                     action_index=self.action_index, d_max=self.d_max,
                                     e_max=self.e_max)
-        self.rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
-        self.weights = spec.complexity_weights
         self.loss_weight = spec.resolve_loss_weight(trace)
         self.snap_steps = int(round(cfg.snap_fraction * cfg.steps))
-        self.evaluations = 0
         self.nonfinite = 0  # candidates dropped because their optimised parameters diverged
-        self.compile_seconds = 0.0
         self.batch_size = cfg.batch_size
-
-    def capacity(self, needs: np.ndarray) -> Capacity:
-        """The bucket for a batch of programs' (K, N, S, P, V) needs (few distinct ones)."""
-        return Capacity(self.K, bucket(needs[:, 1].max(), 8), bucket(needs[:, 2].max(), 4),
-                        bucket(needs[:, 3].max(), 4), bucket(needs[:, 4].max(), 4), self.W)
 
     # -- proposals ---------------------------------------------------------------------
     def _leaf_kinds(self, dim, bound):
@@ -500,11 +509,11 @@ def induce(trace: Trace, spec: Spec, *, key: jax.Array, search=None,
       >>> print(res.program)   # (accel (+ (* -4.0 x) (* -0.3 v)))
     """
     search = _check_search(search, "induce")
-    search.validate(trace, spec)
     if not isinstance(trace, Trace):
         raise TypeError(f"induce: `trace` must be a pm.Trace, got {type(trace).__name__}.")
     if not isinstance(spec, Spec):
         raise TypeError(f"induce: `spec` must be a pm.Spec, got {type(spec).__name__}.")
+    search.validate(trace, spec)
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) \
             or max_iterations < 1:
         raise ValueError(f"induce: `max_iterations` must be an int >= 1, got {max_iterations!r}.")

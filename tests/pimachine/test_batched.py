@@ -233,7 +233,12 @@ def test_linearise_keeps_the_family_and_makes_it_linear(text):
 def test_nonlinear_children_dropped_by_the_cap_are_proposed_again():
     """A family cut by `max_nonlinear` is not marked seen: it can come back (and a linear
     representative replaces a nonlinear one)."""
-    from jaxabs.pimachine._batched import _collect
+    from jaxabs.pimachine._batched import _cap_nonlinear, _expand, _partition
+
+    def _collect(ctx, frontier, seen, children):  # one iteration's proposals, as `expand`'s
+        new, n_dup = _expand(ctx, frontier, seen, ctx.cfg.max_children - len(children))
+        lin, non = _partition(ctx, children + new)
+        return lin, _cap_nonlinear(ctx, non, seen), n_dup
     X = _data(64)
     ctx = _ctx(X, X["x"], max_nonlinear=0)
     parent = P("(y (sin (* 2.0 x)))").root.arg  # its children are mostly nonlinear
