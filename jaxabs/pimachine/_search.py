@@ -400,10 +400,11 @@ class SearchState:
         if not isinstance(config, SearchConfig):
             raise TypeError(f"SearchState.init: `config` must be a pm.SearchConfig, got "
                             f"{type(config).__name__}.")
+        t0 = time.perf_counter()  # the clock counts building the context (the fit sample, ...)
         ctx, roots, memory = search.start(trace, spec, key, config)
         history = {k: [] for k in _HISTORY + search.history_keys}
         return cls(0, [(math.inf, i, n) for i, n in enumerate(roots)], len(roots), {}, [],
-                   history, math.inf, None, 0.0, search, memory, ctx, time.perf_counter())
+                   history, math.inf, None, 0.0, search, memory, ctx, t0)
 
     @property
     def done(self) -> bool:
