@@ -46,12 +46,11 @@ from benchmarks.suites.perceptor_gridworld import (
     spec_title,
     specifications,
 )
-from jaxabs._checkpoint import latest_checkpoint, save_checkpoint
-from jaxabs.perceptor._gridworld_agents import ProgramEnv, StackedConfig, evaluate, train_stacked
-from jaxabs.perceptor._symbols import CategoricalSymbols
-from jaxabs.perceptor._train import train
-from jaxabs.perceptor.envs._gridworld import OPTIMAL_RETURN_GO_TO_POSE, GridWorld
-from jaxabs.perceptor.programs._astar import astar_jax
+from jaxabs import latest_checkpoint, save_checkpoint
+from jaxabs.perceptor import CategoricalSymbols, ProgramEnv, StackedConfig, train, train_stacked
+from jaxabs.perceptor import evaluate_symbols as evaluate
+from jaxabs.perceptor.envs import OPTIMAL_RETURN_GO_TO_POSE, GridWorld
+from jaxabs.perceptor.programs import astar_jax
 
 _COLUMNS = ("iteration", "mean_return", "mean_length", "wall_s")
 

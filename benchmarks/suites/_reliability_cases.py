@@ -399,7 +399,7 @@ def _untrained_state(env, symbols):
 
 def perceptor_cases() -> list[Case]:
     from jaxabs import perceptor as pc
-    from jaxabs.perceptor._checks import check_env, check_program
+    check_env, check_program = pc.check_env, pc.check_program
 
     env = pc.envs.CartPoleTwin()
     g4 = pc.GaussianSymbols(4)

@@ -136,21 +136,29 @@ def importance_run(shard: bool, seed: int = 0) -> dict:
 
 
 def induce_with_batch(seed: int = 0, max_iterations: int = 3) -> tuple[dict, tuple]:
-    """`induce_run`, also returning the first candidate batch given to the optimiser."""
-    from jaxabs.pimachine import _search
-    captured = []
-    real = _search.optimise
+    """`induce_run`, and a batch of 16 candidates of its trace built with `pm.engine` (the
+    optimiser's arguments: tapes, parameters, variable indices, new-parameter mask, trace
+    arrays and settings), for the determinism and sharding runs."""
+    from jaxabs import pimachine as pm
+    from jaxabs.pimachine import engine
 
-    def spy(*args, **kwargs):
-        captured.append(args)
-        return real(*args, **kwargs)
-
-    _search.optimise = spy
-    try:
-        out = induce_run(seed, max_iterations)
-    finally:
-        _search.optimise = real
-    return out, captured[0]
+    out = induce_run(seed, max_iterations)
+    trace = physics_trace()
+    texts = ["(accel (* -1.0 x))", "(accel (+ (* -2.0 x) (* -0.5 v)))", "(accel (- x v))",
+             "(accel (* 0.5 (+ x v)))"]
+    cap = engine.Capacity(1, 16, 8, 8, 8, 1)
+    encs = [engine.encode(pm.parse(texts[i % len(texts)]), cap,
+                          functions=pm.THESIS_FUNCTIONS, var_index={"x": 0, "v": 1},
+                          var_dims={"x": 1, "v": 1}, action_index={"accel": 0})
+            for i in range(16)]
+    tape, params, vidx = engine.stack_encoded(encs)
+    tr = engine.make_trace_arrays(trace, mode="per_step", K=1, W=1, var_order=["x", "v"],
+                                  action_index={"accel": 0}, d_max=3.0, e_max=0.01)
+    cfg = engine.OptConfig(engine.EvalConfig(pm.THESIS_FUNCTIONS, cap.S), steps=40,
+                           learning_rate=0.1, snap_steps=0)
+    batch = (engine.Tape(*map(jnp.asarray, tape)), jnp.asarray(params), jnp.asarray(vidx),
+             jnp.ones((16, cap.P), bool), tr, cfg)
+    return out, batch
 
 
 def optimise_sharded(batch: tuple) -> dict:

@@ -30,20 +30,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import register
-from jaxabs._checkpoint import save_checkpoint
-from jaxabs.perceptor._gridworld_agents import (
+from jaxabs import save_checkpoint
+from jaxabs.perceptor import (
+    CategoricalSymbols,
     ProgramEnv,
     StackedConfig,
-    evaluate,
+    TrainConfig,
     generate,
+    perceive,
     refine_decoder,
+    rollout,
+    train,
     train_stacked,
 )
-from jaxabs.perceptor._symbols import CategoricalSymbols
-from jaxabs.perceptor._train import TrainConfig, perceive, rollout, train
-from jaxabs.perceptor.envs._gridworld import OPTIMAL_RETURN_GO_TO_POSE, GridWorld
-from jaxabs.perceptor.envs._gridworld_render import GridRenderSpec
-from jaxabs.perceptor.programs._astar import astar, astar_jax
+from jaxabs.perceptor import evaluate_symbols as evaluate
+from jaxabs.perceptor.envs import OPTIMAL_RETURN_GO_TO_POSE, GridRenderSpec, GridWorld
+from jaxabs.perceptor.programs import astar, astar_jax
 
 SMALL = GridRenderSpec(cell=6, depth=5, agent_height=7, wood_height=5, margin=1, ground_top=10)
 POSE = (5, 5, 4)
@@ -389,7 +391,7 @@ def run(ctx):
                                     lr=s["lr_pg"]))
         record("collect_wood", "policy gradients", h, time.perf_counter() - t0)
     _plot_curves(ctx, curves, optimum)
-    # The trained perceptors, for reuse (`jaxabs._checkpoint.restore_checkpoint(path, target)`
+    # The trained perceptors, for reuse (`jaxabs.restore_checkpoint(path, target)`
     # with a target from `pc.init` / `init_stacked` of the same sizes).
     for tag, st in [("go_to_pose_autoencoding", ae_go), ("go_to_pose_feedforward", ff_go),
                     ("collect_wood_stacked_autoencoding", ae_cw),

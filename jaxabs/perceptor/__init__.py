@@ -14,6 +14,8 @@ Import as `from jaxabs import perceptor as pc`.
 - Grid world (sec. 4.5.2-4.5.4): `pc.ProgramEnv`, `pc.train_stacked` (stacked perceptors),
   `pc.evaluate_symbols` (confusion matrices), `pc.generate` (decoder images) and
   `pc.refine_decoder` (the decoder refitted to the perceptor's own codes).
+- `pc.check_env(env)` / `pc.check_program(env, program, symbols, num_episodes=N)`: the
+  protocol checks `pc.train` runs first, for checking your own env and program.
 - Baselines and analysis: `pc.train_ppo` (PPO from pixels), `pc.train_beta_vae` (eq. 52),
   `pc.align_similarity`, `pc.linear_probe`, `pc.r2_score`, `pc.dci` (sec. 4.5.1.5).
 """
@@ -26,6 +28,8 @@ from jaxabs._host_program import HostProgram as HostProgram
 from jaxabs._host_program import host_program as host_program
 from jaxabs.perceptor import envs as envs
 from jaxabs.perceptor import programs as programs
+from jaxabs.perceptor._checks import check_env as check_env
+from jaxabs.perceptor._checks import check_program as check_program
 from jaxabs.perceptor._gridworld_agents import ProgramEnv as ProgramEnv
 from jaxabs.perceptor._gridworld_agents import StackedConfig as StackedConfig
 from jaxabs.perceptor._gridworld_agents import confusion_matrices as confusion_matrices
@@ -64,6 +68,8 @@ from jaxabs.perceptor._vae import train_beta_vae as train_beta_vae
 from jaxabs.perceptor._vae import vae_encode as vae_encode
 
 __all__ = [
+    "check_env",
+    "check_program",
     "CategoricalSymbols",
     "GaussianSymbols",
     "HostProgram",

@@ -5,15 +5,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# Temporary: benchmark files of other subpackages whose private imports other helpers are
-# removing (issue 22, items 5 and 6). Remove an entry once its file is clean; the test fails
-# when a listed file no longer needs its entry, so the list only shrinks.
-ALLOWED = {
-    "benchmarks/gridworld_long.py",         # perceptor internals
-    "benchmarks/suites/perceptor_gridworld.py",  # perceptor internals
-    "benchmarks/suites/_reliability_cases.py",   # perceptor._checks
-    "benchmarks/suites/_reliability_runs.py",    # spies on pimachine._search.optimise
-}
+ALLOWED: set[str] = set()  # every benchmark file imports only public names
 
 
 def _private(module: str) -> bool:
