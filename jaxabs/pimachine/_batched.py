@@ -52,16 +52,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxabs import _validate as _v
 from jaxabs.pimachine import _search_ckpt as _ckpt
-from jaxabs._validate import (
-    check_array,
-    check_bool,
-    check_choice,
-    check_float,
-    check_int,
-    check_same_length,
-    fail,
-)
 from jaxabs.pimachine._dsl import Action, Call, Param, Program, Var, check_symbol, iter_nodes
 from jaxabs.pimachine._dsl import replace_at as _replace
 from jaxabs.pimachine._entry import check_search_args
@@ -881,11 +873,11 @@ class BatchedSearch(_Batched):
         for name, lo in (("top_k", 1), ("fit_points", 2), ("lm_steps", 1), ("lm_points", 2),
                          ("restarts", 1), ("max_children", 1), ("max_nonlinear", 0),
                          ("batch", 1), ("defer_nonlinear", 0)):
-            object.__setattr__(self, name, check_int(w, name, getattr(self, name), min=lo))
+            object.__setattr__(self, name, _v.check_int(w, name, getattr(self, name), min=lo))
         for name in ("dedup", "linear_fit", "early_exit", "host_basis"):
-            object.__setattr__(self, name, check_bool(w, name, getattr(self, name)))
-        object.__setattr__(self, "penalty", check_float(w, "penalty", self.penalty, min=0.0))
-        check_choice(w, "wrap_partners", self.wrap_partners, ("unary", "all"))
+            object.__setattr__(self, name, _v.check_bool(w, name, getattr(self, name)))
+        object.__setattr__(self, "penalty", _v.check_float(w, "penalty", self.penalty, min=0.0))
+        _v.check_choice(w, "wrap_partners", self.wrap_partners, ("unary", "all"))
 
 
 def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
@@ -957,14 +949,14 @@ def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
     """
     w = "pm.regress"
     if not isinstance(X, Mapping):
-        fail(w, "X", "a dict name -> [T] values (one entry per input variable)", X,
+        _v.fail(w, "X", "a dict name -> [T] values (one entry per input variable)", X,
              exc=TypeError)
     if not X:
-        fail(w, "X", "a non-empty dict name -> [T] values", X)
-    xs = {k: check_array(w, f"X[{k!r}]", v, ndim=1) for k, v in X.items()}
-    y = check_array(w, "y", y, ndim=1)
-    check_same_length(w, **{f"X[{k!r}]": v for k, v in xs.items()}, y=y)
-    check_float(w, "e_max", e_max, min=0.0, min_open=True, allow_none=True)
+        _v.fail(w, "X", "a non-empty dict name -> [T] values", X)
+    xs = {k: _v.check_array(w, f"X[{k!r}]", v, ndim=1) for k, v in X.items()}
+    y = _v.check_array(w, "y", y, ndim=1)
+    _v.check_same_length(w, **{f"X[{k!r}]": v for k, v in xs.items()}, y=y)
+    _v.check_float(w, "e_max", e_max, min=0.0, min_open=True, allow_none=True)
     check_symbol(w, "output", output)
     trace = Trace(xs, [output] * len(y), y)
     spec = Spec(actions={output: 1}, functions=SR_FUNCTIONS if functions is None else functions,
