@@ -173,9 +173,9 @@ def render(records: Sequence[dict]) -> str:
                 for r in present if "environment" in r}
         out.append("")
         if envs:
+            runs = sorted(tuple(map(str, e)) for e in envs)
             out += ["<sub>" + "; ".join(f"{m} mode on {d} ({c} CPUs), {day}"
-                                        for d, c, day, m in sorted(tuple(map(str, e)) for e in envs))
-                    + "</sub>", ""]
+                                        for d, c, day, m in runs) + "</sub>", ""]
     return "\n".join(out).rstrip() + "\n"
 
 
