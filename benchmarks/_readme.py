@@ -71,9 +71,10 @@ HEADLINES = {
          lambda m: f"host LQR costs {m['host_over_jax_cost_twin']:.2f}×", "—"),
     ],
     "perceptor-gridworld": [
-        ("go to pose, greedy return after the quick run (optimum in the thesis column)",
+        ("go to pose, greedy return after the quick run",
          lambda m: f"{m['eval_return[go_to_pose_autoencoding]']:.2f}",
-         lambda m: "", lambda m: f"optimum {m['optimal_return_go_to_pose']:.2f}"),
+         lambda m: f"optimum (A* on the true pose) {m['optimal_return_go_to_pose']:.2f}",
+         "≈ 11.35 after 2000 it"),
     ],
     "pimachine-physics": [
         ("oscillator law exact at noise 0 / 1e-3 / 1e-2",
