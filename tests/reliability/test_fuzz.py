@@ -36,6 +36,7 @@ from hypothesis.extra import numpy as hnp
 
 import jaxabs
 from jaxabs import _validate as v
+from tests.reliability._strategies import arrays as _arrays
 from jaxabs import infer
 from jaxabs import perceptor as pc
 
@@ -56,11 +57,7 @@ dtypes = st.sampled_from([np.float32, np.float64, np.int32, np.int64, np.uint8, 
 
 
 def arrays(max_dims=3, max_side=4, min_side=0):
-    return dtypes.flatmap(lambda dt: hnp.arrays(
-        dt, hnp.array_shapes(min_dims=0, max_dims=max_dims, min_side=min_side,
-                             max_side=max_side),
-        elements=None if dt not in (np.float32, np.float64, np.float16) else st.floats(
-            allow_nan=True, allow_infinity=True, width=16)))
+    return _arrays(dtypes, max_dims=max_dims, max_side=max_side, min_side=min_side)
 
 
 def clear(e: BaseException, where: str) -> None:
@@ -198,8 +195,11 @@ def test_importance_constructor(n, b, nonfinite, shard):
     imp = outcome(lambda: infer.Importance(infer.coin_flip_model, num_samples=n, batch_size=b,
                                            nonfinite=nonfinite, shard=shard), "Importance")
     if imp is not None:
-        assert type(imp.num_samples) is int and imp.num_samples >= 1
-        assert 1 <= imp.batch_size <= imp.num_samples
+        # the values given, never converted: N itself, B as given (capped at N; N when None)
+        assert type(imp.num_samples) is int and imp.num_samples == n
+        assert imp.batch_size == (n if b is None else min(b, n))
+        assert imp.num_chunks == -(-n // imp.batch_size)
+        assert imp.nonfinite == nonfinite
 
 
 @pytest.fixture(scope="module")

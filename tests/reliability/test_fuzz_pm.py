@@ -17,9 +17,9 @@ import jax
 import numpy as np
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
 
 from jaxabs import _validate as v
+from tests.reliability._strategies import arrays as _arrays
 from jaxabs import pimachine as pm
 
 FAST = dict(deadline=None, derandomize=True,
@@ -40,11 +40,7 @@ keys = names.filter(lambda n: isinstance(n, Hashable))  # usable as dict keys
 
 
 def arrays(max_dims=2, max_side=5, min_side=0):
-    return dtypes.flatmap(lambda dt: hnp.arrays(
-        dt, hnp.array_shapes(min_dims=0, max_dims=max_dims, min_side=min_side,
-                             max_side=max_side),
-        elements=None if dt not in (np.float32, np.float64, np.float16) else st.floats(
-            allow_nan=True, allow_infinity=True, width=16)))
+    return _arrays(dtypes, max_dims=max_dims, max_side=max_side, min_side=min_side)
 
 
 def clear(e: BaseException, where: str) -> None:
