@@ -12,7 +12,8 @@ are values (`pm.THESIS_FUNCTIONS`, `pm.SR_FUNCTIONS`, `pm.function_set(...)`,
 `pm.induce(..., search=pm.ThesisRules() | pm.BatchedSearch(...), config=pm.SearchConfig(...))`;
 `pm.SearchState` is the same search one step at a time (its JSON is the checkpoint).
 `pm.induce_batched` and `pm.regress` are thin entry points to the batched search, and
-`pm.engine` holds the low-level tapes, interpreter and optimiser.
+`pm.engine` holds the low-level tapes, interpreter and optimiser. `pm.to_jax(program,
+variables)` is a per-step program as a pure JAX function of a symbol batch.
 """
 
 from jaxabs.pimachine import engine as engine
@@ -54,6 +55,7 @@ from jaxabs.pimachine._search import induce as induce
 from jaxabs.pimachine._simplify import canonical_key as canonical_key
 from jaxabs.pimachine._simplify import fast_key as fast_key
 from jaxabs.pimachine._simplify import to_sympy as to_sympy
+from jaxabs.pimachine._to_jax import to_jax as to_jax
 from jaxabs.pimachine._trace import SearchConfig as SearchConfig
 from jaxabs.pimachine._trace import Spec as Spec
 from jaxabs.pimachine._trace import Trace as Trace
@@ -100,5 +102,6 @@ __all__ = [
     "param_degree",
     "parse",
     "regress",
+    "to_jax",
     "to_sympy",
 ]
