@@ -6,6 +6,7 @@ S. Penkov, *Learning Structured Task Related Abstractions* (PhD thesis):
 - `jaxabs.glide`: grounding plan symbols from eye tracking (ch. 3).
 - `jaxabs.perceptor`: perceptor gradients through black-box programs (ch. 4).
 - `jaxabs.pimachine`: program induction from traces, the pi-machine (ch. 5).
+- `jaxabs.loop`: the two joined, demonstrations -> program -> perceptor (sec. 6.2.2).
 
 Shared utilities live at the top level: `host_program` (the bridge to Python
 task programs), `Progress`/`run_chunked`, checkpoints and batch sharding.
