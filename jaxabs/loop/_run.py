@@ -195,6 +195,8 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
                         "induce_seconds": float(res.seconds),
                         "return_before": float(before.mean()),
                         "return_after": float(after.mean()),
-                        "agreement": float(hist["agreement"][-1]), "env_steps": steps,
+                        "agreement": float(np.concatenate([hist["agreement_curve"],
+                                                           hist["agreement"]])[-1]),
+                        "env_steps": steps,
                         "train_curve": np.asarray(hist["mean_return"])})
     return LoopResult(res.program, fn, names, state, history)

@@ -47,6 +47,8 @@ class PerceptorConfig:
       agreement_coef: weight of the expert-action agreement through the program (0: reward
         only, as `pc.train`).
       agreement_batch: demonstration steps per iteration in the agreement loss.
+      agreement_steps: agreement-only updates (no rollouts: cheap) before the
+        `train.iterations` updates of the weighted sum, per call (round).
       pretrain_steps: beta-VAE steps of the autoencoder start (0: a fresh perceptor).
       pretrain_beta: the VAE's KL weight (eq. 52).
     """
@@ -55,6 +57,7 @@ class PerceptorConfig:
     reward_coef: float = 1.0
     agreement_coef: float = 1.0
     agreement_batch: int = 256
+    agreement_steps: int = 0
     pretrain_steps: int = 1000
     pretrain_beta: float = 0.1
 
@@ -69,6 +72,8 @@ class PerceptorConfig:
                     self.reward_coef)
         object.__setattr__(self, "agreement_batch",
                            _v.check_int(w, "agreement_batch", self.agreement_batch, min=1))
+        object.__setattr__(self, "agreement_steps",
+                           _v.check_int(w, "agreement_steps", self.agreement_steps, min=0))
         object.__setattr__(self, "pretrain_steps",
                            _v.check_int(w, "pretrain_steps", self.pretrain_steps, min=0))
 
@@ -155,9 +160,10 @@ def train_perceptor(env, program: Callable, demonstrations, *, state: pc.Percept
       config: `loop.PerceptorConfig`.
 
     Returns:
-      `(state, history)`: per iteration `mean_return` (of the sampled rollout; 0 without
-      reward), `agreement` (the relative action error), `env_steps` (cumulative) and
-      `wall_s`; the scalar `compile_s`.
+      `(state, history)`: `agreement_curve` per agreement-only update; per iteration of the
+      weighted sum `mean_return` (of the sampled rollout; 0 without reward), `agreement`
+      (the relative action error), `env_steps` (cumulative) and `wall_s`; the scalar
+      `compile_s`.
     """
     w = "loop.train_perceptor"
     if not callable(program):
@@ -173,23 +179,19 @@ def train_perceptor(env, program: Callable, demonstrations, *, state: pc.Percept
     act = jnp.asarray(flat["actions"], jnp.float32)
     act_var = jnp.maximum(jnp.var(act.reshape(len(act), -1), 0).sum(), 1e-8)
     cfg, net, sym = config.train, state.network, state.symbols
-    tx = _optimizer(cfg)
     pg_loss = pc.make_loss(net, sym, cfg)
     encode = _encode(state)
 
-    def loss(params, k, obs, act):
+    def loss(params, k, obs, act, reward: bool):
         k_roll, k_batch = jax.random.split(k)
         total, metrics = jnp.zeros(()), {}
-        if config.reward_coef > 0:
+        if reward:
             traj = pc.rollout(env, program, net, sym, params, k_roll,
                               num_episodes=cfg.num_episodes, episode_length=cfg.episode_length)
             lr_, _ = pg_loss(params, traj)
             total = total + config.reward_coef * lr_
             metrics["mean_return"] = traj.reward.sum(0).mean()
             metrics["steps"] = traj.mask.sum()
-        else:
-            metrics["mean_return"] = jnp.zeros(())
-            metrics["steps"] = jnp.zeros(())
         idx = jax.random.randint(k_batch, (config.agreement_batch,), 0, obs.shape[0])
         pred = program(encode(params, obs[idx])).reshape(act[idx].shape)
         err = jnp.sum(((pred - act[idx]) ** 2).reshape(len(idx), -1), -1).mean() / act_var
@@ -198,30 +200,45 @@ def train_perceptor(env, program: Callable, demonstrations, *, state: pc.Percept
             total = total + config.agreement_coef * err
         return total, metrics
 
-    @jax.jit
-    def step(params, opt_state, k, obs, act):
-        (_, metrics), g = jax.value_and_grad(loss, has_aux=True)(params, k, obs, act)
-        updates, opt_state = tx.update(g, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, metrics
+    def make_step(reward: bool, tx):
+        def step(params, opt_state, k, obs, act):
+            (_, metrics), g = jax.value_and_grad(loss, has_aux=True)(params, k, obs, act, reward)
+            updates, opt_state = tx.update(g, opt_state, params)
+            return optax.apply_updates(params, updates), opt_state, metrics
+        return jax.jit(step)
 
-    params, opt_state = state.params, tx.init(state.params)
-    keys = jax.random.split(key, max(cfg.iterations, 1))
+    params = state.params
+    k_sup, k_mix = jax.random.split(key)
     t0 = time.perf_counter()
-    compiled = step.lower(params, opt_state, keys[0], obs, act).compile() if cfg.iterations \
-        else None
+    phases = []  # (name, compiled step, optimiser state, keys)
+    for name, n, reward in (("agreement", config.agreement_steps, False),
+                            ("mixed", cfg.iterations, config.reward_coef > 0)):
+        if n == 0 or (not reward and config.agreement_coef == 0):
+            continue
+        tx_n = _optimizer(dataclasses.replace(cfg, iterations=n))
+        opt = tx_n.init(params)
+        keys = jax.random.split(k_sup if name == "agreement" else k_mix, n)
+        step = make_step(reward, tx_n).lower(params, opt, keys[0], obs, act).compile()
+        phases.append((name, step, opt, keys))
     compile_s = time.perf_counter() - t0
-    rows, t1 = [], time.perf_counter()
-    walls = []
-    for i in range(cfg.iterations):
-        params, opt_state, m = compiled(params, opt_state, keys[i], obs, act)
-        rows.append(m)
-        walls.append(time.perf_counter() - t1)
-    hist = {k: np.asarray([float(r[k]) for r in rows]) for k in ("mean_return", "agreement",
-                                                                   "steps")}
+    hist: dict = {"agreement_curve": [], "mean_return": [], "agreement": [], "steps": []}
+    walls, t1 = [], time.perf_counter()
+    for name, step, opt, keys in phases:
+        for k in keys:
+            params, opt, m = step(params, opt, k, obs, act)
+            if name == "agreement":
+                hist["agreement_curve"].append(m["agreement"])
+                continue
+            hist["agreement"].append(m["agreement"])
+            hist["mean_return"].append(m.get("mean_return", jnp.zeros(())))
+            hist["steps"].append(m.get("steps", jnp.zeros(())))
+            walls.append(time.perf_counter() - t1)
+    hist = {k: np.asarray([float(x) for x in v], np.float64) for k, v in hist.items()}
     hist["env_steps"] = np.cumsum(hist.pop("steps"))
     hist["wall_s"] = np.asarray(walls)
     hist["compile_s"] = np.asarray(compile_s)
-    new = state.replace(params=params, step=state.step + cfg.iterations)
+    done = config.agreement_steps * (config.agreement_coef > 0) + cfg.iterations
+    new = state.replace(params=params, step=state.step + done)
     return new, hist
 
 
