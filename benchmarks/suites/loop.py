@@ -79,6 +79,7 @@ def _true_state_returns(env, program, key, n):
               "check_episodes": Setting(1000, 1000, "true-state episodes of the program check"),
               "ppo": Setting(False, True, "run PPO at the same env steps"),
               "figure": Setting(True, True, "plot the joint loop's rounds"),
+              "gridworld": Setting(False, True, "grid world go to pose: what the DSL expresses"),
           })
 def run(ctx):
     import jax
@@ -212,6 +213,12 @@ def run(ctx):
     notes.append(f"Joint loop's last program (on perceived z): {last['program']}")
     if st["figure"]:
         _figure(ctx, res.history, rows, T)
+    if st["gridworld"]:
+        grid_rows, grid_notes = _gridworld(ctx, st["demos"], st["check_episodes"])
+        tables["grid world go to pose: per-step programs of (pose, goal) from A* demos"] = \
+            grid_rows
+        notes.extend(grid_notes)
+        metrics["gridworld_induced_over_optimum"] = grid_rows[0]["return_over_optimum"]
     return {"metrics": metrics, "tables": tables, "notes": notes, "timings": timings,
             "headline": [{"result": f"cart-pole ({obs_kind}): induced program balances",
                           "jaxabs": f"{metrics['induced_balanced_frac']:.1%} of "
@@ -222,6 +229,77 @@ def run(ctx):
                           "jaxabs": f"{metrics['joint_loop_return']:.1f}",
                           "baseline": f"BC {metrics['bc_return']:.1f}",
                           "thesis": "future work"}]}
+
+
+GRID_NAMES = ("x", "y", "h", "gx", "gy", "gh")
+
+
+def _gridworld(ctx, num_demos, episodes):
+    """A* demonstrations of go to pose -> a per-step program of (pose, goal) whose real
+    value, rounded and clipped, is the action index; greedy return against the optimum."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxabs import loop
+    from jaxabs import perceptor as pc
+    from jaxabs import pimachine as pm
+
+    env = pc.envs.GridWorld("go_to_pose", observation="symbols")
+    expert = pc.programs.astar_jax("go_to_pose")
+    t = env.max_episode_steps if hasattr(env, "max_episode_steps") else 12
+
+    def rows(s):
+        return jnp.concatenate([s.info["symbols"], s.info["goal"]], -1).astype(jnp.float32)
+
+    def roll(program, key, n):
+        s = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def body(s, _):
+            r = rows(s)
+            a = program(r)
+            nxt = jax.vmap(env.step)(s, a)
+            return nxt, (r, a, nxt.reward * (1.0 - s.done.astype(jnp.float32)),
+                         1.0 - s.done.astype(jnp.float32))
+
+        return jax.lax.scan(body, s, None, length=t)[1]
+
+    r, a, _, m = jax.jit(lambda k: roll(expert, k, num_demos))(jax.random.key(11))
+    sw = lambda x: np.swapaxes(np.asarray(x), 0, 1)  # noqa: E731
+    demos = {"observations": sw(r), "actions": sw(a).astype(np.float32), "symbols": sw(r),
+             "mask": sw(m)}
+    opt = pc.envs.OPTIMAL_RETURN_GO_TO_POSE
+    out, notes = [], []
+    for label, fs in (("+ - *", pm.THESIS_FUNCTIONS), ("SR set (+ - * / sin cos exp log ...)",
+                                                      pm.SR_FUNCTIONS)):
+        spec = pm.Spec(actions={"act": 1}, functions=fs)
+        t0 = time.perf_counter()
+        res = loop.induce(demos, spec, key=jax.random.key(12), variables=GRID_NAMES,
+                          max_iterations=20, max_seconds=30.0,
+                          search=pm.BatchedSearch(wrap_partners="all", max_nonlinear=64))
+        secs = time.perf_counter() - t0
+        fn = pm.to_jax(res.program, GRID_NAMES, functions=fs)
+        act = lambda x, fn=fn: jnp.clip(jnp.round(fn(x)), 0, 6).astype(jnp.int32)  # noqa: E731
+        flat = loop.flatten(demos)
+        agree = float(np.mean(np.asarray(act(jnp.asarray(flat["symbols"])))
+                              == flat["actions"].astype(np.int32)))
+        _, _, rew, _ = jax.jit(lambda k, act=act: roll(act, k, episodes))(jax.random.key(13))
+        ret = float(np.asarray(rew).sum(0).mean())
+        out.append({"method": f"induced per-step program ({label}), round+clip", "demos":
+                    num_demos, "program": str(res.program.rounded(3)),
+                    "action_agreement": agree, "mean_return": ret,
+                    "return_over_optimum": ret / opt, "induce_s": secs})
+        ctx.log(f"grid world ({label}): {res.program.rounded(3)}: agreement {agree:.2f}, "
+                f"return {ret:.2f} ({ret / opt:.0%} of optimum)")
+    _, _, rew, _ = jax.jit(lambda k: roll(expert, k, episodes))(jax.random.key(13))
+    out.append({"method": "A* (the expert)", "demos": 0, "program": "pc.programs.astar_jax",
+                "action_agreement": 1.0, "mean_return": float(np.asarray(rew).sum(0).mean()),
+                "return_over_optimum": float(np.asarray(rew).sum(0).mean()) / opt,
+                "induce_s": 0.0})
+    notes.append("Grid world: a per-step program has one action and no conditional, so an "
+                 "A* policy (a choice among 7 discrete actions by comparisons of pose and goal) "
+                 "is not expressible; the best real-valued law, rounded to an action index, is "
+                 "what the table measures.")
+    return out, notes
 
 
 def _figure(ctx, history, rows, T):
