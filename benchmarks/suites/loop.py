@@ -164,7 +164,8 @@ def run(ctx):
     res = loop.run(env, no_sym, spec, symbols=pc.GaussianSymbols(4), key=jax.random.key(4),
                    config=lcfg)
     loop_s = time.perf_counter() - t0
-    rounds = [{k: v for k, v in h.items() if k != "train_curve"} for h in res.history]
+    rounds = [{k: v for k, v in h.items() if not isinstance(v, np.ndarray)}
+              for h in res.history]
     tables["(c) joint loop, per round"] = rounds
     last = res.history[-1]
     final = _greedy(env, res.program_fn, res.state, jax.random.key(3), st["eval_episodes"], T)
@@ -310,22 +311,30 @@ def _figure(ctx, history, rows, T):
 
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4))
     start = 0
-    for h in history:
-        c = np.asarray(h["train_curve"])
-        ax0.plot(np.arange(start, start + len(c)), c, color="C0")
-        ax0.axvline(start, color="0.8", lw=0.8)
+    for i, h in enumerate(history):
+        c = np.asarray(h["agreement_curve"])
+        ax0.plot(np.arange(start, start + len(c)), c, color="C0",
+                 label="agreement-only updates" if i == 0 else None)
         start += len(c)
-    ax0.set_xlabel("update (all rounds)")
-    ax0.set_ylabel("sampled return per update")
+        m = np.asarray(h["mixed_agreement"])
+        ax0.plot(np.arange(start, start + len(m)), m, color="C1",
+                 label="reward + agreement updates" if i == 0 else None)
+        start += len(m)
+        ax0.axvline(start, color="0.8", lw=0.8)
+    ax0.set_yscale("log")
+    ax0.set_xlabel("update (rounds separated by grey lines)")
+    ax0.set_ylabel("action error through the program (relative MSE)")
     ax0.set_title("joint loop: training through each round's program")
+    ax0.legend(fontsize=7)
     r = np.arange(len(history))
     ax1.plot(r, [h["return_before"] for h in history], "o--", label="greedy, before training")
     ax1.plot(r, [h["return_after"] for h in history], "o-", label="greedy, after training")
     ax1.plot(r, [h["fit_error"] * T for h in history], "s:",
-             label=f"program fit error on perceived z (x{T})")
-    for row in rows:
-        if "hand-written" in row["method"] or "cloning" in row["method"]:
-            ax1.axhline(row["mean_return"], ls="-.", lw=0.8, label=row["method"])
+             label=f"induced program's fit error on perceived z (x{T})")
+    for j, row in enumerate(x for x in rows if "hand-written" in x["method"]
+                            or "cloning" in x["method"]):
+        ax1.axhline(row["mean_return"], ls="-.", lw=0.9, color=f"C{3 + j}",
+                    label=f"{row['method']} ({row['mean_return']:.0f})")
     ax1.set_xlabel("round")
     ax1.set_ylabel("return")
     ax1.set_xticks(r)

@@ -198,5 +198,7 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
                         "agreement": float(np.concatenate([hist["agreement_curve"],
                                                            hist["agreement"]])[-1]),
                         "env_steps": steps,
-                        "train_curve": np.asarray(hist["mean_return"])})
+                        "train_curve": np.asarray(hist["mean_return"]),
+                        "agreement_curve": hist["agreement_curve"],
+                        "mixed_agreement": hist["agreement"]})
     return LoopResult(res.program, fn, names, state, history)
