@@ -1,4 +1,5 @@
-"""CI, plain install: every module of jaxabs imports, and the README's tour examples run.
+"""CI, plain install: every module of jaxabs imports, and the examples of the README and
+docs/guide.md run.
 
 Run from a fresh venv made with a plain `pip install .` (no extras). The README examples that
 need the peers (baselines extra) or that are slow (marked in tests/test_readme.py) are skipped.
@@ -22,7 +23,8 @@ print(f"plain install: imported jaxabs and its {len(names)} modules")
 
 BASELINES = ("pysindy", "gplearn", "pyoperon", "kozax", "ruptures", "hmmlearn", "sklearn", "sympy")
 SLOW = ("record_game",)  # as tests/test_readme.py: > 30 s on 2 cores, APIs unit-tested
-blocks = re.findall(r"```python\n(.*?)```", (root / "README.md").read_text(), flags=re.S)
+blocks = [b for doc in (root / "README.md", root / "docs" / "guide.md")
+          for b in re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)]
 ran = 0
 for i, block in enumerate(blocks):
     if any(b in block for b in BASELINES + SLOW):

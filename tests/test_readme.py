@@ -1,4 +1,5 @@
-"""The README's Python examples run as written (each in a fresh interpreter)."""
+"""The Python examples of the README and the guide run as written, each in a fresh interpreter;
+they assert what they print, so a broken example fails."""
 
 import os
 import re
@@ -8,8 +9,10 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = (README, ROOT / "docs" / "guide.md")
+BLOCKS = [b for doc in DOCS for b in re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)]
 
 
 def test_readme_has_examples_and_both_setup_commands():
@@ -17,6 +20,12 @@ def test_readme_has_examples_and_both_setup_commands():
     assert 'pip install -e ".[dev]" && python -m benchmarks quick' in text
     assert 'pip install -e ".[dev]" && pytest' in text
     assert len(BLOCKS) >= 1
+    assert len(text.splitlines()) <= 200, "the README reads in 5 minutes: keep it <= 200 lines"
+
+
+def test_every_example_asserts_its_result():
+    for i, block in enumerate(BLOCKS):
+        assert "assert " in block, f"example {i} prints without asserting:\n{block}"
 
 
 # Examples that take > 30 s on a 2-core CPU run with `-m slow` (their APIs have unit tests).
