@@ -33,9 +33,6 @@ from benchmarks.pong._dqn import load_dqn as load_dqn
 from benchmarks.pong._dqn import make_dqn as make_dqn
 from benchmarks.pong._dqn import save_dqn as save_dqn
 from benchmarks.pong._dqn import train as train
-from jaxabs.perceptor.envs.pong import Pong as Pong
-from jaxabs.perceptor.envs.pong import PongConfig as PongConfig
-from jaxabs.perceptor.envs.pong import action_theta as action_theta
 from benchmarks.pong._play import GameResults as GameResults
 from benchmarks.pong._play import detector_policy as detector_policy
 from benchmarks.pong._play import nearest_action as nearest_action
@@ -44,12 +41,15 @@ from benchmarks.pong._play import random_policy as random_policy
 from benchmarks.pong._program import PONG_FUNCTIONS as PONG_FUNCTIONS
 from benchmarks.pong._program import SAT as SAT
 from benchmarks.pong._program import program_theta_fn as program_theta_fn
-from jaxabs.perceptor.envs.pong import render_frame as render_frame
 from benchmarks.pong._trace import GameRecord as GameRecord
 from benchmarks.pong._trace import PongTrace as PongTrace
 from benchmarks.pong._trace import make_trace as make_trace
 from benchmarks.pong._trace import record_game as record_game
 from benchmarks.pong._trace import to_pm_trace as to_pm_trace
+from jaxabs.perceptor.envs.pong import Pong as Pong
+from jaxabs.perceptor.envs.pong import PongConfig as PongConfig
+from jaxabs.perceptor.envs.pong import action_theta as action_theta
+from jaxabs.perceptor.envs.pong import render_frame as render_frame
 
 PRETRAINED_DQN = _Path(__file__).parent / "pretrained" / "dqn_pong.msgpack"
 """The DQN checkpoint shipped with jaxabs (trained on an H100; 19.4 points over 100 games)."""

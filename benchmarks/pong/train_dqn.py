@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.pong._dqn import DQNConfig, QNetwork, greedy_actions, save_dqn, train_runs
-from jaxabs.perceptor.envs.pong import Pong
 from benchmarks.pong._play import play, random_policy
+from jaxabs.perceptor.envs.pong import Pong
 
 
 def main(argv=None) -> None:

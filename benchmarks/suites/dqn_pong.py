@@ -3,7 +3,8 @@
 1. The DQN: a small CNN Q-network trained from 32x32 pixel frames on our pure-JAX Pong
    (`jaxabs.perceptor.envs.pong`, the experiment in `benchmarks.pong`) by
    `python -m benchmarks.pong.train_dqn`; its float16 parameters (~0.5 MB) and learning curve
-   are committed under `benchmarks/pong/pretrained/`, so the suite loads them (no training in the suite).
+   are committed under `benchmarks/pong/pretrained/`, so the suite loads them (no training in
+   the suite).
 2. One game of the DQN is recorded; the detectors read the paddles and the ball from every
    frame (their error against the true state is reported); the actions are `move(theta)`
    with NOOP / RIGHT / LEFT = `move(0)` / `move(1)` / `move(-1)`.
@@ -32,7 +33,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from benchmarks import pong, register
+from benchmarks import Setting, pong, register
 
 PRETRAINED = Path(pong.__file__).resolve().parent / "pretrained"
 
@@ -53,6 +54,11 @@ def _score_row(name, res, dqn_mean=None):
     description="pi-machine explains a DQN playing Pong from one game; scores of the induced "
                 "program's greedy policy vs the DQN and random (100 games)",
     thesis="sec. 5.5.2, Fig. 42",
+    settings={
+        "games": Setting(30, 100, "Pong games played per policy"),
+        "iterations": Setting(10, 60, "A* iterations of each induction"),
+        "seconds": Setting(50.0, 600.0, "wall budget of each induction (s)"),
+    },
 )
 def run(ctx):
     import matplotlib
@@ -63,9 +69,9 @@ def run(ctx):
     from jaxabs import pimachine as pm
 
     quick = ctx.quick
-    num_games = 30 if quick else 100
-    max_iterations = 10 if quick else 60
-    max_seconds = 50.0 if quick else 600.0
+    num_games = ctx.settings["games"]
+    max_iterations = ctx.settings["iterations"]
+    max_seconds = ctx.settings["seconds"]
     env = pong.Pong()
     timings, notes = {}, []
 

@@ -19,12 +19,27 @@ import time
 import jax
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 
-SIZE = dict(quick=dict(participants=2, demos=3, sweep_demos=3, samples=100_000,
-                       dp_samples=10_000),
-            full=dict(participants=5, demos=10, sweep_demos=10, samples=100_000,
-                      dp_samples=10_000))
+SETTINGS = {
+    "participants": Setting(2, 5, "simulated participants (eye height, dwell, anchoring drawn)"),
+    "demos": Setting(2, 10, "demonstrations per participant in the main table"),
+    "sweep_demos": Setting(2, 10, "demonstrations per point of the glance / noise / rate sweeps"),
+    "samples": Setting(100_000, 100_000, "importance samples of the thesis's segmenter"),
+    "dp_samples": Setting(10_000, 10_000, "importance samples with the exact DP as proposal"),
+    "glances": Setting("0.3", "0,0.1,0.2,0.3", "look-ahead glance rates of the sweep"),
+    "noises": Setting("6", "2,4,8", "tracker noise levels (pixels) of the sweep"),
+}
+
+
+def _floats(text: str, name: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"benchmark suite 'glide': setting {name!r} expects a comma list of "
+                         f"numbers, got {text!r}.") from None
+
+
 D_MAX = 1.2  # the table diameter, as in the thesis
 
 
@@ -289,11 +304,12 @@ def _sweep_point(glide, key, base_cfg, n, rates, samples, methods=SWEEP_METHODS)
 
 
 @register("glide", description="GLIDE symbol grounding from simulated eye tracking: thesis IS vs "
-          "exact DP vs mixture model vs ruptures / HMM / I-DT", thesis="ch. 3, Fig. 18-20")
+          "exact DP vs mixture model vs ruptures / HMM / I-DT", thesis="ch. 3, Fig. 18-20",
+          settings=SETTINGS)
 def run(ctx):
     from jaxabs import glide
 
-    size = SIZE["quick" if ctx.quick else "full"]
+    size = ctx.settings
     first_call.clear()
     key = jax.random.key(2026)
     rng = np.random.default_rng(5)
@@ -363,8 +379,8 @@ def run(ctx):
     sweep_rates = rates
     sweeps = []
     n_sw = size["sweep_demos"]
-    glances = (0.0, 0.3) if ctx.quick else (0.0, 0.1, 0.2, 0.3)
-    noises = (6.0,) if ctx.quick else (2.0, 4.0, 8.0)
+    glances = _floats(size["glances"], "glances")
+    noises = _floats(size["noises"], "noises")
     # quick: the thesis model's exact DP is left out of the sweeps (it is in the main table)
     sweep_methods = SWEEP_METHODS[::2] if ctx.quick else SWEEP_METHODS
     for g in glances:

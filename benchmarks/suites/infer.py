@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 
 EXACT_SINGLE = 0.44823  # 1 - BetaCDF(0.7 | 6, 3)
 EXACT_MANY = 0.21030  # 1 - BetaCDF(0.7 | 7, 5)
@@ -149,7 +149,10 @@ def _glide_model_factory(plan_lengths, *, lambda_m: float, lambda_s: float, d_ma
 
 
 @register("infer", description="Importance sampling for NumPyro models (Appendix A, GLIDE) vs "
-          "hand-rolled Predictive+log_likelihood and NUTS", thesis="App. A.3, Fig. 45; sec. 3.4.3")
+          "hand-rolled Predictive+log_likelihood and NUTS", thesis="App. A.3, Fig. 45; sec. 3.4.3",
+          settings={"nuts_samples": Setting(2_000, 20_000, "NUTS draws (after 500 warm-up)"),
+                    "curve_samples": Setting(100_000, 1_000_000,
+                                             "importance samples, curve fitting")})
 def run(ctx):
     import jax
     import jax.numpy as jnp
@@ -169,10 +172,10 @@ def run(ctx):
     else:
         n_coin = 10_000_000 if on_accel else 1_000_000
     hand_n = 20_000 if quick else 100_000  # the sequential (default) hand-rolled loop
-    n_curve = 100_000 if quick else 1_000_000
+    n_curve = ctx.settings["curve_samples"]
     n_guided = 20_000 if quick else 200_000
     n_glide = 20_000 if quick else 200_000
-    nuts_samples = 2_000 if quick else 20_000
+    nuts_samples = ctx.settings["nuts_samples"]
     key = jax.random.key(0)
     table, timings, notes, metrics = [], {}, [], {}
 

@@ -14,19 +14,20 @@ import time
 import jax
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 from benchmarks.suites._pimachine_common import tower_demo
 from jaxabs import pimachine as pm
 
 
 @register("pimachine-lfd", description="pi-machine: tower-building programs from "
-          "demonstrations, with generalisation to new scenes", thesis="Fig. 43, sec. 5.5.3")
+          "demonstrations, with generalisation to new scenes", thesis="Fig. 43, sec. 5.5.3",
+          settings={"demos": Setting(20, 300, "tower-building demonstrations")})
 def run(ctx):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    n_demos = 20 if ctx.quick else 300
+    n_demos = ctx.settings["demos"]
     rng = np.random.default_rng(0)
     spec = pm.Spec(actions={"pick": 2, "place": 2}, mode="sequence")
     rows = []

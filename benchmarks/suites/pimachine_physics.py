@@ -18,7 +18,7 @@ import jax
 import numpy as np
 import sympy
 
-from benchmarks import register
+from benchmarks import Setting, register
 from benchmarks.suites._pimachine_common import simulate_oscillator, simulate_pendulum
 from jaxabs import pimachine as pm
 
@@ -110,16 +110,18 @@ def _ours(trace, noise, seed, max_iterations, rel_tol=1e-3):
 
 
 @register("pimachine-physics", description="pi-machine: laws of motion from 1 s traces, "
-          "vs PySINDy, pyoperon, gplearn", thesis="Fig. 41, sec. 5.5.1")
+          "vs PySINDy, pyoperon, gplearn", thesis="Fig. 41, sec. 5.5.1",
+          settings={"systems": Setting(3, 20, "random oscillators per noise level"),
+                    "iterations": Setting(30, 60, "A* iterations per law")})
 def run(ctx):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     quick = ctx.quick
-    n_sys = 3 if quick else 20
+    n_sys = ctx.settings["systems"]
     noises = (0.0, 1e-3, 1e-2)
-    max_it = 30 if quick else 60
+    max_it = ctx.settings["iterations"]
     rng = np.random.default_rng(0)
     methods = ("pi-machine", "PySINDy", "pyoperon", "gplearn")
     stats = {(m, nz): [] for m in methods for nz in noises}

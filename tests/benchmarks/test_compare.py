@@ -48,7 +48,8 @@ def test_readme_tables_replace_only_the_marked_block(tmp_path):
     assert "| `glide` | cubes < 10 cm | 1 | IS 0.97 \\| x | 73% |" in text
     assert "**Other suites**" in text  # a suite no method lists still shows
     assert "| `toy` | p | 0.2115 |  |  |" in text and "| `toy` | n | 4 |" in text
-    assert "flag" not in text and "old" not in text and text.endswith("<!-- results:end -->\nafter\n")
+    assert "flag" not in text and "old" not in text
+    assert text.endswith("<!-- results:end -->\nafter\n")
     assert "quick mode on cpu (2 CPUs), 2026-12-18" in text
     readme.write_text("no markers\n")
     with pytest.raises(ValueError, match="needs exactly one"):

@@ -36,9 +36,9 @@ from hypothesis.extra import numpy as hnp
 
 import jaxabs
 from jaxabs import _validate as v
-from tests.reliability._strategies import arrays as _arrays
 from jaxabs import infer
 from jaxabs import perceptor as pc
+from tests.reliability._strategies import arrays as _arrays
 
 FAST = dict(deadline=None, derandomize=True,
             suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -19,8 +19,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from jaxabs import _validate as v
-from tests.reliability._strategies import arrays as _arrays
 from jaxabs import pimachine as pm
+from tests.reliability._strategies import arrays as _arrays
 
 FAST = dict(deadline=None, derandomize=True,
             suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

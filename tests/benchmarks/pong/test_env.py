@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from benchmarks import pong
-from jaxabs.perceptor.envs.pong import dynamics
-from jaxabs.perceptor.envs.pong import AGENT_VALUE, BALL_VALUE, OPPONENT_VALUE
+from jaxabs.perceptor.envs.pong import AGENT_VALUE, BALL_VALUE, OPPONENT_VALUE, dynamics
 from jaxabs.testing import check_jit_vmap
 
 CFG = pong.PongConfig()
