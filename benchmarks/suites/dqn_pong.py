@@ -55,9 +55,9 @@ def _score_row(name, res, dqn_mean=None):
                 "program's greedy policy vs the DQN and random (100 games)",
     thesis="sec. 5.5.2, Fig. 42",
     settings={
-        "games": Setting(30, 100, "Pong games played per policy"),
+        "games": Setting(20, 100, "Pong games played per policy"),
         "iterations": Setting(10, 60, "A* iterations of each induction"),
-        "seconds": Setting(50.0, 600.0, "wall budget of each induction (s)"),
+        "seconds": Setting(30.0, 600.0, "wall budget of each induction (s)"),
     },
 )
 def run(ctx):

@@ -21,7 +21,7 @@ from jaxabs import pimachine as pm
 
 @register("pimachine-lfd", description="pi-machine: tower-building programs from "
           "demonstrations, with generalisation to new scenes", thesis="Fig. 43, sec. 5.5.3",
-          settings={"demos": Setting(20, 300, "tower-building demonstrations")})
+          settings={"demos": Setting(10, 300, "tower-building demonstrations")})
 def run(ctx):
     import matplotlib
     matplotlib.use("Agg")

@@ -111,7 +111,7 @@ def _ours(trace, noise, seed, max_iterations, rel_tol=1e-3):
 
 @register("pimachine-physics", description="pi-machine: laws of motion from 1 s traces, "
           "vs PySINDy, pyoperon, gplearn", thesis="Fig. 41, sec. 5.5.1",
-          settings={"systems": Setting(3, 20, "random oscillators per noise level"),
+          settings={"systems": Setting(2, 20, "random oscillators per noise level"),
                     "iterations": Setting(30, 60, "A* iterations per law")})
 def run(ctx):
     import matplotlib
