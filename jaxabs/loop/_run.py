@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxabs import _validate as _v
@@ -56,6 +57,10 @@ class LoopConfig:
       induce_iterations, induce_seconds, induce_steps: the search's limits and the most
         demonstration steps it reads (evenly subsampled).
       eval_episodes: greedy episodes of each round's evaluation.
+      standardize: the joint loop induces on the perceived symbols standardised over the
+        demonstrations (`z_i <- (z_i - mean_i) / std_i`, recomputed each round), so the
+        program's constants are O(1) whatever the perceptor's scale; `program_fn` applies
+        the same map first (its `shift` and `scale` attributes).
     """
 
     rounds: int = 3
@@ -67,6 +72,7 @@ class LoopConfig:
     induce_seconds: float = 60.0
     induce_steps: int = 2000
     eval_episodes: int = 100
+    standardize: bool = True
 
     def __post_init__(self):
         w = "loop.LoopConfig"
@@ -78,6 +84,7 @@ class LoopConfig:
         if not isinstance(self.perceptor, PerceptorConfig):
             _v.fail(w, "perceptor", "a loop.PerceptorConfig", self.perceptor, exc=TypeError)
         _v.check_bool(w, "true_symbols", self.true_symbols)
+        _v.check_bool(w, "standardize", self.standardize)
         if self.variables is not None:
             object.__setattr__(self, "variables", tuple(_v.check_names(
                 w, "variables", self.variables)))
@@ -89,7 +96,8 @@ class LoopResult:
 
     Attributes:
       program: the last induced `pm.Program`.
-      program_fn: it as a JAX program of the perceptor's symbols (`pm.to_jax`).
+      program_fn: it as a JAX program of the perceptor's symbols (`pm.to_jax`; in the joint
+        loop with `standardize`, after the round's standardisation of the symbols).
       variables: the symbol column names the program reads.
       state: the perceptor's `pc.PerceptorState`.
       history: one dict per round (`round`, `program`, `fit_error`, `return_before`,
@@ -111,6 +119,27 @@ def relative_error(program_fn: Callable, symbols, actions) -> float:
     pred = np.asarray(program_fn(s)).reshape(a.shape)
     var = max(float(np.sum(np.var(a, 0))), 1e-12)
     return float(np.sqrt(np.mean(np.sum((pred - a) ** 2, -1)) / var))
+
+
+def _moments(z, mask):
+    """Per-column mean and std (floored) of the perceived symbols over the valid steps."""
+    valid = z.reshape(-1, z.shape[-1])[mask.reshape(-1) > 0]
+    return (valid.mean(0).astype(np.float32),
+            np.maximum(valid.std(0), 1e-6).astype(np.float32))
+
+
+def _standardized(program_fn, shift, scale):
+    """`symbols -> program_fn((symbols - shift) / scale)`: the program on the perceptor's own
+    symbols (a pure JAX function; the agreement gradient flows through it)."""
+    shift, scale = jnp.asarray(shift, jnp.float32), jnp.asarray(scale, jnp.float32)
+
+    def fn(symbols):
+        s = jnp.asarray(symbols, jnp.float32)
+        return program_fn((s - jnp.broadcast_to(shift, s.shape)) / jnp.broadcast_to(scale, s.shape))
+
+    fn.program, fn.variables, fn.name = program_fn.program, program_fn.variables, program_fn.name
+    fn.shift, fn.scale = shift, scale
+    return fn
 
 
 def _induce(demos, spec, key, config: LoopConfig, variables, symbols=None):
@@ -185,7 +214,10 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
     for r, k in enumerate(jax.random.split(k_loop, config.rounds)):
         k_i, k_t, k_e0, k_e1 = jax.random.split(k, 4)
         z = perceive_all(state, demos["observations"])
-        res, fn, fit = _induce(demos, spec, k_i, config, names, symbols=z)
+        shift, scale = _moments(z, demos["mask"]) if config.standardize else (0.0, 1.0)
+        res, prog_fn, fit = _induce(demos, spec, k_i, config, names,
+                                    symbols=(z - shift) / scale)
+        fn = _standardized(prog_fn, shift, scale)
         roll = evaluator(env, fn, state.network, state.symbols, config.eval_episodes, horizon)
         before = np.asarray(roll(state.params, k_e0))
         state, hist = train_perceptor(env, fn, demos, state=state, key=k_t, config=cfg)
