@@ -26,6 +26,7 @@ from jaxabs.loop._induce import LINEAR as LINEAR
 from jaxabs.loop._induce import default_search as default_search
 from jaxabs.loop._induce import default_variables as default_variables
 from jaxabs.loop._induce import induce as induce
+from jaxabs.loop._induce import linear_law as linear_law
 from jaxabs.loop._induce import to_trace as to_trace
 from jaxabs.loop._run import LoopConfig as LoopConfig
 from jaxabs.loop._run import LoopResult as LoopResult
@@ -49,6 +50,7 @@ __all__ = [
     "evaluate",
     "flatten",
     "induce",
+    "linear_law",
     "perceive_all",
     "pretrain",
     "relative_error",

@@ -21,7 +21,7 @@ from jaxabs import _validate as _v
 from jaxabs import pimachine as pm
 from jaxabs.loop._demos import check_demonstrations, flatten
 
-__all__ = ["LINEAR", "default_search", "default_variables", "to_trace", "induce"]
+__all__ = ["LINEAR", "default_search", "default_variables", "to_trace", "induce", "linear_law"]
 
 LINEAR = pm.function_set("+", "*")
 """The DSL of linear control laws, `+` and `*` (with `pm.BatchedSearch`'s closed-form fits a
@@ -127,3 +127,25 @@ def induce(demonstrations, spec: pm.Spec, *, key: jax.Array,
     search = default_search() if search is None else search
     return pm.induce(trace, spec, key=key, search=search, max_iterations=max_iterations,
                      max_seconds=max_seconds)
+
+
+def linear_law(trace: pm.Trace) -> pm.Program:
+    """The least-squares affine law of a per-step scalar-action trace, as a program of
+    `loop.LINEAR`: `(act (+ (+ (* k0 v0) (* k1 v1)) ... c))` over every scalar variable.
+
+    The joint loop's fallback when the search's best program explains the expert worse
+    (for instance a constant, which no gradient can train a perceptor through).
+    """
+    names = [n for n, v in trace.variables.items() if v.shape[1] == 1]
+    if not names or trace.thetas.shape[1] != 1 or len(set(trace.actions)) != 1:
+        _v.fail("loop.linear_law", "trace", "a per-step trace of one scalar action and "
+                "scalar variables", trace)
+    x = np.concatenate([trace.variables[n][:trace.length] for n in names], 1).astype(np.float64)
+    x = np.concatenate([x, np.ones((len(x), 1))], 1)
+    coef, *_ = np.linalg.lstsq(x, trace.thetas[:, 0].astype(np.float64), rcond=None)
+    terms = [pm.Call("*", (pm.Param(float(c)), pm.Var(n)))
+             for c, n in zip(coef[:-1], names, strict=True)] + [pm.Param(float(coef[-1]))]
+    expr = terms[0]
+    for t in terms[1:]:
+        expr = pm.Call("+", (expr, t))
+    return pm.Program(pm.Action(trace.actions[0], expr))

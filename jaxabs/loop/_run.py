@@ -28,7 +28,7 @@ from jaxabs import _validate as _v
 from jaxabs import perceptor as pc
 from jaxabs import pimachine as pm
 from jaxabs.loop._demos import check_demonstrations, flatten
-from jaxabs.loop._induce import default_variables, induce
+from jaxabs.loop._induce import default_variables, induce, linear_law, to_trace
 from jaxabs.loop._train import (
     PerceptorConfig,
     evaluate,
@@ -61,6 +61,11 @@ class LoopConfig:
         demonstrations (`z_i <- (z_i - mean_i) / std_i`, recomputed each round), so the
         program's constants are O(1) whatever the perceptor's scale; `program_fn` applies
         the same map first (its `shift` and `scale` attributes).
+      linear_fallback: in the joint loop, when the least-squares affine law over every
+        perceived symbol (`loop.linear_law`, a program of the same `+`/`*` DSL) fits the
+        expert clearly better (error < 0.9x) than the search's best, that law is the round's
+        program (`history[r]["source"]`): the search, limited to a few iterations on noisy
+        symbols, can return a constant, which nothing can be trained through.
     """
 
     rounds: int = 3
@@ -73,6 +78,7 @@ class LoopConfig:
     induce_steps: int = 2000
     eval_episodes: int = 100
     standardize: bool = True
+    linear_fallback: bool = True
 
     def __post_init__(self):
         w = "loop.LoopConfig"
@@ -85,6 +91,7 @@ class LoopConfig:
             _v.fail(w, "perceptor", "a loop.PerceptorConfig", self.perceptor, exc=TypeError)
         _v.check_bool(w, "true_symbols", self.true_symbols)
         _v.check_bool(w, "standardize", self.standardize)
+        _v.check_bool(w, "linear_fallback", self.linear_fallback)
         if self.variables is not None:
             object.__setattr__(self, "variables", tuple(_v.check_names(
                 w, "variables", self.variables)))
@@ -142,14 +149,24 @@ def _standardized(program_fn, shift, scale):
     return fn
 
 
-def _induce(demos, spec, key, config: LoopConfig, variables, symbols=None):
+def _induce(demos, spec, key, config: LoopConfig, variables, symbols=None, fallback=False):
+    """The induced program, its JAX form, its fit error and where it came from."""
     res = induce(demos, spec, key=key, variables=variables, symbols=symbols,
                  search=config.search, max_iterations=config.induce_iterations,
                  max_seconds=config.induce_seconds, max_steps=config.induce_steps)
-    fn = pm.to_jax(res.program, list(variables), functions=spec.functions)
     sym = demos["symbols"] if symbols is None else symbols
     flat = flatten({"symbols": sym, "actions": demos["actions"], "mask": demos["mask"]})
-    return res, fn, relative_error(fn, flat["symbols"], flat["actions"])
+    program, source = res.program, "search"
+    fn = pm.to_jax(program, list(variables), functions=spec.functions)
+    fit = relative_error(fn, flat["symbols"], flat["actions"])
+    if fallback and "+" in spec.functions and "*" in spec.functions:
+        lin = linear_law(to_trace(demos, spec, variables=variables, symbols=sym,
+                                  max_steps=config.induce_steps))
+        lin_fn = pm.to_jax(lin, list(variables), functions=spec.functions)
+        lin_fit = relative_error(lin_fn, flat["symbols"], flat["actions"])
+        if lin_fit < 0.9 * fit:  # clearly better than the search's best
+            program, fn, fit, source = lin, lin_fn, lin_fit, "linear fallback"
+    return res, program, fn, fit, source
 
 
 def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
@@ -194,36 +211,38 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
             _v.fail(w, "symbols", f"a pc.GaussianSymbols({d}) (the demonstrations' symbols "
                     f"have {d} columns)", symbols)
         names = config.variables or default_variables(d, "s")
-        res, fn, fit = _induce(demos, spec, k_ind, config, names)
+        res, program, fn, fit, _ = _induce(demos, spec, k_ind, config, names)
         tcfg = dataclasses.replace(cfg.train, iterations=cfg.train.iterations * config.rounds)
         state, hist = pc.train(env, fn, symbols=symbols, key=k_train, config=tcfg)
         ret = evaluate(env, fn, state, key=k_eval, num_episodes=config.eval_episodes,
                        episode_length=horizon)
-        row = {"round": 0, "program": str(res.program), "fit_error": fit,
+        row = {"round": 0, "program": str(program), "fit_error": fit,
                "induce_seconds": float(res.seconds), "return_before": None,
                "return_after": float(ret.mean()), "agreement": None,
                "env_steps": float(hist["env_steps"][-1]) if len(hist["env_steps"]) else 0.0,
                "train_curve": np.asarray(hist["mean_return"])}
-        return LoopResult(res.program, fn, tuple(names), state, [row])
+        return LoopResult(program, fn, tuple(names), state, [row])
 
     # (c) the joint loop from observations only
     names = default_variables(symbols.dim, "z")
     state = pretrain(env, demos, symbols=symbols, key=k_train, config=cfg)
     history, steps = [], 0.0
-    res = fn = None
+    program = fn = None
     for r, k in enumerate(jax.random.split(k_loop, config.rounds)):
         k_i, k_t, k_e0, k_e1 = jax.random.split(k, 4)
         z = perceive_all(state, demos["observations"])
         shift, scale = _moments(z, demos["mask"]) if config.standardize else (0.0, 1.0)
-        res, prog_fn, fit = _induce(demos, spec, k_i, config, names,
-                                    symbols=(z - shift) / scale)
+        res, program, prog_fn, fit, source = _induce(
+            demos, spec, k_i, config, names, symbols=(z - shift) / scale,
+            fallback=config.linear_fallback)
         fn = _standardized(prog_fn, shift, scale)
         roll = evaluator(env, fn, state.network, state.symbols, config.eval_episodes, horizon)
         before = np.asarray(roll(state.params, k_e0))
         state, hist = train_perceptor(env, fn, demos, state=state, key=k_t, config=cfg)
         after = np.asarray(roll(state.params, k_e1))
         steps += float(hist["env_steps"][-1]) if len(hist["env_steps"]) else 0.0
-        history.append({"round": r, "program": str(res.program), "fit_error": fit,
+        history.append({"round": r, "program": str(program.rounded(4)), "fit_error": fit,
+                        "source": source,
                         "induce_seconds": float(res.seconds),
                         "return_before": float(before.mean()),
                         "return_after": float(after.mean()),
@@ -233,4 +252,4 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
                         "train_curve": np.asarray(hist["mean_return"]),
                         "agreement_curve": hist["agreement_curve"],
                         "mixed_agreement": hist["agreement"]})
-    return LoopResult(res.program, fn, names, state, history)
+    return LoopResult(program, fn, names, state, history)

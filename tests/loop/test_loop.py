@@ -134,3 +134,13 @@ class _NoTruth:
 
     def step(self, s, a):
         return s
+
+
+def test_linear_law_is_the_least_squares_affine_program():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(2, 50))
+    tr = pm.Trace({"a": a, "b": b}, ["u"] * 50, 3.0 * a - 0.5 * b + 2.0)
+    prog = loop.linear_law(tr)
+    assert str(prog.rounded(3)) == "(u (+ (+ (* 3.0 a) (* -0.5 b)) 2.0))"
+    with pytest.raises(ValueError, match=r"loop.linear_law: `trace` must be a per-step trace"):
+        loop.linear_law(pm.Trace({"p": np.ones((3, 2))}, ["u"] * 3, np.ones(3)))
