@@ -65,7 +65,9 @@ class LoopConfig:
         perceived symbol (`loop.linear_law`, a program of the same `+`/`*` DSL) fits the
         expert clearly better (error < 0.9x) than the search's best, that law is the round's
         program (`history[r]["source"]`): the search, limited to a few iterations on noisy
-        symbols, can return a constant, which nothing can be trained through.
+        symbols, can return a constant, which nothing can be trained through. A round also
+        keeps the last round's program where it fits the newly perceived symbols better
+        (the perceptor was just trained to agree through it).
     """
 
     rounds: int = 3
@@ -227,7 +229,7 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
     names = default_variables(symbols.dim, "z")
     state = pretrain(env, demos, symbols=symbols, key=k_train, config=cfg)
     history, steps = [], 0.0
-    program = fn = None
+    program = fn = prev = None
     for r, k in enumerate(jax.random.split(k_loop, config.rounds)):
         k_i, k_t, k_e0, k_e1 = jax.random.split(k, 4)
         z = perceive_all(state, demos["observations"])
@@ -236,6 +238,12 @@ def run(env, demonstrations, spec: pm.Spec, *, symbols, key: jax.Array,
             demos, spec, k_i, config, names, symbols=(z - shift) / scale,
             fallback=config.linear_fallback)
         fn = _standardized(prog_fn, shift, scale)
+        if prev is not None:  # keep the last round's program where it still fits better
+            flat = flatten({"symbols": z, "actions": demos["actions"], "mask": demos["mask"]})
+            prev_fit = relative_error(prev[1], flat["symbols"], flat["actions"])
+            if prev_fit < fit:
+                program, fn, fit, source = prev[0], prev[1], prev_fit, "kept from last round"
+        prev = (program, fn)
         roll = evaluator(env, fn, state.network, state.symbols, config.eval_episodes, horizon)
         before = np.asarray(roll(state.params, k_e0))
         state, hist = train_perceptor(env, fn, demos, state=state, key=k_t, config=cfg)

@@ -74,7 +74,7 @@ def test_one_round_improves_the_toy_task(key):
     # before: the law induced on an untrained perceptor's symbols; after: trained through it
     assert h["return_after"] > 0.5 * h["return_before"] and h["return_after"] > -0.3, h
     assert h["agreement"] < 0.2
-    assert res.variables == ("z0", "z1") and str(res.program) == h["program"]
+    assert res.variables == ("z0", "z1") and str(res.program.rounded(4)) == h["program"]
 
 
 @pytest.mark.slow  # ~13 s: the rollout + loss compile
