@@ -65,6 +65,13 @@ from jaxabs.glide._planner import enumerate_plans as enumerate_plans
 from jaxabs.glide._planner import location_group as location_group
 from jaxabs.glide._planner import plan_log_prior as plan_log_prior
 from jaxabs.glide._rates import Rates as Rates
+from jaxabs.glide._recording import FORMATS as FORMATS
+from jaxabs.glide._recording import Intrinsics as Intrinsics
+from jaxabs.glide._recording import Recording as Recording
+from jaxabs.glide._recording import RecordingError as RecordingError
+from jaxabs.glide._recording import TrackerFixations as TrackerFixations
+from jaxabs.glide._recording import detect_format as detect_format
+from jaxabs.glide._recording import read_recording as read_recording
 from jaxabs.glide._rates import fit_rates as fit_rates
 from jaxabs.glide._segmentation import CutMarginals as CutMarginals
 from jaxabs.glide._segmentation import ImportanceSamples as ImportanceSamples
@@ -75,9 +82,11 @@ from jaxabs.glide._simulate import Demo as Demo
 from jaxabs.glide._simulate import DemoConfig as DemoConfig
 from jaxabs.glide._simulate import SceneConfig as SceneConfig
 from jaxabs.glide._simulate import simulate as simulate
+from jaxabs.glide._write_recording import write_recording as write_recording
 
 __all__ = [
-    "Appearance", "BUILDING_AREA", "ChainResult", "CutMarginals", "DPCellProposal", "Demo",
+    "Appearance", "BUILDING_AREA", "FORMATS", "Intrinsics", "Recording", "RecordingError",
+    "TrackerFixations", "detect_format", "read_recording", "write_recording", "ChainResult", "CutMarginals", "DPCellProposal", "Demo",
     "DemoConfig", "ImportanceSamples", "InstanceModels", "MixtureFit",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
     "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
