@@ -29,6 +29,10 @@ from jaxabs.glide._dp import chain_sample as chain_sample
 from jaxabs.glide._dp import chain_score as chain_score
 from jaxabs.glide._dp import chain_viterbi as chain_viterbi
 from jaxabs.glide._dp import thesis_scores as thesis_scores
+from jaxabs.glide._fixations import Fixations as Fixations
+from jaxabs.glide._fixations import detect_fixations as detect_fixations
+from jaxabs.glide._fixations import fixations_of as fixations_of
+from jaxabs.glide._fixations import gaze_angles as gaze_angles
 from jaxabs.glide._geometry import SlamCalibration as SlamCalibration
 from jaxabs.glide._geometry import TagPose as TagPose
 from jaxabs.glide._geometry import apply_similarity as apply_similarity
@@ -86,7 +90,8 @@ from jaxabs.glide._write_recording import write_recording as write_recording
 
 __all__ = [
     "Appearance", "BUILDING_AREA", "FORMATS", "Intrinsics", "Recording", "RecordingError",
-    "TrackerFixations", "detect_format", "read_recording", "write_recording", "ChainResult", "CutMarginals", "DPCellProposal", "Demo",
+    "TrackerFixations", "Fixations", "detect_fixations", "fixations_of", "gaze_angles",
+    "detect_format", "read_recording", "write_recording", "ChainResult", "CutMarginals", "DPCellProposal", "Demo",
     "DemoConfig", "ImportanceSamples", "InstanceModels", "MixtureFit",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
     "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
