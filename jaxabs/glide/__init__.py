@@ -69,6 +69,7 @@ from jaxabs.glide._planner import enumerate_plans as enumerate_plans
 from jaxabs.glide._planner import location_group as location_group
 from jaxabs.glide._planner import plan_log_prior as plan_log_prior
 from jaxabs.glide._rates import Rates as Rates
+from jaxabs.glide._rates import fit_rates as fit_rates
 from jaxabs.glide._recording import FORMATS as FORMATS
 from jaxabs.glide._recording import Intrinsics as Intrinsics
 from jaxabs.glide._recording import Recording as Recording
@@ -76,7 +77,6 @@ from jaxabs.glide._recording import RecordingError as RecordingError
 from jaxabs.glide._recording import TrackerFixations as TrackerFixations
 from jaxabs.glide._recording import detect_format as detect_format
 from jaxabs.glide._recording import read_recording as read_recording
-from jaxabs.glide._rates import fit_rates as fit_rates
 from jaxabs.glide._segmentation import CutMarginals as CutMarginals
 from jaxabs.glide._segmentation import ImportanceSamples as ImportanceSamples
 from jaxabs.glide._segmentation import MixtureFit as MixtureFit
@@ -91,7 +91,8 @@ from jaxabs.glide._write_recording import write_recording as write_recording
 __all__ = [
     "Appearance", "BUILDING_AREA", "FORMATS", "Intrinsics", "Recording", "RecordingError",
     "TrackerFixations", "Fixations", "detect_fixations", "fixations_of", "gaze_angles",
-    "detect_format", "read_recording", "write_recording", "ChainResult", "CutMarginals", "DPCellProposal", "Demo",
+    "detect_format", "read_recording", "write_recording", "ChainResult", "CutMarginals",
+    "DPCellProposal", "Demo",
     "DemoConfig", "ImportanceSamples", "InstanceModels", "MixtureFit",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",
     "SlamCalibration", "TagPose", "TowerTask", "apply_similarity", "calibrate_from_tags",
