@@ -48,14 +48,22 @@ def render_planar_texture(image: np.ndarray, texture: np.ndarray, corners_world,
     src = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]],
                    np.float32)
     hom = cv2.getPerspectiveTransform(src, uv.astype(np.float32))
+    # warp and blend only inside the quad's bounding box (same pixels as a full-image warp)
+    x0, y0 = np.maximum(np.floor(uv.min(0)).astype(int) - 1, 0)
+    x1 = min(int(np.ceil(uv[:, 0].max())) + 2, image.shape[1])
+    y1 = min(int(np.ceil(uv[:, 1].max())) + 2, image.shape[0])
+    if x1 <= x0 or y1 <= y0:
+        return image
+    hom = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1]], np.float64) @ hom
     tex = texture if texture.ndim == 3 else cv2.cvtColor(texture, cv2.COLOR_GRAY2BGR)
-    size = (image.shape[1], image.shape[0])
+    size = (x1 - x0, y1 - y0)
     warped = cv2.warpPerspective(tex, hom, size, flags=cv2.INTER_LINEAR,
                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), hom, size, flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     a = (mask.astype(np.float32) / 255.0)[..., None]
-    image[:] = np.clip(a * warped + (1 - a) * image, 0, 255).astype(np.uint8)
+    roi = image[y0:y1, x0:x1]
+    roi[:] = np.clip(a * warped + (1 - a) * roi, 0, 255).astype(np.uint8)
     return image
 
 

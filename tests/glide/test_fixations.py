@@ -67,14 +67,14 @@ def test_blink_gap_bridged_or_splitting(method):
 
 
 def test_idt_dispersion_threshold_exact():
-    # 0.2 s at x = 0, then 0.2 s at x = d (no noise): one fixation iff d <= 1 degree
+    # 0.2 s at x = 0, then 0.2 s at x = d (no noise): one fixation iff d <= 1.5 degrees
     t = np.arange(80) / 200.0
-    for d_deg, count in ((0.9, 1), (1.1, 2)):
+    for d_deg, count in ((1.4, 1), (1.6, 2)):
         px = np.zeros((80, 2))
         px[40:, 0] = d_deg * PPD
         fx = detect_fixations(t, px, px_per_degree=PPD, method="idt")
         assert fx.start_s.shape == (count,), d_deg
-    fx = detect_fixations(t, px, px_per_degree=PPD, method="idt", max_dispersion_deg=1.2)
+    fx = detect_fixations(t, px, px_per_degree=PPD, method="idt", max_dispersion_deg=1.7)
     assert fx.start_s.shape == (1,)
 
 
@@ -92,6 +92,29 @@ def test_ivt_velocity_threshold():
     assert detect_fixations(t, px, px_per_degree=PPD, method="ivt").start_s.shape == (1,)
     assert detect_fixations(t, px, px_per_degree=PPD, method="ivt",
                             velocity_deg_s=10.0).start_s.shape == (0,)
+
+
+def test_head_motion_compensation():
+    # a world-fixed target while the head turns at 40 deg/s about the camera's y axis: the
+    # gaze pixel sweeps across the image (no fixation in head coordinates), but the ray in
+    # the world stays put (one fixation once the head poses are given)
+    from scipy.spatial.transform import Rotation
+
+    f = 500.0
+    k = np.array([[f, 0, 320], [0, f, 240], [0, 0, 1]])
+    t = np.arange(100) / 200.0
+    yaw = np.radians(40.0 * t - 10.0)
+    poses = np.tile(np.eye(4), (t.size, 1, 1))
+    poses[:, :3, :3] = Rotation.from_euler("y", yaw[:, None]).as_matrix()
+    ray_cam = np.einsum("nji,j->ni", poses[:, :3, :3], [0.0, 0.0, 1.0])  # R^T world z
+    px = ray_cam[:, :2] / ray_cam[:, 2:] * f + [320, 240]
+    intr = glide.Intrinsics(k, np.zeros(5), "radial")
+    assert detect_fixations(t, px, intrinsics=intr).start_s.shape == (0,)
+    fx = detect_fixations(t, px, intrinsics=intr, camera_to_world=poses)
+    assert fx.start_s.tolist() == [0.0] and fx.end_s[0] == t[-1]
+    with pytest.raises(ValueError, match=r"detect_fixations: `camera_to_world` must be "
+                                         r"\[G, 4, 4\] with G = 100"):
+        detect_fixations(t, px, intrinsics=intr, camera_to_world=poses[:5])
 
 
 def test_gaze_angles_from_intrinsics():

@@ -1,0 +1,224 @@
+"""Scene video to head (scene-camera) poses without SLAM: AprilTags + PnP per frame.
+
+Letters: F frames, G gaze samples, M tag corners seen in a frame.
+
+Each frame (or every k-th) is searched for AprilTags 36h11 with OpenCV's ArUco detector
+(subpixel corners). The corners of all tags of the known map seen in the frame go into one
+PnP: RANSAC over the corners (`SOLVEPNP_SQPNP` hypotheses, `ransac_px` inlier threshold) drops
+misdetected or moved tags, and Levenberg-Marquardt refines the pose on the inliers. Lens
+distortion is removed from the corners first (radial or fisheye model). Frames without a
+good pose are filled by interpolation between the nearest detections (linear in position,
+SLERP in rotation) when those are at most `max_gap_s` apart. `quality` per frame:
+2 = measured in this frame, 1 = interpolated, 0 = no pose (NaN).
+The thesis's path (a SLAM trajectory scaled by tags, `calibrate_from_tags`) stays for users who
+have a SLAM trajectory.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from jaxabs import _validate as V
+
+__all__ = ["HeadPoses", "pose_from_tags", "estimate_head_poses", "poses_at"]
+
+MEASURED, INTERPOLATED, MISSING = 2, 1, 0
+
+
+class HeadPoses(NamedTuple):
+    """Per-frame scene-camera poses in the tag map's (world) frame."""
+
+    times_s: np.ndarray          # [F] float64 frame times
+    camera_to_world: np.ndarray  # [F, 4, 4] float64 (NaN where quality is 0)
+    quality: np.ndarray          # [F] int8: 2 measured, 1 interpolated, 0 missing
+    num_tags: np.ndarray         # [F] int32 tags used (inlier tags) in measured frames
+    reprojection_px: np.ndarray  # [F] float64 RMS inlier reprojection error (NaN if none)
+
+
+def _detector():
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.cornerRefinementWinSize = 5
+    return cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), params)
+
+
+def _undistort(px, intrinsics):
+    """Corner pixels -> pixels of the undistorted pinhole camera with the same matrix."""
+    k = intrinsics.camera_matrix
+    pts = np.asarray(px, np.float64).reshape(-1, 1, 2)
+    if intrinsics.model == "fisheye":
+        out = cv2.fisheye.undistortPoints(pts, k, intrinsics.dist_coeffs.reshape(4), P=k)
+    elif np.any(intrinsics.dist_coeffs):
+        out = cv2.undistortPoints(pts, k, intrinsics.dist_coeffs, P=k)
+    else:
+        out = pts
+    return out.reshape(-1, 2)
+
+
+def pose_from_tags(image, intrinsics, tag_map: dict, *, ransac_px: float = 3.0,
+                   min_tags: int = 1, detector=None):
+    """Camera-to-world pose from all known tags seen in one image, robust to outlier tags.
+
+    Args:
+      image: `[H, W]` grey or `[H, W, 3]` BGR uint8.
+      intrinsics: a `glide.Intrinsics` (distortion removed from the corners) or `[3, 3]`.
+      tag_map: `{tag_id: black-square corners in the world [4, 3]}` (OpenCV corner order).
+      ransac_px: RANSAC inlier threshold on the reprojection error (pixels).
+      min_tags: fewest inlier tags for a pose.
+
+    Returns:
+      `(pose [4, 4], inlier tags, RMS reprojection px)`, or None.
+    """
+    from jaxabs.glide._recording import Intrinsics
+
+    intr = intrinsics if isinstance(intrinsics, Intrinsics) else Intrinsics(
+        np.asarray(intrinsics, np.float64), np.zeros(5), "radial")
+    img = np.asarray(image)
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+    corners, ids, _ = (detector or _detector()).detectMarkers(grey)
+    if ids is None:
+        return None
+    obj, im, owner = [], [], []
+    for c, i in zip(corners, ids.reshape(-1), strict=True):
+        if int(i) in tag_map:
+            obj.append(np.asarray(tag_map[int(i)], np.float64).reshape(4, 3))
+            im.append(np.asarray(c, np.float64).reshape(4, 2))
+            owner += [int(i)] * 4
+    if len(obj) < min_tags:
+        return None
+    obj, im, owner = np.concatenate(obj), _undistort(np.concatenate(im), intr), np.array(owner)
+    k = intr.camera_matrix
+    zero = np.zeros(5)
+    if len(set(owner)) >= 2:
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, im, k, zero, iterationsCount=100,
+                                                 reprojectionError=ransac_px,
+                                                 confidence=0.999, flags=cv2.SOLVEPNP_SQPNP)
+        if not ok or inl is None:
+            return None
+        inl = inl.reshape(-1)
+        # keep whole tags: a tag is in when at least 3 of its 4 corners are inliers
+        tags_in = [t for t in set(owner) if np.sum(owner[inl] == t) >= 3]
+        keep = np.isin(owner, tags_in)
+    else:
+        ok, rvec, tvec = cv2.solvePnP(obj, im, k, zero, flags=cv2.SOLVEPNP_SQPNP)
+        if not ok:
+            return None
+        keep = np.ones(owner.size, bool)
+        tags_in = list(set(owner))
+    if len(tags_in) < min_tags:
+        return None
+    rvec, tvec = cv2.solvePnPRefineLM(obj[keep], im[keep], k, zero, rvec, tvec)
+    proj, _ = cv2.projectPoints(obj[keep], rvec, tvec, k, zero)
+    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - im[keep]) ** 2, axis=1))))
+    if rms > ransac_px:
+        return None
+    rot = cv2.Rodrigues(rvec)[0]
+    pose = np.eye(4)
+    pose[:3, :3] = rot.T
+    pose[:3, 3] = -rot.T @ tvec.reshape(3)
+    return pose, len(tags_in), rms
+
+
+def _slerp_fill(times, poses, measured, max_gap):
+    from scipy.spatial.transform import Rotation, Slerp
+
+    out = poses.copy()
+    q = np.where(measured, MEASURED, MISSING).astype(np.int8)
+    idx = np.nonzero(measured)[0]
+    if idx.size < 2:
+        return out, q
+    for a, b in zip(idx[:-1], idx[1:], strict=True):
+        if b - a < 2 or times[b] - times[a] > max_gap:
+            continue
+        mid = np.arange(a + 1, b)
+        s = (times[mid] - times[a]) / (times[b] - times[a])
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([poses[a, :3, :3],
+                                                                 poses[b, :3, :3]])))
+        out[mid, :3, :3] = slerp(s).as_matrix()
+        out[mid, :3, 3] = (1 - s)[:, None] * poses[a, :3, 3] + s[:, None] * poses[b, :3, 3]
+        out[mid, 3] = [0, 0, 0, 1]
+        q[mid] = INTERPOLATED
+    return out, q
+
+
+def estimate_head_poses(recording, tag_map: dict, *, every: int = 1, ransac_px: float = 3.0,
+                        min_tags: int = 1, max_gap_s: float = 0.5) -> HeadPoses:
+    """Head poses of every scene frame of a `glide.Recording` from the AprilTags in its video.
+
+    Args:
+      recording: a `glide.Recording` with a scene video and intrinsics.
+      tag_map: `{tag_id: black-square corners in the world [4, 3]}`.
+      every: detect on every k-th frame (the others are interpolated).
+      ransac_px, min_tags: see `pose_from_tags`.
+      max_gap_s: longest span between two measured frames that is interpolated.
+
+    Returns:
+      `HeadPoses` for all F frames.
+    """
+    from jaxabs.glide._recording import Recording
+
+    fn = "estimate_head_poses"
+    if not isinstance(recording, Recording):
+        raise TypeError(f"{fn}: `recording` must be a glide.Recording, got "
+                        f"{type(recording).__name__}.")
+    if recording.intrinsics is None:
+        raise ValueError(f"{fn}: the {recording.format} recording in {recording.folder} has no "
+                         f"scene-camera intrinsics; PnP needs them.")
+    if not isinstance(tag_map, dict) or not tag_map:
+        raise TypeError(f"{fn}: `tag_map` must be a non-empty dict {{tag_id: corners [4, 3]}}.")
+    every = V.check_int(fn, "every", every, min=1)
+    max_gap_s = V.check_float(fn, "max_gap_s", max_gap_s, min=0.0)
+    n = recording.num_frames
+    poses = np.full((n, 4, 4), np.nan)
+    tags = np.zeros(n, np.int32)
+    rms = np.full(n, np.nan)
+    det = _detector()
+    for i, img in recording.frames(indices=np.arange(0, n, every), grey=True):
+        got = pose_from_tags(img, recording.intrinsics, tag_map, ransac_px=ransac_px,
+                             min_tags=min_tags, detector=det)
+        if got is not None:
+            poses[i], tags[i], rms[i] = got
+    measured = tags > 0
+    filled, q = _slerp_fill(recording.frame_times_s, poses, measured,
+                            max(max_gap_s, every * np.median(np.diff(recording.frame_times_s))
+                                if n > 1 else max_gap_s))
+    return HeadPoses(recording.frame_times_s.copy(), filled, q, tags, rms)
+
+
+def poses_at(head: HeadPoses, times_s, *, max_gap_s: float = 0.1):
+    """Poses at arbitrary times (gaze samples) by interpolating the frames' poses.
+
+    Returns `(camera_to_world [G, 4, 4], ok [G] bool)`; a time is ok when both neighbouring
+    frames have a pose and are at most `max_gap_s` apart (or it is within half that of one).
+    """
+    from scipy.spatial.transform import Rotation
+
+    t = np.asarray(times_s, np.float64).reshape(-1)
+    ft = head.times_s
+    has = head.quality > 0
+    out = np.full((t.size, 4, 4), np.nan)
+    ok = np.zeros(t.size, bool)
+    if ft.size == 0:
+        return out, ok
+    j = np.clip(np.searchsorted(ft, t, side="right") - 1, 0, max(ft.size - 2, 0))
+    j1 = np.minimum(j + 1, ft.size - 1)
+    span = ft[j1] - ft[j]
+    s = np.where(span > 0, np.clip((t - ft[j]) / np.where(span > 0, span, 1.0), 0, 1), 0.0)
+    good = has[j] & has[j1] & (span <= max_gap_s) & (t >= ft[0] - 1e-9) & (t <= ft[-1] + 1e-9)
+    if not np.any(good):
+        return out, ok
+    g = np.nonzero(good)[0]
+    ra = Rotation.from_matrix(head.camera_to_world[j[g], :3, :3])
+    rb = Rotation.from_matrix(head.camera_to_world[j1[g], :3, :3])
+    delta = (ra.inv() * rb).as_rotvec()
+    rot = ra * Rotation.from_rotvec(delta * s[g, None])
+    out[g] = np.eye(4)
+    out[g, :3, :3] = rot.as_matrix()
+    out[g, :3, 3] = ((1 - s[g])[:, None] * head.camera_to_world[j[g], :3, 3]
+                     + s[g][:, None] * head.camera_to_world[j1[g], :3, 3])
+    ok[g] = True
+    return out, ok
