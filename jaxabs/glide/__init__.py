@@ -33,6 +33,9 @@ from jaxabs.glide._fixations import Fixations as Fixations
 from jaxabs.glide._fixations import detect_fixations as detect_fixations
 from jaxabs.glide._fixations import fixations_of as fixations_of
 from jaxabs.glide._fixations import gaze_angles as gaze_angles
+from jaxabs.glide._from_recording import RecordingResult as RecordingResult
+from jaxabs.glide._from_recording import from_recording as from_recording
+from jaxabs.glide._from_recording import undistort_gaze as undistort_gaze
 from jaxabs.glide._geometry import SlamCalibration as SlamCalibration
 from jaxabs.glide._geometry import TagPose as TagPose
 from jaxabs.glide._geometry import apply_similarity as apply_similarity
@@ -43,6 +46,10 @@ from jaxabs.glide._geometry import project_points as project_points
 from jaxabs.glide._geometry import ray_to_plane as ray_to_plane
 from jaxabs.glide._geometry import tag_object_points as tag_object_points
 from jaxabs.glide._geometry import umeyama as umeyama
+from jaxabs.glide._headpose import HeadPoses as HeadPoses
+from jaxabs.glide._headpose import estimate_head_poses as estimate_head_poses
+from jaxabs.glide._headpose import pose_from_tags as pose_from_tags
+from jaxabs.glide._headpose import poses_at as poses_at
 from jaxabs.glide._infer import infer_segments as infer_segments
 from jaxabs.glide._infer_is_dp import DPCellProposal as DPCellProposal
 from jaxabs.glide._infer_mixture import MixtureConfig as MixtureConfig
@@ -86,12 +93,16 @@ from jaxabs.glide._simulate import Demo as Demo
 from jaxabs.glide._simulate import DemoConfig as DemoConfig
 from jaxabs.glide._simulate import SceneConfig as SceneConfig
 from jaxabs.glide._simulate import simulate as simulate
+from jaxabs.glide._synthetic_recording import SyntheticRecording as SyntheticRecording
+from jaxabs.glide._synthetic_recording import synthetic_recording as synthetic_recording
 from jaxabs.glide._write_recording import write_recording as write_recording
 
 __all__ = [
     "Appearance", "BUILDING_AREA", "FORMATS", "Intrinsics", "Recording", "RecordingError",
     "TrackerFixations", "Fixations", "detect_fixations", "fixations_of", "gaze_angles",
-    "detect_format", "read_recording", "write_recording", "ChainResult", "CutMarginals",
+    "detect_format", "read_recording", "write_recording", "RecordingResult", "from_recording",
+    "undistort_gaze", "HeadPoses", "estimate_head_poses", "pose_from_tags", "poses_at",
+    "SyntheticRecording", "synthetic_recording", "ChainResult", "CutMarginals",
     "DPCellProposal", "Demo",
     "DemoConfig", "ImportanceSamples", "InstanceModels", "MixtureFit",
     "MixtureConfig", "Plan", "Rates", "SceneConfig", "SegmentScores", "Segmentation",

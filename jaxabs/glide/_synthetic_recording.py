@@ -46,7 +46,7 @@ def _project(poses, targets, k):
 
 
 def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A002
-                        scene: SceneConfig = SceneConfig(), gaze_hz: float = 120.0,
+                        scene: SceneConfig | None = None, gaze_hz: float = 120.0,
                         frame_hz: float = 30.0, fixation_s=(0.2, 0.45),
                         noise_px: float = 1.0, outlier_rate: float = 0.002,
                         blink_rate: float = 0.5, blink_s=(0.1, 0.25),
@@ -80,6 +80,7 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
     if format == "tobii-g3" and drop_rate > 0:
         raise ValueError("synthetic_recording: tobii-g3 has no frame-time file; use "
                          "`drop_rate=0`.")
+    scene = SceneConfig() if scene is None else scene
     if clock_offset_s is None:
         clock_offset_s = 0.0 if format == "tobii-g3" else 0.8
     cfg = DemoConfig(rate_hz=gaze_hz, noise_px=noise_px, outlier_rate=outlier_rate)
@@ -146,13 +147,15 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
     _, black = tag_texture(0)
     tex_tags = [(i, c.mean(0) + (c - c.mean(0)) / black) for i, c in demo.tags]
     frame_rng = np.random.default_rng(rng.integers(2**63))
+    # sensor noise (2 grey levels): a bank of fields, one drawn per frame (fast to add)
+    bank = np.round(frame_rng.normal(0, 2.0, (6, h, w, 3))).astype(np.int16)
 
     def frames():
         for i in frame_idx:
             img = render_scene(k, poses[i], (h, w), table_radius=scene.table_radius,
                                cubes=cube_render, cube_size=scene.cube_size, tags=tex_tags)
-            noise = frame_rng.standard_normal(img.shape, dtype=np.float32) * 2.0
-            yield np.clip(img + noise, 0, 255).astype(np.uint8)
+            noisy = img.astype(np.int16) + bank[frame_rng.integers(bank.shape[0])]
+            yield np.clip(noisy, 0, 255).astype(np.uint8)
 
     out = write_recording(folder, rec, format, frames=frames())
     return SyntheticRecording(Path(out), demo, {i: c for i, c in demo.tags}, truth,
