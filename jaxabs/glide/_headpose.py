@@ -4,8 +4,11 @@ Letters: F frames, G gaze samples, M tag corners seen in a frame.
 
 Each frame (or every k-th) is searched for AprilTags 36h11 with OpenCV's ArUco detector
 (subpixel corners). The corners of all tags of the known map seen in the frame go into one
-PnP: RANSAC over the corners (`SOLVEPNP_SQPNP` hypotheses, `ransac_px` inlier threshold) drops
-misdetected or moved tags, and Levenberg-Marquardt refines the pose on the inliers. Lens
+PnP, robust to outlier tags (misdetected, or moved since the map was made): RANSAC over tags,
+with one hypothesis from all tags (`SOLVEPNP_SQPNP`) and one per tag (`SOLVEPNP_IPPE`), each
+refined (Levenberg-Marquardt) on the tags it explains; the hypothesis explaining most tags
+within `ransac_px` (every corner) wins. (OpenCV's `solvePnPRansac` over corners found no
+model on these coplanar tag corners in OpenCV 5.1, hence the tag-level RANSAC.) Lens
 distortion is removed from the corners first (radial or fisheye model). Frames without a
 good pose are filled by interpolation between the nearest detections (linear in position,
 SLERP in rotation) when those are at most `max_gap_s` apart. `quality` per frame:
@@ -93,24 +96,46 @@ def pose_from_tags(image, intrinsics, tag_map: dict, *, ransac_px: float = 3.0,
     obj, im, owner = np.concatenate(obj), _undistort(np.concatenate(im), intr), np.array(owner)
     k = intr.camera_matrix
     zero = np.zeros(5)
-    if len(set(owner)) >= 2:
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, im, k, zero, iterationsCount=100,
-                                                 reprojectionError=ransac_px,
-                                                 confidence=0.999, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok or inl is None:
-            return None
-        inl = inl.reshape(-1)
-        # keep whole tags: a tag is in when at least 3 of its 4 corners are inliers
-        tags_in = [t for t in set(owner) if np.sum(owner[inl] == t) >= 3]
-        keep = np.isin(owner, tags_in)
-    else:
+    ids_seen = sorted(set(owner.tolist()))
+
+    def tag_errors(rvec, tvec):
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, k, zero)
+        e = np.linalg.norm(proj.reshape(-1, 2) - im, axis=1)
+        return np.array([e[owner == t].max() for t in ids_seen])
+
+    # hypotheses: all tags jointly (SQPNP), and each tag alone (IPPE, planar); the one that
+    # explains the most tags wins, refined on its inlier tags (RANSAC over tags)
+    def hypotheses():
         ok, rvec, tvec = cv2.solvePnP(obj, im, k, zero, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok:
-            return None
-        keep = np.ones(owner.size, bool)
-        tags_in = list(set(owner))
-    if len(tags_in) < min_tags:
+        if ok:
+            yield rvec, tvec
+        if len(ids_seen) >= 2:
+            for t in ids_seen:
+                m = owner == t
+                ok, rvec, tvec = cv2.solvePnP(obj[m], im[m], k, zero, flags=cv2.SOLVEPNP_IPPE)
+                if ok:
+                    yield rvec, tvec
+
+    best = None
+    for rvec, tvec in hypotheses():
+        for loose in (4.0, 1.0):  # score loosely (a lone tag's pose is rough), then refine
+            inl = tag_errors(rvec, tvec) <= loose * ransac_px
+            if not inl.any():
+                break
+            keep = np.isin(owner, np.asarray(ids_seen)[inl])
+            rvec, tvec = cv2.solvePnPRefineLM(obj[keep], im[keep], k, zero, rvec, tvec)
+        err = tag_errors(rvec, tvec)
+        inl = err <= ransac_px
+        score = (int(inl.sum()), -float(np.mean(err[inl])) if inl.any() else -np.inf)
+        if best is None or score > best[0]:
+            best = (score, rvec, tvec, inl)
+        if best[0][0] == len(ids_seen):  # every tag explained: no outlier to look for
+            break
+    if best is None or best[0][0] < min_tags:
         return None
+    _, rvec, tvec, inl = best
+    tags_in = np.asarray(ids_seen)[inl]
+    keep = np.isin(owner, tags_in)
     rvec, tvec = cv2.solvePnPRefineLM(obj[keep], im[keep], k, zero, rvec, tvec)
     proj, _ = cv2.projectPoints(obj[keep], rvec, tvec, k, zero)
     rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - im[keep]) ** 2, axis=1))))
@@ -120,7 +145,7 @@ def pose_from_tags(image, intrinsics, tag_map: dict, *, ransac_px: float = 3.0,
     pose = np.eye(4)
     pose[:3, :3] = rot.T
     pose[:3, 3] = -rot.T @ tvec.reshape(3)
-    return pose, len(tags_in), rms
+    return pose, int(tags_in.size), rms
 
 
 def _slerp_fill(times, poses, measured, max_gap):

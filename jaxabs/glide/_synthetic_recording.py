@@ -52,7 +52,8 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
                         blink_rate: float = 0.5, blink_s=(0.1, 0.25),
                         drop_rate: float = 0.02, clock_offset_s: float | None = None,
                         start_time_ns: int = 1_760_676_788_219_000_000,
-                        refixation_m=(0.025, 0.04), order=None,
+                        refixation_m=(0.025, 0.04), duration_s: float | None = None,
+                        order=None,
                         tracker_fixations: bool = False) -> SyntheticRecording:
     """Simulates a demonstration and writes it as a tracker export with a rendered video.
 
@@ -69,6 +70,7 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
       drop_rate: fraction of scene frames dropped.
       clock_offset_s: time of the first frame and gaze sample after the recording's start
         (default 0.8 s; tobii-g3 only 0: its frame times are presentation times from 0).
+      duration_s: keep only the first this many seconds (small fixtures).
       tracker_fixations: also write the true fixations as the tracker's own.
 
     Returns:
@@ -128,6 +130,10 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
         if b - a + 1 >= 0.1 * gaze_hz:
             runs.append((a, b))
     gaze[~valid] = np.nan
+    if duration_s is not None:
+        n = min(n, max(int(duration_s * gaze_hz), 2))
+        gaze, valid, poses = gaze[:n], valid[:n], poses[:n]
+        runs = [(a, b) for a, b in runs if b < n]
     t_gaze = clock_offset_s + np.arange(n) / gaze_hz
     frame_idx = np.arange(0, n, step)
     keep = rng.uniform(size=frame_idx.size) >= drop_rate
