@@ -1,0 +1,80 @@
+"""The small synthetic recordings in data/recordings (rendered scene video + gaze export per
+format, made by data/make_recordings.py): reader, head poses and fixations against truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxabs import glide
+
+DATA = Path(__file__).parent / "data" / "recordings"
+FORMATS = ("neon-cloud", "neon-native", "core-export", "tobii-g3")
+
+
+def _truth(fmt):
+    with np.load(DATA / f"{fmt}.truth.npz", allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_fixture_reads_with_truth(fmt):
+    truth = _truth(fmt)
+    rec = glide.read_recording(DATA / fmt)
+    assert rec.format == fmt and rec.frame_size == (640, 480)
+    assert rec.gaze_times_s.shape == (360,)                       # 3 s at 120 Hz
+    np.testing.assert_allclose(rec.gaze_times_s, truth["gaze_times_s"], atol=2e-6)
+    np.testing.assert_allclose(rec.frame_times_s, truth["frame_times_s"], atol=2e-6)
+    assert np.array_equal(rec.gaze_valid, truth["gaze_valid"]) and not rec.gaze_valid.all()
+    if fmt != "tobii-g3":   # 5% of frames dropped: the timestamps skip
+        assert rec.num_frames < 45 and np.diff(rec.frame_times_s).max() > 0.1
+    frames = list(rec.frames(indices=[0, rec.num_frames - 1]))
+    assert frames[0][1].shape == (480, 640, 3)
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_fixture_head_poses_and_fixations(fmt):
+    truth = _truth(fmt)
+    rec = glide.read_recording(DATA / fmt)
+    tags = dict(zip(truth["tag_ids"].tolist(), truth["tag_corners"], strict=True))
+    head = glide.estimate_head_poses(rec, tags)
+    good = head.quality > 0
+    assert good.mean() > 0.9
+    err = np.linalg.norm(head.camera_to_world[good, :3, 3] - truth["frame_poses"][good, :3, 3],
+                         axis=1)
+    assert np.median(err) < 0.015                                   # 1.5 cm at ~1 m
+    poses, ok = glide.poses_at(head, rec.gaze_times_s)
+    fx = glide.detect_fixations(rec.gaze_times_s, rec.gaze_px, rec.gaze_valid & ok,
+                                intrinsics=rec.intrinsics,
+                                camera_to_world=np.where(ok[:, None, None], poses, np.nan))
+    d = np.abs(truth["fix_start_s"][:, None] - fx.start_s[None]).min(1)
+    assert truth["fix_start_s"].size >= 3 and np.mean(d <= 0.05) >= 0.7
+
+
+def test_from_recording_argument_errors():
+    truth = _truth("neon-cloud")
+    tags = dict(zip(truth["tag_ids"].tolist(), truth["tag_corners"], strict=True))
+    plans = glide.enumerate_plans(glide.TowerTask(cubes=("red", "green"),
+                                                  order=("red", "green")))
+    with pytest.raises(TypeError, match=r"from_recording: `folder_or_recording` must be a path "
+                                        r"or a glide.Recording"):
+        glide.from_recording(3, plans, tag_map=tags, key=None)
+    far = {i: c + np.array([5.0, 0.0, 0.0]) for i, c in tags.items()}   # a wrong map: no pose
+    with pytest.raises(ValueError, match=r"from_recording: only 0 gaze samples with a head "
+                                         r"pose"):
+        glide.from_recording(DATA / "neon-cloud", plans, tag_map={99: far[0]}, key=None)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["neon-cloud", "core-export"])
+def test_from_recording_end_to_end(tmp_path, fmt):
+    import jax
+
+    s = glide.synthetic_recording(jax.random.key(4), tmp_path / fmt, fmt)
+    res = glide.from_recording(tmp_path / fmt, s.demo.plans, tag_map=s.tag_map,
+                               key=jax.random.key(0))
+    assert res.segmentation.plan == s.demo.plan
+    for cube, xy in s.demo.cube_positions.items():
+        assert np.linalg.norm(res.locations[glide.cube_location(cube)][0] - xy) < 0.10, cube
