@@ -170,8 +170,28 @@ def _slerp_fill(times, poses, measured, max_gap):
     return out, q
 
 
+def _smooth(times, poses, quality, window_s):
+    """Averages each pose with the poses within +-window_s/2 (rotation: chordal mean)."""
+    from scipy.spatial.transform import Rotation
+
+    out = poses.copy()
+    has = np.nonzero(quality > 0)[0]
+    if window_s <= 0 or has.size < 2:
+        return out
+    t = times[has]
+    rots = Rotation.from_matrix(poses[has, :3, :3])
+    lo = np.searchsorted(t, t - window_s / 2, side="left")
+    hi = np.searchsorted(t, t + window_s / 2, side="right")
+    for j, i in enumerate(has):
+        sl = slice(lo[j], hi[j])
+        out[i, :3, :3] = rots[sl].mean().as_matrix()
+        out[i, :3, 3] = poses[has[sl], :3, 3].mean(0)
+    return out
+
+
 def estimate_head_poses(recording, tag_map: dict, *, every: int = 1, ransac_px: float = 3.0,
-                        min_tags: int = 1, max_gap_s: float = 0.5) -> HeadPoses:
+                        min_tags: int = 1, max_gap_s: float = 0.5,
+                        smooth_s: float = 0.1) -> HeadPoses:
     """Head poses of every scene frame of a `glide.Recording` from the AprilTags in its video.
 
     Args:
@@ -180,6 +200,8 @@ def estimate_head_poses(recording, tag_map: dict, *, every: int = 1, ransac_px: 
       every: detect on every k-th frame (the others are interpolated).
       ransac_px, min_tags: see `pose_from_tags`.
       max_gap_s: longest span between two measured frames that is interpolated.
+      smooth_s: average each pose over this window (s; 0 turns it off): a tag pose's
+        per-frame noise (about 0.1-0.3 deg) is independent between frames, head motion is not.
 
     Returns:
       `HeadPoses` for all F frames.
@@ -211,6 +233,8 @@ def estimate_head_poses(recording, tag_map: dict, *, every: int = 1, ransac_px: 
     filled, q = _slerp_fill(recording.frame_times_s, poses, measured,
                             max(max_gap_s, every * np.median(np.diff(recording.frame_times_s))
                                 if n > 1 else max_gap_s))
+    smooth_s = V.check_float(fn, "smooth_s", smooth_s, min=0.0)
+    filled = _smooth(recording.frame_times_s, filled, q, smooth_s)
     return HeadPoses(recording.frame_times_s.copy(), filled, q, tags, rms)
 
 

@@ -37,6 +37,7 @@ class SyntheticRecording:
     tag_map: dict                   # {tag_id: black-square corners [4, 3]}
     fixations: TrackerFixations     # true fixations (s from the recording's start)
     frame_poses: np.ndarray         # [F, 4, 4] true poses of the written frames
+    gaze_poses: np.ndarray          # [G, 4, 4] true poses at the gaze samples
     recording: Recording            # what was written (video None)
 
 
@@ -47,12 +48,13 @@ def _project(poses, targets, k):
 
 def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A002
                         scene: SceneConfig | None = None, gaze_hz: float = 120.0,
-                        frame_hz: float = 30.0, fixation_s=(0.2, 0.45),
+                        frame_hz: float = 30.0, fixation_s=(0.3, 0.7),
                         noise_px: float = 1.0, outlier_rate: float = 0.002,
                         blink_rate: float = 0.5, blink_s=(0.1, 0.25),
                         drop_rate: float = 0.02, clock_offset_s: float | None = None,
                         start_time_ns: int = 1_760_676_788_219_000_000,
-                        refixation_m=(0.025, 0.04), duration_s: float | None = None,
+                        refixation_m=(0.02, 0.03), head_smooth_s: float = 0.05,
+                        duration_s: float | None = None,
                         order=None,
                         tracker_fixations: bool = False) -> SyntheticRecording:
     """Simulates a demonstration and writes it as a tracker export with a rendered video.
@@ -70,6 +72,7 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
       drop_rate: fraction of scene frames dropped.
       clock_offset_s: time of the first frame and gaze sample after the recording's start
         (default 0.8 s; tobii-g3 only 0: its frame times are presentation times from 0).
+      head_smooth_s: Gaussian low-pass (s) of the demonstrator's head position (0: as is).
       duration_s: keep only the first this many seconds (small fixtures).
       tracker_fixations: also write the true fixations as the tracker's own.
 
@@ -90,7 +93,14 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
     rng = _rng(key)
     rng = np.random.default_rng(rng.integers(2**63))
     k = demo.intrinsics
-    poses, targets, labels = demo.camera_to_world, demo.targets.copy(), demo.labels
+    poses, targets, labels = demo.camera_to_world.copy(), demo.targets.copy(), demo.labels
+    if head_smooth_s > 0:
+        # the demonstrator's head sway is a random walk, rough from sample to sample (about
+        # 3 mm per 120 Hz sample); a real head is smooth at that scale: low-pass the position
+        from scipy.ndimage import gaussian_filter1d
+
+        poses[:, :3, 3] = gaussian_filter1d(poses[:, :3, 3], head_smooth_s * gaze_hz, axis=0,
+                                            mode="nearest")
     n = labels.size
     gaze_target = targets.copy()
     fix_runs = []
@@ -165,4 +175,4 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
 
     out = write_recording(folder, rec, format, frames=frames())
     return SyntheticRecording(Path(out), demo, {i: c for i, c in demo.tags}, truth,
-                              poses[frame_idx], rec)
+                              poses[frame_idx], poses, rec)

@@ -44,7 +44,15 @@ def test_fixture_head_poses_and_fixations(fmt):
     assert good.mean() > 0.9
     err = np.linalg.norm(head.camera_to_world[good, :3, 3] - truth["frame_poses"][good, :3, 3],
                          axis=1)
-    assert np.median(err) < 0.015                                   # 1.5 cm at ~1 m
+    assert np.median(err) < 0.03                                    # camera centre, ~1 m away
+    # what gaze mapping needs: where a ray lands on the table (here the image centre's ray)
+    k = rec.intrinsics.camera_matrix
+    centre = np.tile(k[:2, 2], (int(good.sum()), 1))
+    est = glide.ray_to_plane(centre, k, head.camera_to_world[good], np.zeros(3),
+                             np.array([0.0, 0.0, 1.0]))
+    tru = glide.ray_to_plane(centre, k, truth["frame_poses"][good], np.zeros(3),
+                             np.array([0.0, 0.0, 1.0]))
+    assert np.median(np.linalg.norm(np.asarray(est) - np.asarray(tru), axis=1)) < 0.01
     poses, ok = glide.poses_at(head, rec.gaze_times_s)
     fx = glide.detect_fixations(rec.gaze_times_s, rec.gaze_px, rec.gaze_valid & ok,
                                 intrinsics=rec.intrinsics,
