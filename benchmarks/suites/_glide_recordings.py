@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-QUICK = (("neon-cloud", 30.0, 1), ("core-export", 15.0, 1))
+QUICK = (("neon-cloud", 30.0, 1),)
 FULL = (("neon-cloud", 30.0, 3), ("neon-native", 30.0, 3), ("core-export", 30.0, 3),
         ("tobii-g3", 30.0, 3), ("invisible-cloud", 30.0, 2))
 ONSET_S = 0.05

@@ -854,5 +854,7 @@ def _boom(s):
 
 def subpackage_cases() -> list[Case]:
     """All bad-input and numerical cases of pimachine, perceptor, glide and infer."""
+    from benchmarks.suites._reliability_recordings import recording_cases
+
     return (pimachine_cases() + pimachine_hostile_cases() + perceptor_cases() + glide_cases()
-            + infer_cases() + numerical_cases() + hostile_cases())
+            + infer_cases() + numerical_cases() + hostile_cases() + recording_cases(Case))

@@ -425,6 +425,9 @@ def run(ctx):
     _plot_program(ctx, glide, demo, f_corr, seg)
     _plot_hist(ctx, errors)
     _plot_instances(ctx, inst)
+    from benchmarks.suites._glide_recordings import run_recordings
+
+    recordings = run_recordings(ctx, glide)  # issue 29: from rendered tracker exports
 
     rows = {r["segmenter"]: r for r in table}
     metrics = {
@@ -445,6 +448,7 @@ def run(ctx):
         "mean_T": float(np.mean(tvals)),
         "sim_mean_step_action_cm": float(100 * np.mean([s[0] for s in stats])),
         "sim_mean_step_transition_cm": float(100 * np.mean([s[1] for s in stats])),
+        **recordings["metrics"],
     }
     notes = [
         f"{size['participants']} participants x {size['demos']} demos, 5 cubes each; thesis: 73% "
@@ -466,7 +470,10 @@ def run(ctx):
             f"{s['sweep']}: " + ", ".join(f"{k.removesuffix(' <10cm')} {v:.0%}"
                                           for k, v in s.items() if k != 'sweep')
             for s in sweeps),
+        *recordings["notes"],
     ]
     return {"metrics": metrics, "table": table,
-            "tables": {"sweeps: cubes within 10 cm": sweeps}, "timings": timings,
-            "notes": notes}
+            "tables": {"sweeps: cubes within 10 cm": sweeps,
+                       "recordings: end to end per format": recordings["rows"],
+                       "recordings: fixation onsets vs truth": recordings["fixation_rows"]},
+            "timings": timings, "notes": notes}
