@@ -7,6 +7,14 @@ the exact DP posterior as proposal, the exact DP, or the better-specified mixtur
 file per method, `_infer_alg1.py` is the thesis's Alg. 1) ->
 parallax correction (`correct_parallax`) -> item locations (`localise`) -> appearances and a
 detector (`learn_instances`). `simulate` is a synthetic demonstrator with ground truth.
+
+Real recordings: `read_recording(folder)` reads a wearable tracker's export (Pupil Cloud
+Neon/Invisible, Neon native, Pupil Core Player export, Tobii Pro Glasses 3) into one
+`Recording` (errors name the file, row and column); `detect_fixations` / `fixations_of` turn
+raw gaze into fixations (I-DT, I-VT; head-motion compensated with `camera_to_world`);
+`estimate_head_poses` gives per-frame scene-camera poses from AprilTags (no SLAM needed);
+`from_recording(folder, plans, tag_map=..., key=...)` runs the whole pipeline.
+`synthetic_recording` writes a demonstration as a complete export with rendered scene video.
 `glide.engine` is the low-level namespace: a prepared problem and each method on its own.
 Every public function checks its arguments and raises `TypeError`/`ValueError` naming itself,
 the argument and what was expected.

@@ -419,3 +419,17 @@ def test_unknown_folder_and_arguments(tmp_path):
         glide.read_recording(tmp_path / "nope")
     with pytest.raises(ValueError, match=r"read_recording: .*format"):
         glide.read_recording(tmp_path, "smi")
+
+
+def test_core_recording_world_video_used_without_an_exported_one(core, tmp_path):
+    # a Player export without the world video exporter: the recording's own world.mp4 and
+    # world_timestamps.npy (same Pupil Time clock) are used
+    ex = core / "exports" / "000"
+    base = _base()
+    (ex / "world_timestamps.csv").unlink()
+    np.save(core / "world_timestamps.npy", base.frame_times_s - 3500.25)
+    glide.write_recording(tmp_path / "v", base, "neon-native", frames=_frames(base.num_frames))
+    shutil.copy(tmp_path / "v" / "Neon Scene Camera v1 ps1.mp4", core / "world.mp4")
+    rec = glide.read_recording(core)
+    assert rec.video == str(core / "world.mp4") and rec.num_frames == base.num_frames
+    np.testing.assert_allclose(rec.frame_times_s, base.frame_times_s, atol=1e-9)

@@ -4,7 +4,8 @@ Files (`design/eye-tracker-formats.md` section 3): `gaze_positions.csv` (`gaze_t
 Pupil Time: float seconds of an arbitrary, possibly negative epoch; `norm_pos_x/y` in [0, 1]
 with the origin BOTTOM-left; `confidence`), the exported `world.mp4` with
 `world_timestamps.csv` (header `# timestamps [seconds],pts`) or `world_timestamps.npy`,
-`fixations.csv` (`start_timestamp` s, `duration` ms, `norm_pos_x/y`), and in the recording
+`fixations.csv` (`start_timestamp` s, `duration` ms, `norm_pos_x/y`) (without an exported
+video, the recording's `world.mp4` and `world_timestamps.npy` are used), and in the recording
 folder two levels up `world.intrinsics` (msgpack: `{"(W, H)": {camera_matrix, dist_coefs,
 resolution, cam_type}}`, fisheye coefficients stored 4x1) and `info.player.json`
 (`start_time_synced_s` in Pupil Time and `start_time_system_s` in Unix seconds at the same
@@ -100,7 +101,11 @@ def read(folder: Path, fmt: str, min_confidence: float) -> Recording:
     if bad.size:
         raise C.error(gp, f"row {rows[bad[0]]}, column 'confidence'",
                       f"expected a value in [0, 1], got {g['confidence'][bad[0]]}")
-    wcsv, wnpy = ex / "world_timestamps.csv", ex / "world_timestamps.npy"
+    # the exported world video and its timestamps; without them, the recording's own
+    # (`world.mp4` + `world_timestamps.npy` two levels up, the same Pupil Time clock)
+    root = ex.parent.parent
+    src = ex if ((ex / "world.mp4").is_file() or not (root / "world.mp4").is_file()) else root
+    wcsv, wnpy = src / "world_timestamps.csv", src / "world_timestamps.npy"
     if wcsv.is_file():
         w, wrows = C.read_csv(wcsv, {"timestamps [seconds]": "float"}, header_prefix="#")
         frames, frame_file = w["timestamps [seconds]"], wcsv
@@ -114,7 +119,7 @@ def read(folder: Path, fmt: str, min_confidence: float) -> Recording:
         C.check_clock(wnpy, "timestamps", frames, None, strict=True)
     else:
         frames, frame_file = np.zeros(0), wcsv
-    video = ex / "world.mp4" if (ex / "world.mp4").is_file() else None
+    video = src / "world.mp4" if (src / "world.mp4").is_file() else None
     size = C.match_video(video, frame_file, frames.size)
     ipath = _up(ex, "world.intrinsics")
     intr = None

@@ -93,8 +93,10 @@ def read(folder: Path, fmt: str, min_confidence: float) -> Recording:
     gaze_name = video_name = None
     start_ns, intr, size = None, None, None
     if g3 is not None:
-        gaze_name = C.json_value(g3_path, g3, "gaze.file", kind=str)
-        video_name = C.json_value(g3_path, g3, "scenecamera.file", kind=str)
+        if isinstance(g3.get("gaze"), dict) and "file" in g3["gaze"]:
+            gaze_name = C.json_value(g3_path, g3, "gaze.file", kind=str)
+        if isinstance(g3.get("scenecamera"), dict) and "file" in g3["scenecamera"]:
+            video_name = C.json_value(g3_path, g3, "scenecamera.file", kind=str)
         created = C.json_value(g3_path, g3, "created", kind=str)
         try:
             when = dt.datetime.fromisoformat(created.replace("Z", "+00:00"))
@@ -105,7 +107,7 @@ def read(folder: Path, fmt: str, min_confidence: float) -> Recording:
         epoch = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
         delta = when - epoch
         start_ns = (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
-        if "camera-calibration" in g3.get("scenecamera", {}):
+        if isinstance(g3.get("scenecamera"), dict) and "camera-calibration" in g3["scenecamera"]:
             intr, size = calibration(g3_path, g3)
     gaze_path = C.need(folder, gaze_name or "gazedata.gz", fmt)
     t, xy, lines = gaze_lines(gaze_path)
