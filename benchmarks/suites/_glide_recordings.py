@@ -60,6 +60,28 @@ def _i2mc(rec, angles):
     return np.asarray(fix["startT"], np.float64) / 1000.0
 
 
+def _minute(glide, tmp: Path, s) -> dict:
+    """Times `from_recording` on a 1-minute 30 fps recording: the demo `s` (a 30 fps
+    recording) played back to back until a minute is filled (the video is re-encoded, every
+    frame's tags detected); locations are not scored (the plans cover one demo)."""
+    rec = glide.read_recording(s.folder)
+    span = rec.gaze_times_s[-1] + 1.0 / 120.0
+    reps = int(np.ceil(60.0 / span))
+    tile = lambda a: np.concatenate([a] * reps)  # noqa: E731
+    shift = np.repeat(np.arange(reps) * span, rec.gaze_times_s.size)
+    fshift = np.repeat(np.arange(reps) * span, rec.num_frames)
+    long = glide.Recording(rec.format, "", rec.start_time_ns, tile(rec.frame_times_s) + fshift,
+                           tile(rec.gaze_times_s) + shift, tile(rec.gaze_px),
+                           tile(rec.gaze_valid), tile(rec.confidence), rec.intrinsics, None,
+                           rec.frame_size, None)
+    frames = (img for _ in range(reps) for _, img in rec.frames())
+    folder = glide.write_recording(tmp / "minute", long, "neon-cloud", frames=frames)
+    t0 = time.perf_counter()
+    glide.from_recording(folder, s.demo.plans, tag_map=s.tag_map, key=jax.random.key(0))
+    return {"recording_s": float(long.gaze_times_s[-1] - long.gaze_times_s[0]),
+            "frames": int(long.num_frames), "process_s": time.perf_counter() - t0}
+
+
 def run_recordings(ctx, glide) -> dict:
     plan = QUICK if ctx.quick else FULL
     rows, fix_rows, per_min = [], {}, []
@@ -126,6 +148,7 @@ def run_recordings(ctx, glide) -> dict:
                                "recordings": len(scores[m])}
         if figure is not None:
             _plot_recording(ctx, glide, *figure)
+        minute = None if ctx.quick else _minute(glide, Path(tmp), figure[0])
     e2e = [r["cubes<10cm"] for r in rows]
     metrics = {
         "recordings_cubes_within_10cm": float(np.mean(e2e)),
@@ -134,6 +157,8 @@ def run_recordings(ctx, glide) -> dict:
                                               if methods[3] in fix_rows else None),
         "recordings_process_s_per_min_30fps": float(np.median(per_min)) if per_min else None,
     }
+    if minute is not None:
+        metrics["recordings_one_minute_30fps_process_s"] = minute["process_s"]
     notes = [
         "recordings: each demo written as a tracker export (rendered 640x480 scene video, "
         "120 Hz gaze with blinks, 2% dropped frames, clock offset) and read back by "
@@ -143,6 +168,10 @@ def run_recordings(ctx, glide) -> dict:
         "process_s per minute: from_recording time / recording length x 60 s, 2-core CPU, "
         "first call (segmentation compile) excluded where a format has several demos.",
     ]
+    if minute is not None:
+        notes.append(f"one-minute 30 fps recording ({minute['frames']} frames, "
+                     f"{minute['recording_s']:.0f} s, one demo played back to back): "
+                     f"from_recording {minute['process_s']:.1f} s")
     return {"metrics": metrics, "rows": rows, "fixation_rows": list(fix_rows.values()),
             "notes": notes}
 
