@@ -139,7 +139,7 @@ def run_recordings(ctx, glide) -> dict:
                     scores[m].append(_match(truth, fx.start_s))
                 ang = glide.gaze_angles(rec.gaze_px, rec.intrinsics, camera_to_world=comp)
                 ang[~v] = np.nan
-                on = _i2mc(rec, ang)
+                on = None if ctx.quick else _i2mc(rec, ang)  # ~7 s a recording: full only
                 if on is not None:
                     scores[methods[3]].append(_match(truth, on))
         for m in methods:
@@ -164,7 +164,9 @@ def run_recordings(ctx, glide) -> dict:
         "120 Hz gaze with blinks, 2% dropped frames, clock offset) and read back by "
         "glide.from_recording from the folder alone (tags -> head poses, no SLAM).",
         "fixation rows: true onsets matched one-to-one by a detected onset within 50 ms; "
-        "I2MC gets the same head-compensated angles as pseudo-pixels (20 px/deg).",
+        "I2MC (full runs only: ~7 s a recording) gets the same head-compensated angles as "
+        "pseudo-pixels (20 px/deg), downsamples [2, 3] without the Chebyshev filter "
+        "(its default order does not fit 120 Hz).",
         "process_s per minute: from_recording time / recording length x 60 s, 2-core CPU, "
         "first call (segmentation compile) excluded where a format has several demos.",
     ]
