@@ -56,7 +56,7 @@ def undistort_gaze(recording: Recording) -> np.ndarray:
 def from_recording(folder_or_recording, plans, *, tag_map: dict, key,
                    cube_size: float = 0.065, table_radius: float = 0.6,
                    lambda_m: float = 123.0, lambda_s: float = 15.9, d_max: float | None = None,
-                   method: str = "mixture", samples: str = "fixations", rate_hz: float = 60.0,
+                   method: str = "mixture", samples: str = "all", rate_hz: float = 60.0,
                    every: int = 1, use_tracker_fixations: bool = True,
                    min_confidence: float = 0.6, num_samples: int = 10_000,
                    fixation_options: dict | None = None, overview=None) -> RecordingResult:
@@ -65,8 +65,9 @@ def from_recording(folder_or_recording, plans, *, tag_map: dict, key,
 
     Steps: `read_recording` -> head poses from the AprilTags of `tag_map`
     (`estimate_head_poses`) -> fixations (`fixations_of`: the tracker's own, or I-DT
-    compensated for head motion with those poses) -> the gaze samples inside fixations (or all
-    valid ones, `samples="all"`), thinned to at most `rate_hz` (the segmentation model's rates
+    compensated for head motion with those poses) -> every valid gaze sample with a head pose
+    (or only those inside fixations, `samples="fixations"`), thinned to at most `rate_hz`
+    (the segmentation model's rates
     are per sample at the thesis's 60 Hz) and ray-cast onto the plane half a cube above the
     table (`fixations_from_gaze`) -> `infer_segments` -> `correct_parallax` -> `localise`
     (robust, median/MAD) -> `learn_instances` when `overview` is given.
@@ -80,7 +81,11 @@ def from_recording(folder_or_recording, plans, *, tag_map: dict, key,
       lambda_m, lambda_s, d_max: the segmentation model's rates (1/m, thesis 3.5.1 at 60 Hz)
         and the table diameter (default `2 * table_radius`).
       method: `infer_segments` method.
-      samples: "fixations" (samples inside fixations) or "all" (every valid sample).
+      samples: "all" (every valid sample, the default) or "fixations" (samples inside
+        fixations only). The segmentation model expects the transition samples between
+        items: without them its transitions are empty and it put a whole action into a
+        transition on 2 of 3 synthetic neon-native demos (cubes 34-43 cm off), against
+        none with "all".
       rate_hz: thin the samples to at most this rate.
       every: detect tags on every k-th frame.
       use_tracker_fixations: use the tracker's fixations when the export has them.
