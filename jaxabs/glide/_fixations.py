@@ -13,8 +13,9 @@ protocols"): a window of at least `min_duration_s` whose dispersion
 while the dispersion stays under it. Defaults: 1.5 deg and 80 ms (Pupil Player's defaults for
 its I-DT; Salvucci & Goldberg suggest 0.5-1 deg for desktop trackers, whose noise is lower).
 On the synthetic recordings (`synthetic_recording`, 120 Hz, 0.1 deg noise) 1.5 deg with the
-3-sample median and head-motion compensation found the most fixations: 95% within 50 ms,
-against 79% for 1.5 deg on raw pixel angles (glide benchmark).
+3-sample median and head-motion compensation found the most fixation onsets within 50 ms:
+89% with head poses from the tags (glide benchmark, 14 recordings; I2MC 64%, the same I-DT on
+uncompensated pixel angles 73%), 92-95% with the true head poses.
 
 I-VT (the Tobii I-VT filter of Olsen 2012, "The Tobii I-VT fixation filter"): the angular
 velocity over a `velocity_window_s` = 20 ms window; samples below `velocity_deg_s` = 30 deg/s
