@@ -11,10 +11,11 @@
 - `STROGATZ`, `strogatz_data(system, rng)`: the 7 two-dimensional ODE systems (14 targets) of
   SRBench's Strogatz set, integrated with scipy from 4 initial conditions each; the targets
   are the true derivatives at the visited states.
-- `exact_recovery(model, truth, variables)`: SRBench's symbolic-solution criterion as used
-  here: after rounding every constant of both expressions to 3 significant figures the
-  difference model - truth is a constant (checked on 200 random points in float64, then
-  confirmed symbolically with sympy when the expression is small).
+- `judge(model, truth, ranges)` / `exact_recovery(...)`: SRBench's symbolic-solution rule:
+  with symbols positive where their ranges are and every constant rounded to 3 significant
+  figures and made rational, the difference model - truth or the ratio model / truth is a
+  constant (checked on 200 random points in float64, then confirmed with `sympy.simplify`
+  when the expression is small).
 
 References: La Cava et al., "Contemporary symbolic regression methods and their relative
 performance", NeurIPS Datasets & Benchmarks 2021 (SRBench); Udrescu & Tegmark 2020 (AI
@@ -23,17 +24,20 @@ Feynman); Strogatz, "Nonlinear dynamics and chaos" (the ODE systems).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import math
 import re
+import signal
+import threading
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 import sympy
 
 __all__ = ["parse_formula", "sympy_numeric", "round_floats", "exact_recovery", "model_size",
-           "r2_score", "FEYNMAN_15", "FeynmanProblem", "feynman_problems", "feynman_data",
+           "r2_score", "judge", "FEYNMAN_15", "FeynmanProblem", "feynman_problems", "feynman_data",
            "STROGATZ", "StrogatzSystem", "strogatz_data", "FORMULA_FUNCTIONS"]
 
 FORMULA_FUNCTIONS = {
@@ -299,48 +303,139 @@ def r2_score(pred: np.ndarray, y: np.ndarray) -> float:
 
 def exact_recovery(model, truth, ranges: Mapping[str, tuple[float, float]], *,
                    sig: int = 3, seed: int = 0) -> bool:
-    """Whether `model - truth` is a constant after rounding both to `sig` significant figures.
+    """Whether `model` recovers `truth` exactly (SRBench's symbolic-solution rule).
+
+    True when `judge` gives "symbolic" or "numeric" (see there).
 
     Args:
       model, truth: sympy expressions over the variables of `ranges`.
-      ranges: variable name -> (low, high) for the numeric check.
+      ranges: variable name -> (low, high): the numeric check samples there, and a symbol is
+        positive (negative) when its range is.
       sig: significant figures of the constants.
     """
+    return judge(model, truth, ranges, sig=sig, seed=seed) != "no"
+
+
+SIMPLIFY_SECONDS = 10.0  # most seconds sympy may take to confirm one verdict
+
+
+def judge(model, truth, ranges: Mapping[str, tuple[float, float]], *, sig: int = 3,
+          seed: int = 0) -> str:
+    """SRBench's exact-recovery verdict: `"symbolic"`, `"numeric"` or `"no"`.
+
+    Both expressions get one symbol per variable, positive where its range is positive
+    (negative where negative, else real), so `sqrt(c**2)` is `c`; every constant is rounded to
+    `sig` significant figures and made an exact rational (`0.5` -> `1/2`, so `sin(0.5*k*d)`
+    and `sin(k*d/2)` are the same). Then the difference `model - truth` or the ratio
+    `model / truth` must be a constant: first numerically (200 points in the ranges, float64,
+    relative spread <= 1e-6), then symbolically with `sympy.simplify` (of the expression, or
+    of each of its partial derivatives, which must be 0).
+
+    Returns:
+      "symbolic": the difference or the ratio simplifies to a constant;
+      "numeric": numerically constant, and too large (> 60 nodes) to simplify, or `simplify`
+        ran out of its `SIMPLIFY_SECONDS`;
+      "no": otherwise (a model that cannot be evaluated included).
+    """
     if model is None:
-        return False
+        return "no"
     try:
-        return _exact(model, truth, ranges, sig, seed)
+        return _judge(model, truth, ranges, sig, seed)
     except (TypeError, ValueError, ArithmeticError, RecursionError, AttributeError):
-        return False  # e.g. a peer's model with a huge integer power
+        return "no"  # e.g. a peer's model with a huge integer power
 
 
-def _exact(model, truth, ranges, sig, seed):
-    def canon(e):  # one real symbol per name, whatever assumptions the caller used
-        return e.subs({s: sympy.Symbol(s.name, real=True) for s in e.free_symbols})
+def _symbol(name, lo_hi):
+    lo, hi = lo_hi if lo_hi is not None else (-1.0, 1.0)
+    if lo > 0:
+        return sympy.Symbol(name, positive=True)
+    if hi < 0:
+        return sympy.Symbol(name, negative=True)
+    return sympy.Symbol(name, real=True)
+
+
+def _exact_constants(e, sig):
+    """`round_floats(e, sig)` with every float made the rational of its decimal digits."""
+    e = round_floats(e, sig)
+    return e.xreplace({f: sympy.Rational(repr(float(f))) for f in e.atoms(sympy.Float)})
+
+
+def _constant_spread(a, b):
+    """Relative spread of a - b and of a / b (numeric arrays): `(diff, ratio)`."""
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.mean() < 0.9:
+        return math.inf, math.inf
+    a, b = a[ok], b[ok]
+    scale = max(float(np.std(b)), 1e-12 * float(np.max(np.abs(b), initial=0.0)), 1e-300)
+    diff = float(np.std(a - b)) / scale
+    with np.errstate(all="ignore"):
+        q = a / b
+    q = q[np.isfinite(q)]
+    ratio = float(np.std(q) / abs(np.mean(q))) if len(q) > 0.9 * len(a) and \
+        np.mean(q) != 0 else math.inf
+    return diff, ratio
+
+
+def _judge(model, truth, ranges, sig, seed):
+    def canon(e):
+        return e.xreplace({s: _symbol(s.name, ranges.get(s.name)) for s in e.free_symbols})
     try:
         model, truth = canon(model), canon(truth)
-        m = round_floats((sympy.expand(model) if model_size(model) < 200 else model).evalf(),
-                         sig)
-        t = round_floats(sympy.expand(truth).evalf(), sig)
+        m = _exact_constants((sympy.expand(model) if model_size(model) < 200 else
+                              model).evalf(), sig)
+        t = _exact_constants(sympy.expand(truth).evalf(), sig)
     except (TypeError, ValueError, RecursionError):
-        return False
+        return "no"
     rng = np.random.default_rng(seed)
     data = {k: rng.uniform(lo, hi, 200) for k, (lo, hi) in ranges.items()}
     try:
-        d = sympy_numeric(m, data) - sympy_numeric(t, data)
+        vm, vt = sympy_numeric(m, data), sympy_numeric(t, data)
     except ValueError:
-        return False
-    ok = np.isfinite(d)
-    if ok.mean() < 0.9:
-        return False
-    d = d[ok]
-    scale = max(float(np.std(sympy_numeric(t, data)[ok])), 1e-12)
-    if np.std(d) > 1e-6 * scale:
-        return False
+        return "no"
+    diff, ratio = _constant_spread(vm, vt)
+    if min(diff, ratio) > 1e-6:
+        return "no"
     if model_size(m) > 60:
-        return True  # numerically constant; too large to confirm symbolically in time
-    diff = sympy.simplify(m - t)
-    return not any(s.name in ranges for s in diff.free_symbols)
+        return "numeric"  # numerically constant; too large to confirm symbolically in time
+    tests = [m - t] if diff <= 1e-6 else []
+    tests += [m / t] if ratio <= 1e-6 else []
+    try:
+        with _time_limit(SIMPLIFY_SECONDS):
+            for e in tests:
+                if _is_constant(e, ranges):
+                    return "symbolic"
+    except TimeoutError:
+        return "numeric"
+    return "no"
+
+
+def _is_constant(e, ranges) -> bool:
+    """`simplify(e)` is free of the variables, or every partial derivative simplifies to 0
+    (`simplify` alone misses `4*U*sin(k*d/2)**2 - 2*U*(1 - cos(k*d)) + 3/2`)."""
+    variables = [s for s in e.free_symbols if s.name in ranges]
+    if not any(s.name in ranges for s in sympy.simplify(e).free_symbols):
+        return True
+    return all(sympy.simplify(sympy.diff(e, s)) == 0 for s in variables)
+
+
+@contextlib.contextmanager
+def _time_limit(seconds):
+    """Raises TimeoutError in the block after `seconds` (main thread; elsewhere no limit)."""
+    if threading.current_thread() is not threading.main_thread() or \
+            not hasattr(signal, "setitimer"):
+        yield
+        return
+
+    def alarm(*_):
+        raise TimeoutError
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
 
 
 # ----------------------------------------------------------------------------- Feynman

@@ -1,10 +1,10 @@
-"""pimachine-srbench: ground-truth symbolic regression (SRBench Feynman-15 + Strogatz-14).
+"""pimachine-srbench: ground-truth symbolic regression (SRBench Feynman + Strogatz-14).
 
-Data are generated here from the formulas (nothing is downloaded): the 15 AI Feynman equations
-SRBench methods solve most often (1000 points in the CSV's ranges, 75% fit / 25% held out) and
-the 7 two-dimensional Strogatz ODE systems (14 targets, x' and y', at the states of 4
-integrated trajectories). Every method gets the same data and wall-time budget per problem,
-one CPU thread:
+Data are generated here from the formulas (nothing is downloaded): the 100 AI Feynman
+equations of FeynmanEquations.csv (1000 points in the CSV's ranges, 75% fit / 25% held out)
+and the 7 two-dimensional Strogatz ODE systems (14 targets, x' and y', at the states of 4
+integrated trajectories); each problem's data depend only on (seed, noise, name). Every
+method gets the same data and wall-time budget per problem, one CPU thread:
 
 - pi-machine: `pm.induce_batched` (top-k batched A*, canonical dedup, closed-form least squares
   for programs linear in their parameters, LM otherwise) with `pm.SR_FUNCTIONS`;
@@ -12,44 +12,46 @@ one CPU thread:
 - pyoperon, gplearn, kozax: run in chunks of generations (warm starts) with the model checked
   after each chunk, so their time to the first correct structure is measured the same way.
 
-Metrics per method and noise level: exact recovery (sympy: the difference to the truth is a
-constant after rounding constants to 3 significant figures), held-out R^2, model size (sympy
-tree nodes), median time to the first correct structure, candidates evaluated.
+Metrics per method and noise level: exact recovery (`_srbench.judge`: with symbols positive
+where their ranges are and constants rounded to 3 significant figures and made rational, the
+difference or the ratio to the truth simplifies to a constant; the verdicts "symbolic" and
+"numeric" are counted per method), held-out R^2, model size (sympy tree nodes), median time to
+the first correct structure, candidates evaluated.
 
-Slices (`PM_SRBENCH=quick|medium|full`, default quick for `--quick`, else full):
-- quick: 4 Feynman + 1 Strogatz targets, noise 0, 1 seed, 2 s per problem per method,
-  gplearn population 500 (else 1000; kozax 300), kozax left out (its compiles per variable
-  count alone exceed the quick budget; it runs in medium and full);
-- medium: all 15 + 14, noise 0, 1 seed, 20 s;
-- full (the SRBench protocol): all, noise 0 / 1e-3 / 1e-2, 10 seeds, 60 s.
-`PM_SRBENCH_BUDGET` (seconds) and `PM_SRBENCH_METHODS` (comma list) override;
-`PM_SRBENCH_PROBLEMS` (comma list, e.g. `I.18.14,vdp_x`) keeps only those problems. JAX
-compiles (pi-machine, kozax) happen in an untimed warm-up per process / shape and are
-reported (the pi-machine's compiles of tape shapes first met mid-search are excluded from its
-budget and times too: `count_compile=False`); kozax
-(population 300, 5 Adam steps on the 30 best) fits on the first 300 fit points so it
-compiles once per variable count.
+Settings (`python -m benchmarks pimachine-srbench --help`): `problems`, `noises`, `seeds`,
+`budget`, `methods`, peers' populations. Quick: 2 Feynman + 1 Strogatz targets, noise 0, 1
+seed, 2 s, pi-machine / PySINDy / pyoperon. Full (the SRBench protocol): all 100 + 14, noise 0 /
+1e-3 / 1e-2, 10 seeds, 60 s, every method. Per-problem rows are appended to a JSONL
+(`results`); with `resume` (full mode's default) a rerun keeps the rows it finds and runs only
+the missing ones, so the protocol can be completed in pieces. JAX compiles (pi-machine, kozax)
+happen in an untimed warm-up per process / shape and are reported (the pi-machine's compiles
+of tape shapes first met mid-search are excluded from its budget and times too:
+`count_compile=False`); kozax (population 300, 5 Adam steps on the 30 best) fits on the first
+300 fit points so it compiles once per variable count.
 """
 
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
-import os
+import json
 import re
 import time
 import warnings
+import zlib
 from pathlib import Path
 
 import jax
 import numpy as np
 import sympy
 
-from benchmarks import register
+from benchmarks import Setting, register
 from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
     exact_recovery,
+    judge,
     feynman_data,
     feynman_problems,
     model_size,
@@ -62,80 +64,107 @@ from jaxabs import pimachine as pm
 
 CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "FeynmanEquations.csv"
 METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn", "kozax")
-QUICK_FEYNMAN = ("I.12.1", "I.25.13", "II.27.18", "I.39.1")
-QUICK_STROGATZ = (("vdp", 1),)
-QUICK_METHODS = ("pi-machine", "PySINDy", "pyoperon", "gplearn")
+STROGATZ_NAMES = tuple(f"{sy.name}_{'xy'[i]}" for sy in STROGATZ for i in (0, 1))
+GROUPS = {"feynman15": FEYNMAN_15, "strogatz": STROGATZ_NAMES}  # + "feynman": the whole CSV
+SETTINGS = {
+    "problems": Setting("I.12.1,II.27.18,vdp_y", "feynman,strogatz",
+                        "comma list of problem names (I.18.14, vdp_x) and groups: feynman (all "
+                        "100 of the CSV), feynman15, strogatz (14 targets)"),
+    "noises": Setting("0", "0,0.001,0.01", "comma list of noise levels (fraction of RMS(y))"),
+    "seeds": Setting(1, 10, "seeds per problem and noise (SRBench: 10)"),
+    "budget": Setting(2.0, 60.0, "wall seconds per problem per method (compiles excluded)"),
+    "methods": Setting("pi-machine,PySINDy,pyoperon", ",".join(METHODS),
+                       f"comma list of {', '.join(METHODS)}"),
+    "gplearn_population": Setting(500, 1000, "gplearn population size"),
+    "kozax_population": Setting(300, 300, "kozax population size"),
+    "results": Setting("", "", "per-problem JSONL (empty: OUT/pimachine-srbench.jsonl)"),
+    "resume": Setting(False, True, "reuse the rows already in `results` (same problem, noise, "
+                      "seed, method, budget) and append only the missing ones"),
+    "csv": Setting("", "", "FeynmanEquations.csv (empty: ../shared/data next to the repo)"),
+}
 
 
-def _csv_path() -> Path:
-    env = os.environ.get("PM_SRBENCH_CSV")
-    if env:
-        return Path(env)
+def _csv_path(given: str = "") -> Path:
+    if given:
+        return Path(given)
     for p in (CSV, Path("/work/shared/data/FeynmanEquations.csv")):
         if p.exists():
             return p
-    raise FileNotFoundError("FeynmanEquations.csv not found: set PM_SRBENCH_CSV.")
+    raise FileNotFoundError("FeynmanEquations.csv not found: give --set csv=PATH.")
 
 
-def _slice(ctx):
-    name = os.environ.get("PM_SRBENCH", "quick" if ctx.quick else "full")
-    if name == "quick":
-        s = dict(feynman=QUICK_FEYNMAN, strogatz=QUICK_STROGATZ, noises=(0.0,), seeds=(0,),
-                 budget=2.0, peer_population=(500, 100))
-    elif name == "medium":
-        s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
-                                                    for i in (0, 1)),
-                 noises=(0.0,), seeds=(0,), budget=20.0, peer_population=(1000, 300))
-    elif name == "full":
-        s = dict(feynman=FEYNMAN_15, strogatz=tuple((sy.name, i) for sy in STROGATZ
-                                                    for i in (0, 1)),
-                 noises=(0.0, 1e-3, 1e-2), seeds=tuple(range(10)), budget=60.0,
-                 peer_population=(1000, 300))
-    else:
-        raise ValueError(f"PM_SRBENCH must be quick, medium or full, got {name!r}.")
-    s["budget"] = float(os.environ.get("PM_SRBENCH_BUDGET", s["budget"]))
-    default = QUICK_METHODS if name == "quick" else METHODS
+def _all_feynman(csv_path: Path) -> tuple[str, ...]:
+    with open(csv_path, newline="") as f:
+        rows = list(csv.reader(f))
+    return tuple(r[0] for r in rows[1:] if r and r[0])
+
+
+def _slice(settings):
+    """The run's problems, noises, seeds, methods and budget, from the resolved settings."""
+    s = dict(settings)
+    csv_path = _csv_path(s["csv"])
+    feynman = _all_feynman(csv_path) if csv_path.exists() else FEYNMAN_15
+    groups = dict(GROUPS, feynman=feynman)
+    names: list[str] = []
+    for item in (x.strip() for x in s["problems"].split(",") if x.strip()):
+        for n in groups.get(item.lower(), (item,)):
+            if n not in names:
+                names.append(n)
+    unknown = [n for n in names if n not in feynman and n not in STROGATZ_NAMES]
+    if unknown or not names:
+        raise ValueError(f"pimachine-srbench: setting 'problems' names unknown problems "
+                         f"{unknown} (Feynman names like I.18.14, Strogatz like vdp_x, "
+                         f"groups {', '.join(sorted(groups))}).")
     alias = {m.lower().replace("-", ""): m for m in METHODS}  # "pimachine" = "pi-machine"
-    asked = os.environ.get("PM_SRBENCH_METHODS", ",".join(default)).split(",")
-    unknown = [m for m in asked if m.lower().replace("-", "") not in alias]
-    if unknown:
-        raise ValueError(f"PM_SRBENCH_METHODS: unknown methods {unknown} (known: "
-                         f"{', '.join(METHODS)}).")
-    s["methods"] = tuple(alias[m.lower().replace("-", "")] for m in asked)
-    s["name"] = name
-    only = os.environ.get("PM_SRBENCH_PROBLEMS")
-    if only:
-        keep = set(only.split(","))
-        known = set(FEYNMAN_15) | {f"{sy.name}_{'xy'[i]}" for sy in STROGATZ for i in (0, 1)}
-        if keep - known:
-            raise ValueError(f"PM_SRBENCH_PROBLEMS: unknown problems {sorted(keep - known)} "
-                             f"(Feynman names like I.18.14, Strogatz like vdp_x).")
-        s["feynman"] = tuple(p for p in FEYNMAN_15 if p in keep)
-        s["strogatz"] = tuple((sy.name, i) for sy in STROGATZ for i in (0, 1)
-                              if f"{sy.name}_{'xy'[i]}" in keep)
-    return s
+    asked = [m.strip() for m in s["methods"].split(",") if m.strip()]
+    bad = [m for m in asked if m.lower().replace("-", "") not in alias]
+    if bad or not asked:
+        raise ValueError(f"pimachine-srbench: setting 'methods' has unknown methods {bad} "
+                         f"(known: {', '.join(METHODS)}).")
+    try:
+        noises = tuple(float(x) for x in s["noises"].split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"pimachine-srbench: setting 'noises' must be a comma list of "
+                         f"numbers, got {s['noises']!r}.") from None
+    if not noises or any(not (0 <= x < 1) for x in noises):
+        raise ValueError(f"pimachine-srbench: setting 'noises' must be numbers in [0, 1), got "
+                         f"{s['noises']!r}.")
+    if s["seeds"] < 1 or s["budget"] <= 0:
+        raise ValueError("pimachine-srbench: settings 'seeds' must be >= 1 and 'budget' > 0, "
+                         f"got {s['seeds']} and {s['budget']}.")
+    return dict(feynman=tuple(n for n in names if n in feynman),
+                strogatz=tuple((n[:-2], "xy".index(n[-1])) for n in names
+                               if n in STROGATZ_NAMES),
+                noises=noises, seeds=tuple(range(s["seeds"])), budget=float(s["budget"]),
+                methods=tuple(m for m in METHODS if m in {alias[a.lower().replace("-", "")]
+                                                          for a in asked}),
+                csv=csv_path, peer_population=(s["gplearn_population"],
+                                               s["kozax_population"]))
 
 
 # ----------------------------------------------------------------------------- problems
+def _rng(seed, noise, name):
+    """A generator per (seed, noise, problem): data do not depend on the slice."""
+    return np.random.default_rng([seed, int(round(noise * 1e6)), zlib.crc32(name.encode())])
+
+
 def _problems(sl, seed, noise):
-    rng = np.random.default_rng(1000 * seed + int(noise * 1e6))
-    out = []
-    for p in feynman_problems(str(_csv_path()), sl["feynman"]):
-        X, y, yc = feynman_data(p, 1000, rng, noise)
-        out.append(dict(name=p.name, set="Feynman", X=X, y=y, y_clean=yc, truth=p.truth(),
-                        ranges=dict(zip(p.variables, p.ranges, strict=True))))
+    """Yields the slice's problems for one seed and noise (data generated lazily)."""
+    for p in feynman_problems(str(sl["csv"]), sl["feynman"]):
+        X, y, yc = feynman_data(p, 1000, _rng(seed, noise, p.name), noise)
+        yield dict(name=p.name, set="Feynman", X=X, y=y, y_clean=yc, truth=p.truth(),
+                   ranges=dict(zip(p.variables, p.ranges, strict=True)))
     systems = {s.name: s for s in STROGATZ}
     cache = {}
     for name, i in sl["strogatz"]:
         s = systems[name]
         if name not in cache:
-            cache[name] = strogatz_data(s, rng, noise=noise)
+            cache[name] = strogatz_data(s, _rng(seed, noise, name), noise=noise)
         X, targets = cache[name]
         y, yc = targets[i]
         ranges = {k: (float(v.min()), float(v.max())) for k, v in X.items()}
-        out.append(dict(name=f"{name}_{'xy'[i]}", set="Strogatz", X=X, y=y, y_clean=yc,
-                        truth=s.truth(i), ranges=ranges))
-    return out
+        yield dict(name=f"{name}_{'xy'[i]}", set="Strogatz", X=X, y=y, y_clean=yc,
+                   truth=s.truth(i), ranges=ranges)
 
 
 def _split(prob, rng):
@@ -330,7 +359,7 @@ RUNNERS = {"pi-machine": _ours, "PySINDy": _sindy, "pyoperon": _operon, "gplearn
            "kozax": _kozax}
 
 
-def _warmup(iterations):
+def _warmup(iterations=2):
     """Compiles the pi-machine's tape buckets on an unrelated problem (untimed, reported)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(123)
@@ -344,74 +373,117 @@ def _warmup(iterations):
 
 
 # ----------------------------------------------------------------------------- suite
+_KEY = ("problem", "noise", "seed", "method", "budget")
+
+
+def _row_key(r):
+    return (r["problem"], float(r["noise"]), int(r["seed"]), r["method"], float(r["budget"]))
+
+
+def _load_rows(path: Path) -> dict:
+    """Rows of a results JSONL by key (the last one of a key wins; torn lines are skipped)."""
+    out = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+            out[_row_key(r)] = r
+        except (ValueError, KeyError, TypeError):
+            continue  # a line cut by an interrupted run
+    return out
+
+
+def _solve(m, prob, Xtr, ytr, Xte, yte, budget, seed, noise):
+    """One method on one problem: the result row (without the key fields)."""
+    def check(expr):
+        return exact_recovery(expr, prob["truth"], prob["ranges"])
+    try:
+        out = RUNNERS[m](Xtr, ytr, budget, seed, noise, check)
+    except Exception as e:  # a peer crashing on one problem is a failure
+        out = dict(expr=None, seconds=float("nan"), found=None, evaluated=0,
+                   text=f"error: {type(e).__name__}: {e}"[:80], exact=False)
+    expr = out["expr"]
+    try:
+        pred = sympy_numeric(expr, Xte) if expr is not None else None
+        r2 = r2_score(pred, yte) if pred is not None else float("-inf")
+        size = model_size(expr) if expr is not None else 0
+    except (ValueError, TypeError, ArithmeticError, RecursionError):
+        r2, size = float("-inf"), 0
+    verdict = judge(expr, prob["truth"], prob["ranges"]) if out["exact"] else "no"
+    return dict(set=prob["set"], exact=bool(out["exact"]), judge=verdict, r2=r2, size=size,
+                seconds=out["seconds"], found_s=out["found"], evaluated=out["evaluated"],
+                compile_s=out.get("compile", 0.0), model=out["text"])
+
+
 @register("pimachine-srbench", description="pi-machine beyond the thesis: SRBench ground-truth "
-          "recovery (Feynman-15, Strogatz-14) vs PySINDy, pyoperon, gplearn, kozax",
-          thesis="ch. 5 extended (richer DSL); SRBench 2021 targets")
+          "recovery (all 100 Feynman equations, Strogatz-14, noise 0 / 1e-3 / 1e-2) vs PySINDy, "
+          "pyoperon, gplearn, kozax; resumable per-problem JSONL",
+          thesis="ch. 5 extended (richer DSL); SRBench 2021 targets", settings=SETTINGS)
 def run(ctx):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sl = _slice(ctx)
+    sl = _slice(ctx.settings)
     _POP[:] = sl["peer_population"]
-    methods = [m for m in METHODS if m in sl["methods"]]
+    methods = list(sl["methods"])
     budget = sl["budget"]
-    warm = _warmup(2 if sl["name"] == "quick" else 4) if "pi-machine" in methods else 0.0
-    ctx.log(f"slice {sl['name']}: {len(sl['feynman'])} Feynman + {len(sl['strogatz'])} "
-            f"Strogatz, noise {sl['noises']}, seeds {sl['seeds']}, budget {budget:.0f} s; "
-            f"pi-machine warm-up (compile) {warm:.1f} s")
+    path = Path(ctx.settings["results"] or ctx.out_dir / "pimachine-srbench.jsonl")
+    done = _load_rows(path) if ctx.settings["resume"] else {}
+    if not ctx.settings["resume"]:
+        path.write_text("")
+    warm = _warmup() if "pi-machine" in methods else 0.0
+    n_all = len(sl["feynman"]) + len(sl["strogatz"])
+    ctx.log(f"{len(sl['feynman'])} Feynman + {len(sl['strogatz'])} Strogatz, noise "
+            f"{sl['noises']}, seeds {len(sl['seeds'])}, budget {budget:g} s, methods "
+            f"{methods}; {len(done)} rows in {path}; pi-machine warm-up (compile) {warm:.1f} s")
     rows = []
-    for noise in sl["noises"]:
-        for seed in sl["seeds"]:
-            for prob in _problems(sl, seed, noise):
-                rng = np.random.default_rng(seed)
-                Xtr, ytr, Xte, yte = _split(prob, rng)
-
-                def check(expr, prob=prob):
-                    return exact_recovery(expr, prob["truth"], prob["ranges"])
-                for m in methods:
-                    try:
-                        out = RUNNERS[m](Xtr, ytr, budget, seed, noise, check)
-                    except Exception as e:  # a peer crashing on one problem is a failure
-                        out = dict(expr=None, seconds=float("nan"), found=None, evaluated=0,
-                                   text=f"error: {type(e).__name__}: {e}"[:80], exact=False)
-                    expr = out["expr"]
-                    try:
-                        pred = sympy_numeric(expr, Xte) if expr is not None else None
-                        r2 = r2_score(pred, yte) if pred is not None else float("-inf")
-                        size = model_size(expr) if expr is not None else 0
-                    except (ValueError, TypeError, ArithmeticError, RecursionError):
-                        r2, size = float("-inf"), 0
-                    rows.append(dict(set=prob["set"], problem=prob["name"], noise=noise,
-                                     seed=seed, method=m, exact=bool(out["exact"]),
-                                     r2=r2, size=size, seconds=out["seconds"],
-                                     found_s=out["found"], evaluated=out["evaluated"],
-                                     model=out["text"]))
-                    ctx.log(f"{prob['name']:>11} noise {noise:g} seed {seed} {m:>10}: "
-                            f"exact={out['exact']!s:5} R2={r2:.4f} size={size} "
-                            f"t={out['seconds']:.1f}s  {out['text'][:60]}")
+    with open(path, "a") as f:
+        for noise in sl["noises"]:
+            for seed in sl["seeds"]:
+                for k, prob in enumerate(_problems(sl, seed, noise)):
+                    Xtr, ytr, Xte, yte = _split(prob, np.random.default_rng(seed))
+                    for m in methods:
+                        key = (prob["name"], noise, seed, m, budget)
+                        if key in done:
+                            rows.append(done[key])
+                            continue
+                        r = dict(zip(_KEY, key, strict=True),
+                                 **_solve(m, prob, Xtr, ytr, Xte, yte, budget, seed, noise))
+                        f.write(json.dumps({k2: (v if not isinstance(v, float) or
+                                                 np.isfinite(v) else str(v))
+                                            for k2, v in r.items()}) + "\n")
+                        f.flush()
+                        rows.append(r)
+                        ctx.log(f"[{k + 1}/{n_all}] {prob['name']:>11} noise {noise:g} seed "
+                                f"{seed} {m:>10}: exact={r['exact']!s:5} ({r['judge']}) "
+                                f"R2={r['r2']:.4f} size={r['size']} t={r['seconds']:.1f}s  "
+                                f"{r['model'][:50]}")
+    rows = [dict(r, r2=float(r["r2"])) for r in rows]
     summary = _summary(rows, methods, sl)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, s in zip(axes, ("Feynman", "Strogatz"), strict=True):
         vals = [next((r["exact_%"] for r in summary if r["set"] == s and r["method"] == m
                       and r["noise"] == sl["noises"][0]), 0.0) for m in methods]
         ax.bar(methods, vals, color=["C3" if m == "pi-machine" else "C0" for m in methods])
-        ax.axhline(93 if s == "Feynman" else 30, color="k", ls="--", lw=1,
-                   label="target (SRBench 2021 best)")
+        ax.axhline(70 if s == "Feynman" else 50, color="k", ls="--", lw=1,
+                   label="target (issue 25)")
         ax.set_ylim(0, 118)
         ax.set_ylabel("exact recovery (%)")
-        ax.set_title(f"{s} (noise {sl['noises'][0]:g}, {budget:.0f} s/problem)")
+        ax.set_title(f"{s} (noise {sl['noises'][0]:g}, {budget:g} s/problem)")
         ax.legend(loc="upper center", fontsize=8, frameon=False)
         ax.tick_params(axis="x", rotation=20)
     fig.tight_layout()
     ctx.savefig(fig, "pimachine_srbench_recovery")
     plt.close(fig)
     metrics, notes = _targets(summary, rows, methods, sl)
-    notes.insert(0, f"slice {sl['name']}; budget {budget:.0f} s per problem per method, one "
-                 f"thread; pi-machine compile warm-up {warm:.1f} s (untimed), kozax compiles "
-                 "per problem shape (untimed)")
+    notes.insert(0, f"{len(sl['feynman'])} Feynman + {len(sl['strogatz'])} Strogatz targets; "
+                 f"budget {budget:g} s per problem per method, one thread; pi-machine compile "
+                 f"warm-up {warm:.1f} s (untimed), kozax compiles per problem shape (untimed); "
+                 f"per-problem rows in {path.name}")
     per_problem = [{k: r[k] for k in ("set", "problem", "noise", "seed", "method", "exact",
-                                      "r2", "size", "seconds", "found_s", "model")}
+                                      "judge", "r2", "size", "seconds", "found_s", "model")}
                    for r in rows]
     return {"metrics": metrics, "table": summary, "tables": {"per problem": per_problem},
             "timings": {"warmup_s": warm}, "notes": notes}
@@ -435,7 +507,10 @@ def _summary(rows, methods, sl):
                             "median_time_to_structure_s": float(np.median(found))
                             if found else None,
                             "median_evaluated": float(np.median([r["evaluated"] for r in rs])),
-                            "median_seconds": float(np.nanmedian([r["seconds"] for r in rs]))})
+                            "judged_symbolic": sum(r.get("judge") == "symbolic" for r in rs),
+                            "judged_numeric": sum(r.get("judge") == "numeric" for r in rs),
+                            "median_seconds": float(np.nanmedian([float(r["seconds"])
+                                                                  for r in rs]))})
     return out
 
 
@@ -456,12 +531,18 @@ def _targets(summary, rows, methods, sl):
     peers_fe = {m: get("Feynman", m, "exact_%") for m in methods if m != "pi-machine"}
     metrics["feynman_exact_pct_peers"] = peers_fe
     if fe is not None:
-        ok = fe >= 93.0 and all(v is None or fe >= v for v in peers_fe.values())
-        notes.append(f"target Feynman-15 >= 93% and >= every peer: {fe:.0f}% vs "
+        ok = fe >= 70.0 and all(v is None or fe >= v for v in peers_fe.values())
+        notes.append(f"target Feynman >= 70% and >= every peer: {fe:.0f}% vs "
                      f"{ {k: round(v) for k, v in peers_fe.items() if v is not None} } -> "
-                     f"{'met' if ok else 'missed'} (slice {sl['name']})")
+                     f"{'met' if ok else 'missed'} ({len(sl['feynman'])} equations)")
     if st is not None:
-        notes.append(f"target Strogatz >= 30%: {st:.0f}% -> {'met' if st >= 30 else 'missed'}")
+        notes.append(f"target Strogatz >= 50%: {st:.0f}% -> {'met' if st >= 50 else 'missed'}")
+    hi = get("Feynman", "pi-machine", "exact_%", 1e-2)
+    hi_op = get("Feynman", "pyoperon", "exact_%", 1e-2)
+    if hi is not None and hi_op is not None:
+        metrics["feynman_exact_pct_noise_1e-2"] = {"pi-machine": hi, "pyoperon": hi_op}
+        notes.append(f"target at noise 1e-2 exact >= 2x pyoperon's: {hi:.0f}% vs {hi_op:.0f}% "
+                     f"-> {'met' if hi >= 2 * hi_op and hi > 0 else 'missed'}")
     if "pyoperon" in methods:
         ours = [r for r in rows if r["method"] == "pi-machine" and r["noise"] == 0.0]
         op = {(r["problem"], r["seed"]): r for r in rows if r["method"] == "pyoperon" and

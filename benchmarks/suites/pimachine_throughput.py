@@ -10,13 +10,12 @@ Compile time is reported separately (`.lower().compile()`).
 from __future__ import annotations
 
 import ast
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 from benchmarks.suites._pimachine_common import simulate_oscillator
 from jaxabs import pimachine as pm
 from jaxabs.pimachine.engine import (
@@ -65,7 +64,12 @@ def _kozax_gp(batch, steps):
 
 @register("pimachine-throughput", description="pi-machine: candidate-steps/s vs batch size "
           "(forward + backward over a 100-step trace), kozax on the same programs",
-          thesis="sec. 5.5 (speed; thesis ~1e3 candidate-steps/s in Clojure)")
+          thesis="sec. 5.5 (speed; thesis ~1e3 candidate-steps/s in Clojure)",
+          settings={"batches": Setting("256", "", "comma list of batch sizes (empty: "
+                                       "2,64,1024,4096,16384 on CPU, 2,64,1024,16384,65536 on "
+                                       "GPU)"),
+                    "steps": Setting(0, 0, "optimiser steps per call (0: 20 quick or on GPU, "
+                                     "else 50)")})
 def run(ctx):
     import matplotlib
     matplotlib.use("Agg")
@@ -75,10 +79,20 @@ def run(ctx):
     if gpu:
         batches = [2, 64, 1024, 16384, 65536]
     else:
-        batches = [2, 256] if ctx.quick else [2, 64, 1024, 4096, 16384]
-    if os.environ.get("PM_THROUGHPUT_BATCHES"):  # e.g. "16384,32768" for a short GPU probe
-        batches = [int(b) for b in os.environ["PM_THROUGHPUT_BATCHES"].split(",")]
-    steps = 20 if (ctx.quick or gpu) else 50
+        batches = [2, 64, 1024, 4096, 16384]
+    if ctx.settings["batches"]:  # e.g. "16384,32768" for a short GPU probe
+        try:
+            batches = [int(b) for b in ctx.settings["batches"].split(",")]
+        except ValueError:
+            raise ValueError("pimachine-throughput: setting 'batches' must be a comma list of "
+                             f"integers, got {ctx.settings['batches']!r}.") from None
+        if any(b < 2 or b % 2 for b in batches):
+            raise ValueError("pimachine-throughput: setting 'batches' must hold even sizes "
+                             f">= 2 (kozax needs an even batch), got {batches}.")
+    if ctx.settings["steps"] < 0:
+        raise ValueError("pimachine-throughput: setting 'steps' must be >= 0, got "
+                         f"{ctx.settings['steps']}.")
+    steps = ctx.settings["steps"] or (20 if (ctx.quick or gpu) else 50)
     trace = simulate_oscillator(-4.0, -0.3)
     T = trace.length
     tr = make_trace_arrays(trace, mode="per_step", K=1, W=1, var_order=["x", "v"],

@@ -1,5 +1,6 @@
 """SRBench problem generation: the safe formula parser, numeric evaluation, exact recovery."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from benchmarks.suites._srbench import (
     exact_recovery,
     feynman_data,
     feynman_problems,
+    judge,
     model_size,
     parse_formula,
     round_floats,
@@ -58,8 +60,9 @@ def test_exact_recovery_criterion():
     ranges = {"h": (1, 5), "omega": (1, 5)}
     assert exact_recovery(sympy.Float(0.15915) * h * w, truth, ranges)
     assert exact_recovery(sympy.Float(0.15915) * h * w + 3.0, truth, ranges)  # + constant
-    assert not exact_recovery(sympy.Float(0.1601) * h * w, truth, ranges)    # 3 s.f. differ
-    assert not exact_recovery(0.159 * h * w + 1e-3 * h, truth, ranges)
+    assert exact_recovery(sympy.Float(0.1601) * h * w, truth, ranges)    # x constant (SRBench)
+    assert not exact_recovery(0.159 * h * w + 1e-2 * h, truth, ranges)
+    assert not exact_recovery(h * w ** sympy.Float(1.01), truth, ranges)   # 3 s.f. differ
     assert not exact_recovery(None, truth, ranges)
     # split constants are merged before rounding; sin(theta) vs theta is not exact
     th, r = sympy.symbols("theta r", real=True)
@@ -68,6 +71,51 @@ def test_exact_recovery_criterion():
     assert not exact_recovery(r * th, t2, {"r": (1, 5), "theta": (0, 5)})
     assert round_floats(sympy.Float(3.14159) * x + x ** 2) == sympy.Float(3.14) * x + x ** 2
     assert model_size(parse_formula("x*sin(x)", ["x"])) == 4
+
+
+I_10_7 = ("m_0/sqrt(1-v**2/c**2)", {"m_0": (1, 5), "v": (1, 2), "c": (3, 10)})
+III_15_12 = ("2*U*(1-cos(k*d))", {"U": (1, 5), "k": (1, 5), "d": (1, 5)})
+
+
+@pytest.mark.parametrize("problem, model", [
+    (I_10_7, "m_0*c/sqrt(c**2 - v**2)"),            # needs c, v positive (no Abs)
+    (I_10_7, "2.5 + 0.99999*m_0/sqrt(1.0 - 1.0*v**2/c**2)"),
+    (III_15_12, "4.0*U*sin(0.5*k*d)**2"),             # decimal constant inside the sine
+    (III_15_12, "3.99999*U*sin(0.500001*d*k)**2 + 1.5"),
+    (III_15_12, "4*U*sin(k*d/2)**2"),
+])
+def test_judge_accepts_equivalent_forms(problem, model):
+    """The two false negatives of issue 25 and variants: the verdict is symbolic."""
+    formula, ranges = problem
+    truth = parse_formula(formula, list(ranges))
+    assert judge(parse_formula(model, list(ranges)), truth, ranges) == "symbolic"
+
+
+@pytest.mark.parametrize("problem, model", [
+    (I_10_7, "m_0 + m_0*v/c**2"),                    # the wrong law pm.regress once matched
+    (I_10_7, "m_0*(1 + v**2/(2*c**2))"),              # the Taylor expansion
+    (I_10_7, "m_0/sqrt(1 - v**2.1/c**2)"),
+    (I_10_7, "m_0*c/sqrt(c**2 + v**2)"),
+    (III_15_12, "4*U*sin(0.51*k*d)**2"),
+    (III_15_12, "2*U*(1 - cos(k*d)) + 0.01*U"),
+    (III_15_12, "U*k*d"),
+])
+def test_judge_rejects_wrong_laws(problem, model):
+    formula, ranges = problem
+    truth = parse_formula(formula, list(ranges))
+    assert judge(parse_formula(model, list(ranges)), truth, ranges) == "no"
+    assert not exact_recovery(parse_formula(model, list(ranges)), truth, ranges)
+
+
+def test_judge_signs_follow_ranges():
+    """sqrt(x**2) is x only where x > 0; a range across 0 keeps the Abs (not exact)."""
+    pos = {"x": (1.0, 3.0)}
+    both = {"x": (-3.0, 3.0)}
+    neg = {"x": (-3.0, -1.0)}
+    model = parse_formula("sqrt(x**2)", ["x"])
+    assert judge(model, parse_formula("x", ["x"]), pos) == "symbolic"
+    assert judge(model, parse_formula("x", ["x"]), both) == "no"
+    assert judge(model, parse_formula("-x", ["x"]), neg) == "symbolic"
 
 
 def test_sympy_numeric_matches_numpy():
@@ -91,20 +139,52 @@ def test_strogatz_targets_are_the_trajectory_derivatives():
         np.testing.assert_allclose(fd, yc[1:199], atol=2e-2 * np.abs(yc[:200]).max())
 
 
-def test_suite_problem_and_method_filters(monkeypatch):
-    from types import SimpleNamespace
+def _settings(**over):
+    from benchmarks._settings import resolve
+    from benchmarks.suites.pimachine_srbench import SETTINGS
+    return resolve("pimachine-srbench", SETTINGS, quick=False,
+                   overrides=[(k, str(v)) for k, v in over.items()])
 
+
+@pytest.mark.skipif(not CSV.exists(), reason="FeynmanEquations.csv not available")
+def test_suite_settings_select_problems_and_methods():
     from benchmarks.suites.pimachine_srbench import _slice
-    monkeypatch.setenv("PM_SRBENCH", "medium")
-    monkeypatch.setenv("PM_SRBENCH_PROBLEMS", "I.18.14,vdp_x")
-    monkeypatch.setenv("PM_SRBENCH_METHODS", "pimachine,pyoperon")
-    s = _slice(SimpleNamespace(quick=False))
+    s = _slice(_settings(problems="I.18.14,vdp_x", methods="pimachine,pyoperon",
+                         noises="0,0.01", seeds=2, budget=5))
     assert s["feynman"] == ("I.18.14",) and s["strogatz"] == (("vdp", 0),)
     assert s["methods"] == ("pi-machine", "pyoperon")
-    monkeypatch.setenv("PM_SRBENCH_PROBLEMS", "I.99.9")
-    with pytest.raises(ValueError, match="PM_SRBENCH_PROBLEMS"):
-        _slice(SimpleNamespace(quick=False))
-    monkeypatch.delenv("PM_SRBENCH_PROBLEMS")
-    monkeypatch.setenv("PM_SRBENCH_METHODS", "eureqa")
-    with pytest.raises(ValueError, match="PM_SRBENCH_METHODS"):
-        _slice(SimpleNamespace(quick=False))
+    assert s["noises"] == (0.0, 0.01) and s["seeds"] == (0, 1) and s["budget"] == 5.0
+    full = _slice(_settings())
+    assert len(full["feynman"]) == 100 and len(full["strogatz"]) == 14
+    assert full["noises"] == (0.0, 1e-3, 1e-2) and len(full["seeds"]) == 10
+    assert "III.15.12" in full["feynman"] and full["feynman"][0] == "I.6.2a"
+    assert _slice(_settings(problems="feynman15,I.10.7"))["feynman"][-1] == "I.10.7"
+    with pytest.raises(ValueError, match="'problems' names unknown problems \\['I.99.9'\\]"):
+        _slice(_settings(problems="I.99.9"))
+    with pytest.raises(ValueError, match="'methods' has unknown methods \\['eureqa'\\]"):
+        _slice(_settings(methods="eureqa"))
+    with pytest.raises(ValueError, match="'noises' must be"):
+        _slice(_settings(noises="0,big"))
+    with pytest.raises(ValueError, match="has no setting 'budgt'"):
+        _settings(budgt=3)
+
+
+def test_suite_reads_no_environment_variables():
+    import benchmarks.suites.pimachine_srbench as sr
+    import benchmarks.suites.pimachine_throughput as th
+    for mod in (sr, th):
+        text = Path(mod.__file__).read_text()
+        assert "environ" not in text and "getenv" not in text, mod.__name__
+
+
+def test_results_jsonl_resumes(tmp_path):
+    """Rows are keyed by (problem, noise, seed, method, budget); a torn last line is skipped."""
+    from benchmarks.suites.pimachine_srbench import _load_rows
+    p = tmp_path / "r.jsonl"
+    row = dict(problem="I.12.1", noise=0.0, seed=0, method="pyoperon", budget=2.0, exact=True)
+    p.write_text("\n".join([json.dumps(row), json.dumps(dict(row, budget=5.0, exact=False)),
+                            '{"problem": "I.1']))
+    rows = _load_rows(p)
+    assert set(rows) == {("I.12.1", 0.0, 0, "pyoperon", 2.0), ("I.12.1", 0.0, 0, "pyoperon", 5.0)}
+    assert rows[("I.12.1", 0.0, 0, "pyoperon", 2.0)]["exact"] is True
+    assert _load_rows(tmp_path / "missing.jsonl") == {}
