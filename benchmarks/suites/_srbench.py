@@ -42,7 +42,8 @@ __all__ = ["parse_formula", "sympy_numeric", "round_floats", "exact_recovery", "
 
 FORMULA_FUNCTIONS = {
     "sin": sympy.sin, "cos": sympy.cos, "tan": sympy.tan, "exp": sympy.exp,
-    "log": sympy.log, "sqrt": sympy.sqrt, "tanh": sympy.tanh, "asin": sympy.asin,
+    "log": sympy.log, "ln": sympy.log, "sqrt": sympy.sqrt, "tanh": sympy.tanh,
+    "asin": sympy.asin,
     "arcsin": sympy.asin, "acos": sympy.acos, "arccos": sympy.acos, "atan": sympy.atan,
     "arctan": sympy.atan, "abs": sympy.Abs, "square": lambda a: a ** 2,
     "cube": lambda a: a ** 3, "cot": sympy.cot,
