@@ -6,7 +6,7 @@ and the 7 two-dimensional Strogatz ODE systems (14 targets, x' and y', at the st
 integrated trajectories); each problem's data depend only on (seed, noise, name). Every
 method gets the same data and wall-time budget per problem, one CPU thread:
 
-- pi-machine: `pm.induce_batched` (top-k batched A*, canonical dedup, closed-form least squares
+- pi-machine: `pm.regress` (top-k batched A*, canonical dedup, closed-form least squares
   for programs linear in their parameters, LM otherwise) with `pm.SR_FUNCTIONS`;
 - PySINDy: STLSQ over a polynomial (degree 3) + Fourier library (one sparse regression);
 - pyoperon, gplearn, kozax: run in chunks of generations (warm starts) with the model checked
@@ -24,9 +24,9 @@ seed, 2 s, pi-machine / PySINDy / pyoperon. Full (the SRBench protocol): all 100
 1e-3 / 1e-2, 10 seeds, 60 s, every method. Per-problem rows are appended to a JSONL
 (`results`); with `resume` (full mode's default) a rerun keeps the rows it finds and runs only
 the missing ones, so the protocol can be completed in pieces. JAX compiles (pi-machine, kozax)
-happen in an untimed warm-up per process / shape and are reported (the pi-machine's compiles
-of tape shapes first met mid-search are excluded from its budget and times too:
-`count_compile=False`); kozax (population 300, 5 Adam steps on the 30 best) fits on the first
+happen in an untimed warm-up per process / shape and are reported (the pi-machine meets one
+tape shape per length bucket, all compiled by `pm.regress(warmup=True)`; a compile met
+mid-search would count in its budget); kozax (population 300, 5 Adam steps on the 30 best) fits on the first
 300 fit points so it compiles once per variable count.
 """
 
@@ -182,18 +182,16 @@ def _symbols(names):
 
 # ----------------------------------------------------------------------------- methods
 def _ours(Xtr, ytr, budget, seed, noise, check):
+    """`pm.regress` with its exact-recovery threshold at noise 0 (above it the noise's mean
+    absolute size, 0.8 noise x RMS, plus margin); the shapes were compiled by `_warmup`, and
+    a compile met mid-search would count (it is reported as `compile`)."""
     names = list(Xtr)
-    n = len(ytr)
-    trace = pm.Trace({k: v.astype(np.float32) for k, v in Xtr.items()}, ["y"] * n,
-                     ytr.astype(np.float32))
     rms = float(np.sqrt(np.mean(ytr ** 2)))
-    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS,
-                   e_max=(1e-3 + 1.5 * noise) * rms)
-    res = pm.induce_batched(trace, spec, key=jax.random.key(seed), max_seconds=budget,
-                            max_iterations=10 ** 6, count_compile=False)
+    res = pm.regress(Xtr, ytr, key=jax.random.key(seed), max_seconds=budget,
+                     e_max=(1e-5 + noise) * rms if noise > 0 else None)
     expr = pm.to_sympy(res.program, symbols=_symbols(names))
     exact = check(expr)
-    return dict(expr=expr, seconds=res.seconds - res.compile_seconds,  # compiles: reported
+    return dict(expr=expr, seconds=res.seconds,
                 found=res.history["found_seconds"] if exact else None,
                 evaluated=res.evaluations, text=str(res.program.rounded(4)), exact=exact,
                 compile=res.compile_seconds)
@@ -359,16 +357,13 @@ RUNNERS = {"pi-machine": _ours, "PySINDy": _sindy, "pyoperon": _operon, "gplearn
            "kozax": _kozax}
 
 
-def _warmup(iterations=2):
-    """Compiles the pi-machine's tape buckets on an unrelated problem (untimed, reported)."""
+def _warmup():
+    """Compiles the pi-machine's shapes (`pm.regress(warmup=True)`) once (untimed, reported)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(123)
-    X = {k: rng.uniform(1, 5, 300) for k in "abcd"}
+    X = {k: rng.uniform(1, 5, 1000) for k in "abcd"}
     y = X["a"] * X["b"] * np.exp(-X["c"]) / X["d"]
-    trace = pm.Trace({k: v.astype(np.float32) for k, v in X.items()}, ["y"] * 300,
-                     y.astype(np.float32))
-    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-6)
-    pm.induce_batched(trace, spec, key=jax.random.key(0), max_iterations=iterations)
+    pm.regress(X, y, key=jax.random.key(0), max_iterations=1, warmup=True)
     return time.perf_counter() - t0
 
 

@@ -64,10 +64,11 @@ from jaxabs.pimachine._linear_host import LinearBasis
 from jaxabs.pimachine._masked import LMConfig, basis_values, levenberg_marquardt
 from jaxabs.pimachine._search import InductionResult, Scored, _Problem, _Strategy, induce, score
 from jaxabs.pimachine._simplify import fast_key
-from jaxabs.pimachine._tape import Tape, bucket, encode, measure
+from jaxabs.pimachine._tape import Capacity, Tape, bucket, encode, measure
 from jaxabs.pimachine._trace import SearchConfig, Spec, Trace
 
-__all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree"]
+__all__ = ["BatchedSearch", "induce_batched", "regress", "param_degree", "warm_up",
+           "EXACT_TOLERANCE"]
 
 
 # ----------------------------------------------------------------------------- structure
@@ -234,6 +235,8 @@ class _Ctx(_Problem):
         lw = spec.loss_weight
         self.loss_weight = 1000.0 / self.rms if lw is None else float(lw) * T
         self.penalty = cfg.penalty * self.rms
+        # candidates within `screen` get the float64 refit on all points against e_max
+        self.screen = max(self.e_max, cfg.screen * self.rms)
         self.linear_evals = 0
         self.nonlinear_evals = 0
         self.duplicates = 0
@@ -247,8 +250,13 @@ class _Ctx(_Problem):
     def program(self, expr) -> Program:
         return Program(Action(self.action, expr))
 
-    def complexity(self, prog: Program) -> float:
-        return prog.complexity(self.weights)
+    def capacity(self, needs: np.ndarray) -> Capacity:
+        """Few buckets: N a power of two >= 8, S = V = N / 2 (enough for any expression of N
+        nodes) and P a power of two >= 4 (the LM's Jacobian costs ~P), so a search meets at
+        most three shapes at the default `max_size` and `warm_up` compiles them ahead."""
+        n = bucket(needs[:, 1].max(), 8)
+        s, v = (max(n // 2, bucket(needs[:, i].max(), 4)) for i in (2, 4))
+        return Capacity(self.K, n, s, bucket(needs[:, 3].max(), 4), v, self.W)
 
 
 _SEEN_SHAPES: set = set()
@@ -266,6 +274,48 @@ def _timed(ctx, key, fn, *args, **kw):
         jax.tree_util.tree_map(np.asarray, fn(*args, **kw))
         ctx.compile_seconds += max(0.0, first - (time.perf_counter() - t1))
     return out
+
+
+def _warm_exprs(ctx: _Ctx):
+    """One expression per shape (`_Ctx.capacity`) of programs within `max_size`: fitting them
+    compiles every shape the search's Levenberg-Marquardt and scoring calls meet."""
+    x = Var(ctx.var_order[0])
+    binary = [f for f, fn in ctx.functions.items() if fn.arity == 2]
+    if not binary:
+        return []
+    caps = {}
+    for k in range(ctx.max_size // 2 + 1):          # k parameters, m more variable leaves
+        for m in range(ctx.max_size // 2 + 1):
+            expr = x
+            for leaf in [None] * k + [x] * m:
+                expr = Call(binary[0], (expr, _newp() if leaf is None else leaf))
+            if _stats(expr)[3] > ctx.max_size:
+                break
+            cap = ctx.capacity(np.array([measure(ctx.program(expr))]))
+            caps.setdefault(cap, expr)
+    return list(caps.values())
+
+
+def _shape_keys(ctx: _Ctx, cap: Capacity):
+    """The `_timed` keys of the LM and scoring calls for tapes of capacity `cap`."""
+    lcfg = LMConfig(ctx.functions, cap.S, steps=ctx.cfg.lm_steps)
+    B = ctx.cfg.batch
+    return (("lm", cap, B, len(ctx.lm_y), lcfg), ("eval", cap, B, ctx.Tt, ctx.functions))
+
+
+def warm_up(ctx: _Ctx) -> float:
+    """Compiles the nonlinear fits' shapes not compiled yet in this process (seconds)."""
+    t0 = time.perf_counter()
+    exprs = [e for e in _warm_exprs(ctx) if not all(
+        k in _SEEN_SHAPES for k in _shape_keys(
+            ctx, ctx.capacity(np.array([measure(ctx.program(e))]))))]
+    if exprs and ctx.cfg.max_nonlinear > 0:
+        before = ctx.compile_seconds, ctx.evaluations, ctx.rng.bit_generator.state
+        for e in exprs:
+            _fit_nonlinear(ctx, [e])
+        ctx.compile_seconds, ctx.evaluations = before[:2]
+        ctx.rng.bit_generator.state = before[2]  # the search is the same with or without it
+    return time.perf_counter() - t0
 
 
 def _encode_batch(ctx: _Ctx, progs):
@@ -723,7 +773,7 @@ class _Batched(_Strategy):
                     lo = float(lo)
                     c = w[0] * st[0] + w[1] * st[1] + w[2] * st[2]  # C(rho), as Program's
                     scored.append(_Node(tmpl, p, lo, c, c + ctx.loss_weight * lo,
-                                        lo <= ctx.e_max, it, k))
+                                        lo <= ctx.screen, it, k))
                     m["found_at"].setdefault(k, now)
 
         lin, non = _partition(ctx, todo)
@@ -845,6 +895,10 @@ class BatchedSearch(_Batched):
       host_basis: closed-form fits evaluate their basis functions in float64 numpy with every
         parameter-free subtree cached for the whole search (`LinearBasis`: no compile, each
         distinct subtree computed once); False: the jitted tape pass (`basis_values`).
+      screen: a candidate whose search loss (float32 fits on the `fit_points`) is within
+        max(e_max, screen x RMS(y)) is refitted in float64 on all points and matched against
+        `e_max` there, so a tight `e_max` (exact recovery) does not depend on the float32
+        fit reaching it.
       defer_nonlinear: the nonlinear children of the first `defer_nonlinear` iterations get
         their LM fits one iteration later, after the next iteration's closed-form children (a
         shallow law reachable with closed-form fits is found without waiting for LM; 0, the
@@ -867,6 +921,7 @@ class BatchedSearch(_Batched):
     early_exit: bool = True
     host_basis: bool = True
     defer_nonlinear: int = 0
+    screen: float = 1e-3
 
     def __post_init__(self):
         w = "pm.BatchedSearch"
@@ -877,6 +932,7 @@ class BatchedSearch(_Batched):
         for name in ("dedup", "linear_fit", "early_exit", "host_basis"):
             object.__setattr__(self, name, _v.check_bool(w, name, getattr(self, name)))
         object.__setattr__(self, "penalty", _v.check_float(w, "penalty", self.penalty, min=0.0))
+        object.__setattr__(self, "screen", _v.check_float(w, "screen", self.screen, min=0.0))
         _v.check_choice(w, "wrap_partners", self.wrap_partners, ("unary", "all"))
 
 
@@ -926,40 +982,75 @@ def induce_batched(trace: Trace, spec: Spec, *, key: jax.Array,
                   count_compile=count_compile)
 
 
+EXACT_TOLERANCE = 1e-5  # regress's default e_max, x RMS(y): noise-free data, float32 inputs
+
+
 def regress(X, y, *, key: jax.Array, functions=None, e_max: float | None = None,
-            config: BatchedSearch | None = None, max_iterations: int = 100,
-            max_seconds: float | None = None, output: str = "y") -> InductionResult:
+            config: BatchedSearch | None = None, max_iterations: int | None = None,
+            max_seconds: float | None = None, warmup: bool = False,
+            output: str = "y") -> InductionResult:
     """Symbolic regression `y ~ f(X)` with `induce_batched` (a convenience wrapper).
+
+    `matched=True` means the exact-recovery error test passed: after a float64 refit on all
+    points, the mean absolute error is within `e_max`, by default `EXACT_TOLERANCE` (1e-5) x
+    RMS(y), what an exact law reaches on noise-free data given in float32; an approximation
+    (m0 + m0 v / c**2 for m0 / sqrt(1 - v**2 / c**2), R^2 0.9988) is not a match. For noisy
+    data give `e_max` near the noise's mean absolute size.
 
     Args:
       X: dict name -> `[T]` values (1-D; a 2-D entry is refused: split its columns into
         named variables).
-      y: `[T]` targets (1-D).
+      y: `[T]` targets (1-D; for several targets call `regress` once per column).
       key: PRNG key.
       functions: the function set (a `pm.FunctionSet` or built-in names; default
         `pm.SR_FUNCTIONS`).
-      e_max: match threshold on the mean absolute error (default 1% of RMS(y)).
-      config, max_iterations, max_seconds: as `induce_batched`.
+      e_max: match threshold on the mean absolute error (default `EXACT_TOLERANCE` x RMS(y)).
+      config: `pm.BatchedSearch` settings.
+      max_iterations: most iterations; None: 100 without `max_seconds`, else no limit (the
+        time budget governs).
+      max_seconds: wall-time budget of the search (checked between chunks of fits).
+      warmup: compile the search's shapes first, outside the budget (their seconds are
+        `history["warmup_seconds"]`), and count no compile time towards `max_seconds` or
+        `found_seconds`; False: compiles met mid-search count (wall time). Either way
+        `compile_seconds` reports the compiles met mid-search.
       output: the action name of the returned program.
 
     Example:
       >>> x = np.linspace(1, 5, 200)
       >>> res = pm.regress({"x": x}, 2.5 * np.sin(x), key=jax.random.key(0))
-      >>> print(res.program)   # (y (* 2.5 (sin x)))
+      >>> print(res.program, res.matched)   # (y (* 2.5 (sin x))) True
     """
     w = "pm.regress"
     if not isinstance(X, Mapping):
         _v.fail(w, "X", "a dict name -> [T] values (one entry per input variable)", X,
-             exc=TypeError)
+                exc=TypeError)
     if not X:
         _v.fail(w, "X", "a non-empty dict name -> [T] values", X)
+    if np.ndim(y) == 2:
+        raise ValueError(f"pm.regress: `y` must be an array of rank 1 (one target [T]), got "
+                         f"shape {np.shape(y)}; regress each column on its own, e.g. "
+                         f"[pm.regress(X, y[:, j], key=k) for j in range({np.shape(y)[1]})].")
     xs = {k: _v.check_array(w, f"X[{k!r}]", v, ndim=1) for k, v in X.items()}
     y = _v.check_array(w, "y", y, ndim=1)
     _v.check_same_length(w, **{f"X[{k!r}]": v for k, v in xs.items()}, y=y)
     _v.check_float(w, "e_max", e_max, min=0.0, min_open=True, allow_none=True)
+    _v.check_int(w, "max_iterations", max_iterations, min=1, allow_none=True)
+    _v.check_bool(w, "warmup", warmup)
     check_symbol(w, "output", output)
+    if e_max is None:
+        rms = float(np.sqrt(np.mean(np.asarray(y, np.float64) ** 2)))
+        e_max = EXACT_TOLERANCE * (rms if rms > 0 else 1.0)
+    if max_iterations is None:
+        max_iterations = 100 if max_seconds is None else 2 ** 62
     trace = Trace(xs, [output] * len(y), y)
     spec = Spec(actions={output: 1}, functions=SR_FUNCTIONS if functions is None else functions,
                 e_max=e_max)
-    return induce_batched(trace, spec, key=key, config=config, max_iterations=max_iterations,
-                          max_seconds=max_seconds)
+    warm = 0.0
+    if warmup:
+        cfg = config if isinstance(config, BatchedSearch) else BatchedSearch()
+        _check(trace, spec)
+        warm = warm_up(_Ctx(trace, spec, cfg, key, SearchConfig()))
+    res = induce_batched(trace, spec, key=key, config=config, max_iterations=max_iterations,
+                         max_seconds=max_seconds, count_compile=not warmup)
+    res.history["warmup_seconds"] = warm
+    return res
