@@ -24,10 +24,12 @@ seed, 2 s, pi-machine / PySINDy / pyoperon. Full (the SRBench protocol): all 100
 1e-3 / 1e-2, 10 seeds, 60 s, every method. Per-problem rows are appended to a JSONL
 (`results`); with `resume` (full mode's default) a rerun keeps the rows it finds and runs only
 the missing ones, so the protocol can be completed in pieces. JAX compiles (pi-machine, kozax)
-happen in an untimed warm-up per process / shape and are reported (the pi-machine meets one
-tape shape per length bucket, all compiled by `pm.regress(warmup=True)`; a compile met
-mid-search would count in its budget); kozax (population 300, 5 Adam steps on the 30 best) fits on the first
-300 fit points so it compiles once per variable count.
+happen in an untimed warm-up per process / shape and are reported (the pi-machine meets 3
+tape shapes at its default `max_size`, all compiled by `pm.regress(warmup=True)`; a compile
+met mid-search would count in its budget); kozax (population 300, 5 Adam steps on the 30
+best) fits on the first 300 fit points so it compiles once per variable count. For one
+thread per method pin the process (`taskset -c 0`) or give XLA
+`--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1`.
 """
 
 from __future__ import annotations
@@ -51,9 +53,9 @@ from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
     exact_recovery,
-    judge,
     feynman_data,
     feynman_problems,
+    judge,
     model_size,
     parse_formula,
     r2_score,
