@@ -692,6 +692,12 @@ def _cap_nonlinear(ctx, non, seen: dict):
     return non[:ctx.cfg.max_nonlinear]
 
 
+def _cell(nd) -> tuple:
+    """A node's quality-diversity cell: (expression size, root function or leaf kind)."""
+    t = nd.template
+    return (_stats(t)[3], t.fn if isinstance(t, Call) else type(t).__name__)
+
+
 def _enc_child(c):
     return None if c is None else [_ckpt.enc(c[0]), c[1], list(c[2])]
 
@@ -728,7 +734,8 @@ class _Batched(_Strategy):
     def start(self, trace, spec, key, config):
         ctx = _Ctx(trace, spec, self, key, config)
         memory = {"frontier": [None], "pending": [], "pending_parents": [], "backlog": [],
-                  "rejected": set(), "found_at": {}, "timing": {}}
+                  "rejected": set(), "found_at": {}, "timing": {}, "archive": {},
+                  "expanded": set()}
         return ctx, [], memory
 
     def settings(self, ctx):
@@ -811,18 +818,40 @@ class _Batched(_Strategy):
                 del best[ctx.k_best:]
         # pop the next frontier; a matched program among the popped is verified and returned
         frontier, popped = [], []
-        while state.queue and len(frontier) < self.top_k:
-            _, _, nd = heapq.heappop(state.queue)
+        arch, expanded = m["archive"], m["expanded"]
+        if self.diversity:
+            for nd in scored:  # the archive: the lowest-loss program per (size, root) cell
+                cell = _cell(nd)
+                if cell not in arch or nd.loss < arch[cell].loss:
+                    arch[cell] = nd
+
+        def take(nd):
+            """Verifies a screened match (True: found) or puts `nd` on the frontier."""
             if nd.matched and nd.key not in m["rejected"]:
                 expr, loss_full, _ = _refit_full(ctx, nd.expr)
                 if loss_full <= ctx.e_max:
                     expr, loss_full = _prune_matched(ctx, expr, loss_full)
                     state.found = score(ctx, ctx.program(expr), loss_full, True, nd.iteration)
                     m["found_at"]["__result__"] = m["found_at"].get(nd.key, 0.0)
-                    break
+                    return True
                 m["rejected"].add(nd.key)
             frontier.append(nd.expr)
             popped.append(nd)
+            if self.diversity:
+                expanded.add(nd.key)
+            return False
+        while state.queue and len(frontier) < self.top_k:
+            _, _, nd = heapq.heappop(state.queue)
+            if self.diversity and nd.key in expanded:
+                continue  # already expanded as an archive elite
+            if take(nd):
+                break
+        if self.diversity and state.found is None:
+            elites = sorted((nd for nd in arch.values() if nd.key not in expanded),
+                            key=lambda nd: nd.loss)
+            for nd in elites[:self.diversity]:
+                if take(nd):
+                    break
         m["frontier"] = frontier
         return (str(ctx.program(popped[0].expr)) if popped else "<none>",
                 float(popped[0].loss) if popped else math.inf, n_lin + len(non),
@@ -859,12 +888,16 @@ class _Batched(_Strategy):
     def memory_to_json(self, memory):
         out = {k: [enc(x) for x in memory[k]] for k, (enc, _) in _MEMORY.items()}
         return {**out, "rejected": sorted(memory["rejected"]), "found_at": memory["found_at"],
-                "timing": memory["timing"]}
+                "timing": memory["timing"], "expanded": sorted(memory["expanded"]),
+                "archive": [[list(c), self.node_to_json(n)]
+                            for c, n in memory["archive"].items()]}
 
     def memory_from_json(self, doc):
         out = {k: [dec(x) for x in doc[k]] for k, (_, dec) in _MEMORY.items()}
         return {**out, "rejected": set(doc["rejected"]), "found_at": doc["found_at"],
-                "timing": doc["timing"]}
+                "timing": doc["timing"], "expanded": set(doc.get("expanded", ())),
+                "archive": {tuple(c): self.node_from_json(n)
+                            for c, n in doc.get("archive", ())}}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -895,6 +928,11 @@ class BatchedSearch(_Batched):
       host_basis: closed-form fits evaluate their basis functions in float64 numpy with every
         parameter-free subtree cached for the whole search (`LinearBasis`: no compile, each
         distinct subtree computed once); False: the jitted tape pass (`basis_values`).
+      diversity: a quality-diversity archive keeps the lowest-loss program of each cell
+        (expression size, root function); each iteration also expands the `diversity`
+        lowest-loss elites not expanded yet, besides the `top_k` lowest-cost programs (0,
+        the default: off), so a deep program that fits well is expanded before the cost
+        order reaches it.
       screen: a candidate whose search loss (float32 fits on the `fit_points`) is within
         max(e_max, screen x RMS(y)) is refitted in float64 on all points and matched against
         `e_max` there, so a tight `e_max` (exact recovery) does not depend on the float32
@@ -922,12 +960,13 @@ class BatchedSearch(_Batched):
     host_basis: bool = True
     defer_nonlinear: int = 0
     screen: float = 1e-3
+    diversity: int = 0
 
     def __post_init__(self):
         w = "pm.BatchedSearch"
         for name, lo in (("top_k", 1), ("fit_points", 2), ("lm_steps", 1), ("lm_points", 2),
                          ("restarts", 1), ("max_children", 1), ("max_nonlinear", 0),
-                         ("batch", 1), ("defer_nonlinear", 0)):
+                         ("batch", 1), ("defer_nonlinear", 0), ("diversity", 0)):
             object.__setattr__(self, name, _v.check_int(w, name, getattr(self, name), min=lo))
         for name in ("dedup", "linear_fit", "early_exit", "host_basis"):
             object.__setattr__(self, name, _v.check_bool(w, name, getattr(self, name)))
