@@ -113,3 +113,33 @@ def test_warmup_leaves_no_compile_to_the_search():
     assert res.history["nonlinear_fits"] > 0 and res.compile_seconds == 0.0
     assert res.history["warmup_seconds"] > 0
     assert res.matched, res.program
+
+
+def test_diversity_archive_expands_elites_and_resumes_exactly():
+    rng = np.random.default_rng(1)
+    x, z = rng.uniform(0.5, 2.0, 32), rng.uniform(0.5, 2.0, 32)
+    tr = pm.Trace({"x": x, "z": z}, ["y"] * 32, x * z * z + 3 * x)
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-6)
+    cfg = pm.BatchedSearch(fit_points=32, top_k=2, max_children=80, max_nonlinear=0,
+                           diversity=2)
+    key = jax.random.key(2)
+    st = pm.SearchState.init(tr, spec, key=key, search=cfg).step()
+    m = st.memory
+    assert len(m["frontier"]) == 4  # top_k by cost + 2 archive elites
+    cells = {B._cell(nd) for nd in m["archive"].values()}
+    assert len(cells) == len(m["archive"]) > 4
+    for cell, nd in m["archive"].items():  # each elite is the lowest loss of its cell
+        assert cell == (B._stats(nd.template)[3], nd.template.fn if isinstance(
+            nd.template, pm.Call) else type(nd.template).__name__)
+    text = st.to_json()
+    assert '"archive"' in text and '"expanded"' in text
+    back = pm.SearchState.from_json(text, tr, spec, key=key, search=cfg)
+    a, b = st.step().step(), back.step().step()
+    assert a.history["popped"] == b.history["popped"]
+    assert a.history["candidates"] == b.history["candidates"]
+    assert str(a.result().program) == str(b.result().program)
+    plain = pm.SearchState.init(tr, spec, key=key, search=pm.BatchedSearch(
+        fit_points=32, top_k=2, max_children=80, max_nonlinear=0)).step()
+    assert len(plain.memory["frontier"]) == 2 and not plain.memory["archive"]
+    with pytest.raises(ValueError, match="diversity"):
+        pm.BatchedSearch(diversity=-1)
