@@ -645,19 +645,24 @@ def _rewrite(node):
     return node
 
 
-def _expand(ctx, parents, seen: dict, limit: int):
-    """New children of `parents` (at most `limit`), deduplicated: `(children, n_duplicates)`.
+def _expand(ctx, parents, seen: dict, limit: int, late=None):
+    """New children of `parents` (at most `limit`), deduplicated: `(children, n_duplicates,
+    cut)`.
 
     Each child is `(expr, key, stats)`; a key is taken once, except that a child linear in its
     parameters replaces a nonlinear representative (the closed-form fit finds the optimum LM
-    may miss).
+    may miss). `late()` (checked every 256 children) True stops the expansion with `cut`
+    True: the children made so far are kept (and seen), the rest come when the parent is
+    expanded again.
     """
     cfg = ctx.cfg
     n_dup, out = 0, []
     for parent in parents:
-        for ch in ctx.props.children(parent):
+        for i, ch in enumerate(ctx.props.children(parent)):
             if len(out) >= limit:
                 break
+            if late is not None and i % 256 == 255 and late():
+                return out, n_dup, True
             if cfg.linear_fit:
                 ch = _linearise(ch)
             st = _stats(ch)
@@ -670,7 +675,7 @@ def _expand(ctx, parents, seen: dict, limit: int):
                 continue
             seen[k] = is_lin
             out.append((ch, k, st))
-    return out, n_dup
+    return out, n_dup, False
 
 
 def _partition(ctx, children):
@@ -754,10 +759,12 @@ class _Batched(_Strategy):
         parents = m["pending_parents"] + m["frontier"]
         m["pending"], m["pending_parents"] = pending, []
 
+        def late():
+            return max_seconds is not None and state.clock(count_compile) > max_seconds
+
         def halt():
-            late = max_seconds is not None and state.clock(count_compile) > max_seconds
             # a child already matches: the rest (worse parents, or LM fits) only if needed
-            return late or (self.early_exit and any(nd.matched for nd in scored))
+            return late() or (self.early_exit and any(nd.matched for nd in scored))
 
         def fit_chunks(items, fit, size):
             for i in range(0, len(items), size):
@@ -794,13 +801,16 @@ class _Batched(_Strategy):
                 break
             if budget <= 0:
                 break
-            new, d = _expand(ctx, [parent], state.seen, budget)
+            new, d, cut = _expand(ctx, [parent], state.seen, budget, late=late)
             budget -= len(new)
             n_dup += d
             lin_p, non_p = _partition(ctx, new)
             non += non_p
             n_lin += len(lin_p)
             fit_chunks(lin_p, _fit_linear, self.batch)
+            if cut:  # out of time mid-parent: it is expanded again (its rest) next time
+                m["pending_parents"] = parents[i:]
+                break
         ctx.duplicates += n_dup
         non = _cap_nonlinear(ctx, non, state.seen)
         if it <= self.defer_nonlinear:  # LM fits wait for the next closed forms

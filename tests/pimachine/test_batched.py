@@ -236,7 +236,7 @@ def test_nonlinear_children_dropped_by_the_cap_are_proposed_again():
     from jaxabs.pimachine._batched import _cap_nonlinear, _expand, _partition
 
     def _collect(ctx, frontier, seen, children):  # one iteration's proposals, as `expand`'s
-        new, n_dup = _expand(ctx, frontier, seen, ctx.cfg.max_children - len(children))
+        new, n_dup, _ = _expand(ctx, frontier, seen, ctx.cfg.max_children - len(children))
         lin, non = _partition(ctx, children + new)
         return lin, _cap_nonlinear(ctx, non, seen), n_dup
     X = _data(64)
