@@ -703,6 +703,74 @@ def _cell(nd) -> tuple:
     return (_stats(t)[3], t.fn if isinstance(t, Call) else type(t).__name__)
 
 
+def _power(x, k: int, table):
+    """x**k (k >= 1) with the set's square / cube where it has them, else products."""
+    if k == 1:
+        return x
+    if k == 2 and "square" in table:
+        return Call("square", (x,))
+    if k == 3 and "cube" in table:
+        return Call("cube", (x,))
+    if k >= 3 and "cube" in table:
+        return Call("*", (Call("cube", (x,)), _power(x, k - 3, table)))
+    return Call("*", (x, _power(x, k - 1, table)))
+
+
+def _power_law_seeds(ctx) -> list:
+    """The power law through the fit points as a first child: `p * prod x_i**a_i`.
+
+    `log|y| = c + sum a_i log|x_i|` by least squares over the variables that keep one sign
+    on the fit points (when y does), exponents rounded to halves (at most 6 in magnitude);
+    the child is fitted (closed form) before the first expansion, so a law that is a
+    product of powers is found at once, and a near one (times cos theta, say) is a parent
+    one step from it. Returns `[]` when y changes sign, the set lacks `*` (or `/`, `sqrt`
+    for the exponents found), every exponent rounds to 0, or the law exceeds `max_size`.
+    """
+    table, n = ctx.functions, ctx.n_fit
+    y = ctx.y[:n]
+    if "*" not in table or n < 4 or not (np.all(y > 0) or np.all(y < 0)):
+        return []
+    names, cols = [], []
+    for i, v in enumerate(ctx.var_order):
+        x = ctx.mem[i, :n].astype(np.float64)
+        if np.all(x > 0) or np.all(x < 0):
+            names.append(v)
+            cols.append(np.log(np.abs(x)))
+    if not names:
+        return []
+    A = np.stack([np.ones(n)] + cols, 1)
+    coef, *_ = np.linalg.lstsq(A, np.log(np.abs(y)), rcond=None)
+    exps = np.clip(np.round(2 * coef[1:]) / 2, -6, 6)
+    num, den = [], []
+    for v, e in zip(names, exps, strict=True):
+        if e == 0:
+            continue
+        k, half = int(abs(e)), abs(e) % 1 == 0.5
+        if half and "sqrt" not in table:
+            return []
+        x = Var(v)
+        parts = ([_power(x, k, table)] if k else []) + ([Call("sqrt", (x,))] if half else [])
+        (num if e > 0 else den).extend(parts)
+    if not num and not den or (den and "/" not in table):
+        return []
+
+    def product(fs):
+        out = fs[0]
+        for f in fs[1:]:
+            out = Call("*", (out, f))
+        return out
+    body = product(num) if num else None
+    if den:
+        body = Call("/", (body if body is not None else _newp(), product(den)))
+        expr = _linearise(Call("*", (_newp(), body))) if num else _linearise(body)
+    else:
+        expr = Call("*", (_newp(), body))
+    st = _stats(expr)
+    if st[3] > ctx.max_size:
+        return []
+    return [(expr, fast_key(expr), st)]
+
+
 def _enc_child(c):
     return None if c is None else [_ckpt.enc(c[0]), c[1], list(c[2])]
 
@@ -738,7 +806,8 @@ class _Batched(_Strategy):
 
     def start(self, trace, spec, key, config):
         ctx = _Ctx(trace, spec, self, key, config)
-        memory = {"frontier": [None], "pending": [], "pending_parents": [], "backlog": [],
+        seeds = _power_law_seeds(ctx) if self.power_law else []
+        memory = {"frontier": [None], "pending": seeds, "pending_parents": [], "backlog": [],
                   "rejected": set(), "found_at": {}, "timing": {}, "archive": {},
                   "expanded": set()}
         return ctx, [], memory
@@ -943,6 +1012,9 @@ class BatchedSearch(_Batched):
         lowest-loss elites not expanded yet, besides the `top_k` lowest-cost programs (0,
         the default: off), so a deep program that fits well is expanded before the cost
         order reaches it.
+      power_law: the power law through the data (`log|y|` regressed on `log|x_i|`, exponents
+        rounded to halves) is the first child fitted, before any expansion (see
+        `_power_law_seeds`): laws that are products of powers are found at once.
       screen: a candidate whose search loss (float32 fits on the `fit_points`) is within
         max(e_max, screen x RMS(y)) is refitted in float64 on all points and matched against
         `e_max` there, so a tight `e_max` (exact recovery) does not depend on the float32
@@ -971,6 +1043,7 @@ class BatchedSearch(_Batched):
     defer_nonlinear: int = 0
     screen: float = 1e-3
     diversity: int = 0
+    power_law: bool = True
 
     def __post_init__(self):
         w = "pm.BatchedSearch"
@@ -978,7 +1051,7 @@ class BatchedSearch(_Batched):
                          ("restarts", 1), ("max_children", 1), ("max_nonlinear", 0),
                          ("batch", 1), ("defer_nonlinear", 0), ("diversity", 0)):
             object.__setattr__(self, name, _v.check_int(w, name, getattr(self, name), min=lo))
-        for name in ("dedup", "linear_fit", "early_exit", "host_basis"):
+        for name in ("dedup", "linear_fit", "early_exit", "host_basis", "power_law"):
             object.__setattr__(self, name, _v.check_bool(w, name, getattr(self, name)))
         object.__setattr__(self, "penalty", _v.check_float(w, "penalty", self.penalty, min=0.0))
         object.__setattr__(self, "screen", _v.check_float(w, "screen", self.screen, min=0.0))

@@ -9,7 +9,8 @@ import pytest
 from jaxabs import pimachine as pm
 from jaxabs.pimachine import _batched as B
 
-LIN = pm.BatchedSearch(max_nonlinear=0, fit_points=64, top_k=4)  # closed forms only: no compile
+LIN = pm.BatchedSearch(max_nonlinear=0, fit_points=64, top_k=4,  # closed forms only: no
+                       power_law=False)                           # compile, no seed
 
 
 def test_default_threshold_refuses_an_approximate_law():
@@ -143,3 +144,29 @@ def test_diversity_archive_expands_elites_and_resumes_exactly():
     assert len(plain.memory["frontier"]) == 2 and not plain.memory["archive"]
     with pytest.raises(ValueError, match="diversity"):
         pm.BatchedSearch(diversity=-1)
+
+
+def test_power_law_seed_finds_a_product_of_powers_first():
+    """q**2 a**2 / (6 pi eps c**3) (Feynman I.32.5): the seed is the first child, a match."""
+    rng = np.random.default_rng(3)
+    X = {k: rng.uniform(1, 5, 400) for k in ("q", "a", "epsilon", "c")}
+    X["theta"] = rng.uniform(-1, 1, 400)  # changes sign: left out of the power law
+    y = X["q"] ** 2 * X["a"] ** 2 / (6 * np.pi * X["epsilon"] * X["c"] ** 3)
+    res = pm.regress(X, y, key=jax.random.key(0), max_iterations=1)
+    assert res.matched and res.evaluations == 1, res.program
+    assert str(res.program.rounded(3)) == \
+        "(y (* 0.0531 (/ (* (square q) (square a)) (* epsilon (cube c)))))"
+    (expr, key, st), = B._power_law_seeds(_ctx_for({"x": X["q"], "r": X["a"]},
+                                                   X["q"] * np.sqrt(X["a"])))
+    assert expr.fn == "*" and isinstance(expr.args[0], pm.Param)
+    assert expr.args[1] == pm.Call("*", (pm.Var("x"), pm.Call("sqrt", (pm.Var("r"),))))
+    assert st == B._stats(expr) and key == pm.fast_key(expr)
+    assert B._power_law_seeds(_ctx_for({"x": X["q"]}, X["theta"])) == []  # y changes sign
+    assert B._power_law_seeds(_ctx_for({"x": X["theta"]}, X["q"])) == []  # no power law
+    assert pm.BatchedSearch().power_law and not LIN.power_law
+
+
+def _ctx_for(X, y):
+    trace = pm.Trace(X, ["y"] * len(y), y)
+    spec = pm.Spec(actions={"y": 1}, functions=pm.SR_FUNCTIONS, e_max=1e-5)
+    return B._Ctx(trace, spec, B.BatchedSearch(), jax.random.key(0), pm.SearchConfig())
