@@ -400,14 +400,15 @@ def _judge(model, truth, ranges, sig, seed):
         return "numeric"  # numerically constant; too large to confirm symbolically in time
     tests = [m - t] if diff <= 1e-6 else []
     tests += [m / t] if ratio <= 1e-6 else []
+    fired = []  # sympy may swallow the TimeoutError: the alarm's flag decides
     try:
-        with _time_limit(SIMPLIFY_SECONDS):
+        with _time_limit(SIMPLIFY_SECONDS, fired):
             for e in tests:
                 if _is_constant(e, ranges):
-                    return "symbolic"
+                    return "numeric" if fired else "symbolic"
     except TimeoutError:
         return "numeric"
-    return "no"
+    return "numeric" if fired else "no"
 
 
 def _is_constant(e, ranges) -> bool:
@@ -420,14 +421,16 @@ def _is_constant(e, ranges) -> bool:
 
 
 @contextlib.contextmanager
-def _time_limit(seconds):
-    """Raises TimeoutError in the block after `seconds` (main thread; elsewhere no limit)."""
+def _time_limit(seconds, fired: list):
+    """Raises TimeoutError in the block after `seconds` and appends to `fired` (main thread;
+    elsewhere no limit)."""
     if threading.current_thread() is not threading.main_thread() or \
             not hasattr(signal, "setitimer"):
         yield
         return
 
     def alarm(*_):
+        fired.append(True)
         raise TimeoutError
 
     old = signal.signal(signal.SIGALRM, alarm)

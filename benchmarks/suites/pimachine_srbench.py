@@ -52,7 +52,6 @@ from benchmarks import Setting, register
 from benchmarks.suites._srbench import (
     FEYNMAN_15,
     STROGATZ,
-    exact_recovery,
     feynman_data,
     feynman_problems,
     judge,
@@ -393,8 +392,11 @@ def _load_rows(path: Path) -> dict:
 
 def _solve(m, prob, Xtr, ytr, Xte, yte, budget, seed, noise):
     """One method on one problem: the result row (without the key fields)."""
+    verdicts = {}  # one verdict per model: the row's `exact` and `judge` agree
+
     def check(expr):
-        return exact_recovery(expr, prob["truth"], prob["ranges"])
+        verdicts[str(expr)] = v = judge(expr, prob["truth"], prob["ranges"])
+        return v != "no"
     try:
         out = RUNNERS[m](Xtr, ytr, budget, seed, noise, check)
     except Exception as e:  # a peer crashing on one problem is a failure
@@ -407,7 +409,7 @@ def _solve(m, prob, Xtr, ytr, Xte, yte, budget, seed, noise):
         size = model_size(expr) if expr is not None else 0
     except (ValueError, TypeError, ArithmeticError, RecursionError):
         r2, size = float("-inf"), 0
-    verdict = judge(expr, prob["truth"], prob["ranges"]) if out["exact"] else "no"
+    verdict = verdicts.get(str(expr), "no") if out["exact"] else "no"
     return dict(set=prob["set"], exact=bool(out["exact"]), judge=verdict, r2=r2, size=size,
                 seconds=out["seconds"], found_s=out["found"], evaluated=out["evaluated"],
                 compile_s=out.get("compile", 0.0), model=out["text"])

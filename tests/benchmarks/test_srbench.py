@@ -188,3 +188,15 @@ def test_results_jsonl_resumes(tmp_path):
     assert set(rows) == {("I.12.1", 0.0, 0, "pyoperon", 2.0), ("I.12.1", 0.0, 0, "pyoperon", 5.0)}
     assert rows[("I.12.1", 0.0, 0, "pyoperon", 2.0)]["exact"] is True
     assert _load_rows(tmp_path / "missing.jsonl") == {}
+
+
+def test_judge_out_of_time_is_numeric_not_no(monkeypatch):
+    """simplify cut by the time limit (even where sympy swallows the TimeoutError) leaves
+    the numeric verdict; it never turns a numerically exact model into "no"."""
+    import benchmarks.suites._srbench as sr
+    formula, ranges = I_10_7
+    truth = parse_formula(formula, list(ranges))
+    model = parse_formula("m_0*c/sqrt(c**2 - v**2)", list(ranges))
+    monkeypatch.setattr(sr, "SIMPLIFY_SECONDS", 1e-4)
+    assert judge(model, truth, ranges) == "numeric"
+    assert judge(parse_formula("m_0 + m_0*v/c**2", list(ranges)), truth, ranges) == "no"
