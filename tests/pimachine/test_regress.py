@@ -44,20 +44,19 @@ def test_default_threshold_accepts_the_exact_law():
 
 
 def test_max_seconds_governs_without_max_iterations():
-    """No law in reach (sin without sin): the search runs to its budget, past the 100
-    iterations that used to cap it silently."""
+    """No law in reach (sin without sin): without max_iterations the search runs to its
+    budget (3x what 100 iterations take here), past the 100 iterations that used to cap it."""
     x = np.linspace(0.5, 3.0, 16)
     cfg = pm.BatchedSearch(max_nonlinear=0, top_k=1, max_children=4, fit_points=16)
+    kw = dict(key=jax.random.key(0), functions=("+", "*"), config=cfg)
+    capped = pm.regress({"x": x}, np.sin(3 * x), **kw)  # no budget: 100 iterations
+    assert capped.iterations == 100 and not capped.matched
+    budget = 3 * capped.seconds + 0.1
     t0 = time.perf_counter()
-    res = pm.regress({"x": x}, np.sin(3 * x), key=jax.random.key(0), functions=("+", "*"),
-                     config=cfg, max_seconds=1.0)
+    res = pm.regress({"x": x}, np.sin(3 * x), max_seconds=budget, **kw)
     wall = time.perf_counter() - t0
-    assert not res.matched
-    assert res.iterations > 100, res.iterations
-    assert 1.0 <= res.seconds < 1.5 and wall < 3.0
-    capped = pm.regress({"x": x}, np.sin(3 * x), key=jax.random.key(0),
-                        functions=("+", "*"), config=cfg)  # no budget: 100 iterations
-    assert capped.iterations == 100
+    assert not res.matched and res.iterations > 100, res.iterations
+    assert budget <= res.seconds < 1.5 * budget and wall < 2 * budget + 1.0
 
 
 def test_two_dimensional_targets_are_refused_with_the_column_recipe():
