@@ -195,3 +195,46 @@ def test_variable_snapping_switches_to_better_variable():
                     jnp.asarray(new), tr, cfg0)
     assert np.all(np.asarray(res0.vidx)[:, 0, 0] == 0)
     assert np.all(np.asarray(res0.loss) > 5 * np.asarray(res.loss))
+
+
+def test_adagrad_accumulator_resets_when_a_variable_snaps():
+    # Two candidates of one program shape: candidate 0 reads x and snaps to v (= x + 0.1, the
+    # variable the target 2 v needs) in the first step; candidate 1 reads v already and never
+    # switches. AdaGrad (optax.scale_by_rss, accumulator 0.1, eps 1e-7) steps
+    #   p_{i+1} = p_i - lr_i * g_i / sqrt(acc_i + g_i^2 + 1e-7),
+    # with lr_i = lr * final_lr_factor^(i / steps): lr_0 = 1, lr_1 = 0.25^(1/2) = 0.5.
+    # After a switch the accumulator restarts at 0.1 (thesis sec. 5.4.2), so candidate 0's
+    # second step divides by sqrt(0.1 + g_1^2) and candidate 1's by sqrt(0.1 + g_0^2 + g_1^2).
+    t = np.linspace(0, 3, 20)
+    x = np.sin(t)
+    trace = pm.Trace({"x": x, "v": x + 0.1}, ["accel"] * 20, 2.0 * (x + 0.1))
+    cap = Capacity(1, 8, 4, 4, 4, 1)
+    encs = [encode(pm.parse(f"(accel (* 1.5 {name}))"), cap, functions=FNS,
+                   var_index={"x": 0, "v": 1}, var_dims={"x": 1, "v": 1},
+                   action_index={"accel": 0}) for name in "xv"]
+    tr = make_trace_arrays(trace, mode="per_step", K=1, W=1, var_order=["x", "v"],
+                           action_index={"accel": 0}, d_max=3.0, e_max=0.01)
+    tape, params, vidx = stack_encoded(encs)
+    tape = Tape(*map(jnp.asarray, tape))
+    new = jnp.ones((2, 4), bool)  # full learning rate
+    ecfg = EvalConfig(FNS, cap.S)
+
+    def run(steps):
+        cfg = OptConfig(ecfg, steps=steps, learning_rate=1.0, snap_steps=2, var_lr=0.5,
+                        final_lr_factor=0.25)
+        return optimise(tape, jnp.asarray(params), jnp.asarray(vidx), new, tr, cfg)
+
+    one, two = run(1), run(2)
+    np.testing.assert_array_equal(np.asarray(one.switches), [1, 0])
+    np.testing.assert_array_equal(np.asarray(one.vidx)[:, 0, 0], [1, 1])
+    # (candidate 0 may switch again in step 2: that resets only what step 3 would use)
+    assert int(two.switches[1]) == 0
+    g0 = np.asarray(value_and_grads(tape, jnp.asarray(params), jnp.asarray(vidx), tr, ecfg)[1][0])
+    p1 = np.asarray(one.params)
+    g1 = np.asarray(value_and_grads(tape, one.params, one.vidx, tr, ecfg)[1][0])
+    assert np.all(np.abs(g0[:, 0, 0]) > 0.1) and np.all(np.abs(g1[:, 0, 0]) > 0.1)
+    want_p1 = params - g0 / np.sqrt(0.1 + g0**2 + 1e-7)
+    np.testing.assert_allclose(p1, want_p1, rtol=1e-5, atol=1e-6)  # float32, ~10 eps
+    acc = np.stack([0.1 + g1[0] ** 2, 0.1 + g0[1] ** 2 + g1[1] ** 2])  # reset / kept
+    want_p2 = p1 - 0.5 * g1 / np.sqrt(acc + 1e-7)
+    np.testing.assert_allclose(np.asarray(two.params), want_p2, rtol=1e-5, atol=1e-6)
