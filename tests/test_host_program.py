@@ -79,13 +79,19 @@ def test_wrong_shape_names_program_and_shapes():
     prog = jaxabs.host_program(
         lambda s: np.zeros((s.shape[0], 3), np.float32), (1,), jnp.float32, name="bad_shape"
     )
-    with pytest.raises(Exception, match=r"bad_shape.*shape \(4, 3\), expected \(4, 1\)"):
-        jax.block_until_ready(jax.jit(prog)(jnp.zeros((4, 2))))
+    with pytest.raises(jaxabs.HostProgramError,
+                       match=r"^host program 'bad_shape' returned actions of shape \(4, 3\), "
+                             r"expected \(4, 1\) \(batch 4 x action_shape \(1,\)\)"):
+        with jaxabs.host_program_errors():
+            jax.block_until_ready(jax.jit(prog)(jnp.zeros((4, 2))))
 
 
 def test_wrong_dtype_is_an_error_unless_cast_allowed():
     prog = jaxabs.host_program(lambda s: np.zeros((s.shape[0], 1)), (1,), jnp.float32, name="f64")
-    with pytest.raises(Exception, match=r"f64.*dtype float64, expected float32"):
+    with pytest.raises(jaxabs.HostProgramError,
+                       match=r"^host program 'f64' returned dtype float64, expected float32 "
+                             r"\(return np.asarray\(actions, dtype='float32'\) or pass "
+                             r"strict_dtype=False"):
         jax.block_until_ready(prog(jnp.zeros((2, 2))))
     lenient = jaxabs.host_program(
         lambda s: np.ones((s.shape[0], 1)), (1,), jnp.float32, strict_dtype=False
@@ -98,7 +104,14 @@ def test_exception_inside_program_is_reported_with_its_name():
         raise KeyError("no such symbol")
 
     prog = jaxabs.host_program(broken, (1,), jnp.float32)
-    with pytest.raises(Exception, match=r"host program 'broken' raised KeyError"):
+    with pytest.raises(jaxabs.HostProgramError,
+                       match=r"^host program 'broken' raised KeyError: 'no such symbol' \(call 1, "
+                             r"symbols of shape \(2, 2\), dtype float32\)"):
+        with jaxabs.host_program_errors():
+            jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
+    # Without the context manager JAX's own runtime error carries the same text.
+    with pytest.raises(jax.errors.JaxRuntimeError, match=r"HostProgramError: host program "
+                                                         r"'broken' raised KeyError.*call 2"):
         jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
 
 
@@ -124,7 +137,10 @@ def test_nonfinite_actions_are_an_error_naming_the_row():
 
     prog = jaxabs.host_program(nan_on_negative, (1,), jnp.float32)
     np.testing.assert_allclose(prog(jnp.ones((2, 2))), np.ones((2, 1)))
-    with pytest.raises(Exception, match=r"nan_on_negative.*non-finite.*1 of 3 batch rows.*row 2"):
+    with pytest.raises(jaxabs.HostProgramError,
+                       match=r"^host program 'nan_on_negative' returned non-finite actions "
+                             r"\(NaN/inf\) for 1 of 3 batch rows \(first: row 2, symbols "
+                             r"\[-1.0, 0.0\]\) in call 2; pass allow_nonfinite=True"):
         jax.block_until_ready(prog(jnp.array([[1.0, 0], [2, 0], [-1, 0]])))
     lenient = jaxabs.host_program(nan_on_negative, (1,), jnp.float32, allow_nonfinite=True)
     assert np.isnan(np.asarray(lenient(jnp.array([[-1.0, 0]])))).all()
@@ -141,15 +157,18 @@ def test_hanging_program_times_out_with_clear_error():
 
     prog = jaxabs.host_program(hang, (1,), jnp.float32, timeout=0.2)
     try:
-        with pytest.raises(Exception, match=r"'hang' did not return within 0.2 s \(call 1"):
-            jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
+        with pytest.raises(jaxabs.HostProgramError,
+                           match=r"^host program 'hang' did not return within 0.2 s \(call 1, "
+                                 r"symbols of shape \(2, 2\)\); it is left running"):
+            with jaxabs.host_program_errors():
+                jax.block_until_ready(jax.jit(prog)(jnp.zeros((2, 2))))
     finally:
         release.set()
     fast = jaxabs.host_program(
         lambda s: np.zeros((s.shape[0], 1), np.float32), (1,), jnp.float32, timeout=5.0
     )
     np.testing.assert_array_equal(fast(jnp.zeros((3, 2))), np.zeros((3, 1)))
-    with pytest.raises(ValueError, match="timeout"):
+    with pytest.raises(ValueError, match=r"^host_program: `timeout` must be .*> 0"):
         jaxabs.host_program(hang, (1,), jnp.float32, timeout=0)
 
 
@@ -258,3 +277,41 @@ def test_host_program_fingerprint_is_its_content():
     before = fingerprint(a)
     a(jnp.ones((2, 1)))  # the call counter is not part of it
     assert fingerprint(a) == before != fingerprint(b)
+
+
+def test_a_call_after_a_timeout_runs_on_a_fresh_worker():
+    # The first call hangs (until released) and times out; the hung worker cannot be killed,
+    # so the next call must get a new one. On the old single worker it would queue behind the
+    # hung call and time out too.
+    import threading
+
+    release = threading.Event()
+    seen = []
+
+    def slow_once(s):
+        seen.append((threading.current_thread().name, threading.get_ident()))
+        if len(seen) == 1:
+            release.wait(10.0)
+        return np.full((s.shape[0], 1), len(seen), np.float32)
+
+    prog = jaxabs.host_program(slow_once, (1,), jnp.float32, timeout=0.3)
+    try:
+        with pytest.raises(jaxabs.HostProgramError, match=r"did not return within 0.3 s \(call 1"):
+            prog(jnp.zeros((2, 2)))
+        np.testing.assert_array_equal(prog(jnp.zeros((3, 2))), np.full((3, 1), 2.0))
+        np.testing.assert_array_equal(prog(jnp.zeros((1, 2))), np.full((1, 1), 3.0))
+    finally:
+        release.set()
+    assert prog.calls == 3
+    # Thread ids: the hung thread is still alive at the second call, so a new worker has
+    # another id; the third call reuses the second worker.
+    assert seen[1][1] != seen[0][1] and seen[2][1] == seen[1][1]
+    assert all(n.startswith("host_program-slow_once") for n, _ in seen)
+
+
+@pytest.mark.parametrize("shape", [(-1,), (2, -3)])
+def test_negative_action_shape_is_refused(shape):
+    i = shape.index(min(shape))
+    with pytest.raises(ValueError, match=rf"^host_program: `action_shape\[{i}\]` must be an int "
+                                         rf">= 0, got int {min(shape)}\."):
+        jaxabs.host_program(lambda s: s, shape, jnp.float32)

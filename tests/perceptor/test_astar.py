@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxabs import HostProgramError, host_program_errors
 from jaxabs.perceptor.programs._astar import (
     AT_GOAL_ACTION,
     PICK_ACTION,
@@ -142,5 +143,7 @@ def test_bad_inputs():
         astar("swim")
     with pytest.raises(ValueError, match="rows"):
         astar_jax()(jnp.zeros((3, 5), jnp.int32))
-    with pytest.raises(Exception, match="rows"):
-        jax.jit(astar("collect_wood"))(jnp.zeros((3, 6), jnp.int32))
+    with pytest.raises(HostProgramError, match=r"^host program 'astar' raised ValueError: "
+                       r"astar\('collect_wood'\): rows must be \[B, 5\], got \(3, 6\)"):
+        with host_program_errors():
+            jax.jit(astar("collect_wood"))(jnp.zeros((3, 6), jnp.int32))
