@@ -99,9 +99,10 @@ def test_importance_sampling_posterior_equals_dp(key):
     seg_is = glide.infer_segments(fix, plans, key=key, num_samples=100_000, method="is", **kw)
     seg_dp = glide.infer_segments(fix, plans, key=key, method="dp", **kw)
     ess = float(seg_is.ess)
-    assert 1000 < ess <= 100_000
+    assert ess > 1000  # weakly informative: the prior proposal keeps >= 1% of the samples
     w = np.exp(np.asarray(seg_is.extras.log_weights, np.float64))
-    np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-4)
+    np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-4)  # float32 log-weights, 1e5 terms
+    np.testing.assert_allclose(ess, 1.0 / np.sum(w**2), rtol=1e-3)  # Kish's ESS, float32
     c = np.asarray(seg_is.extras.sample_cuts, np.float64)
     mean = w @ c
     sd = np.sqrt(np.maximum(w @ c ** 2 - mean ** 2, 1e-12))

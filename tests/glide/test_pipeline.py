@@ -55,13 +55,25 @@ def test_simulate_statistics_and_determinism(demo, fixations):
     again = glide.simulate(jax.random.key(3), render=False)
     np.testing.assert_array_equal(again.gaze_px, demo.gaze_px)
     f, labels, cal = fixations
-    assert 300 <= len(f) <= 1500
+    # Each action's dwell lasts dwell_s = (0.8, 1.4) s at 60 Hz: 48 to 84 gaze samples.
+    per_segment = np.bincount(demo.labels)
+    assert np.all((per_segment[::2] >= 48) & (per_segment[::2] <= 84)), per_segment[::2]
+    assert len(per_segment) == 2 * len(demo.plan) - 1
     assert np.all(np.diff(labels) >= 0) and labels.max() == 2 * len(demo.plan) - 2
+    # Only gaze rays missing the table plane are dropped (seed 3: 7 of 710).
+    assert len(labels) == len(f) and len(demo.gaze_px) - 10 <= len(f) < len(demo.gaze_px)
     rates = glide.fit_rates(f, labels, d_max=1.2)
-    # thesis 3.5.1: 0.81 cm within actions, 6.29 cm in transitions (ours: same order)
-    assert 0.004 < rates["mean_step_action"] < 0.02
-    assert 0.03 < rates["mean_step_transition"] < 0.12
-    np.testing.assert_allclose(rates["lambda_m"], 1 / rates["mean_step_action"])
+    # eq. 14-15 by hand: consecutive steps inside one segment, even = action, odd = transition.
+    d = np.linalg.norm(np.diff(f, axis=0), axis=1)
+    same = labels[1:] == labels[:-1]
+    d_act, d_tr = d[same & (labels[1:] % 2 == 0)], d[same & (labels[1:] % 2 == 1)]
+    np.testing.assert_allclose(rates["mean_step_action"], d_act.mean(), rtol=1e-12)  # float64
+    np.testing.assert_allclose(rates["mean_step_transition"], d_tr.mean(), rtol=1e-12)
+    np.testing.assert_allclose(rates["lambda_m"], 1 / d_act.mean(), rtol=1e-12)
+    np.testing.assert_allclose(rates["lambda_s"], 1 / (1.2 - d_tr).mean(), rtol=1e-12)
+    # thesis 3.5.1: 0.81 cm within actions, 6.29 cm in transitions; the simulator's
+    # cluster_step and transition step set ours (1.4 cm and 6.0 cm on this seed).
+    assert d_act.mean() < 0.25 * d_tr.mean()
     assert cal.residual < 0.01
 
 
@@ -106,8 +118,9 @@ def test_methods_share_result_type(demo, fixations):
         c = np.asarray(s.cuts)
         assert c.shape == (2 * len(demo.plan),) and c[0] == 0 and c[-1] == len(f)
         assert np.all(np.diff(c) >= 0)
-    assert float(s_is.ess) >= 1.0 and float(s_is.ess) <= 2000
-    np.testing.assert_allclose(np.exp(np.asarray(s_is.extras.log_weights)).sum(), 1.0, rtol=1e-3)
+    w = np.exp(np.asarray(s_is.extras.log_weights, np.float64))
+    np.testing.assert_allclose(w.sum(), 1.0, rtol=1e-4)  # float32 log-weights, 2000 terms
+    np.testing.assert_allclose(float(s_is.ess), 1.0 / np.sum(w**2), rtol=1e-3)  # Kish's ESS
     marg = np.exp(np.asarray(s_dp.extras.log_marginals))
     np.testing.assert_allclose(marg.sum(1), 1.0, rtol=1e-3)
     with pytest.raises(ValueError, match="method"):

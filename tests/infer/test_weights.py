@@ -28,7 +28,6 @@ def test_weight_stats_matches_numpy(key):
     np.testing.assert_allclose(st.ess, ess, rtol=1e-4)
     np.testing.assert_allclose(st.log_evidence, log_z, rtol=1e-5)
     np.testing.assert_allclose(st.log_evidence_stderr, se, rtol=1e-3)
-    assert float(st.ess) >= 1.0 and float(st.ess) <= 500.0
 
 
 def test_weight_stats_extremes():
