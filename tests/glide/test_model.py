@@ -94,4 +94,8 @@ def test_gamma_sampler_against_scipy(key):
     w = np.asarray(jax.jit(lambda k: FastDirichlet(jnp.array([2.0, 3.0, 5.0])).sample(
         k, (50_000,)))(key))
     np.testing.assert_allclose(w.sum(1), 1.0, rtol=1e-5)
-    np.testing.assert_allclose(w.mean(0), [0.2, 0.3, 0.5], atol=5e-3)
+    # Dirichlet(a) means a / a0 with Var = a (a0 - a) / (a0^2 (a0 + 1)); tolerance 4.5 SE of
+    # the mean of 50 000 draws (5.4e-4 to 6.7e-4), seeds 0-4 pass.
+    a = np.array([2.0, 3.0, 5.0])
+    se = np.sqrt(a * (10 - a) / (100 * 11) / 50_000)
+    assert np.all(np.abs(w.mean(0) - a / 10) < 4.5 * se), (w.mean(0), se)

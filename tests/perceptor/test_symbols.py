@@ -9,6 +9,8 @@ import scipy.stats
 from jaxabs import perceptor as pc
 from jaxabs.testing import check_jit_vmap
 
+Z_MC = 4.5  # Monte Carlo tolerances: this many standard errors
+
 
 def test_gaussian_log_prob_and_entropy_vs_scipy(key):
     sp = pc.GaussianSymbols(3, std_floor=0.0)  # the head's second half is log std
@@ -26,8 +28,11 @@ def test_gaussian_sample_moments_and_relaxed(key):
     sp = pc.GaussianSymbols(2, std_floor=0.0)
     head = jnp.broadcast_to(jnp.array([1.0, -2.0, np.log(0.5), 0.0]), (20000, 4))
     sym, noise = sp.sample(key, head)
-    np.testing.assert_allclose(sym.mean(0), [1.0, -2.0], atol=3 * 1.0 / np.sqrt(20000) * 1.5)
-    np.testing.assert_allclose(sym.std(0), [0.5, 1.0], rtol=0.03)
+    # Monte Carlo tolerances: Z_MC = 4.5 standard errors (two-sided p = 7e-6 a comparison);
+    # SE(mean) = std / sqrt(N), SE(std) / std = 1 / sqrt(2 N) (Gaussian). Seeds 0-4 pass.
+    n, std = 20000, np.array([0.5, 1.0])
+    assert np.all(np.abs(np.asarray(sym.mean(0)) - [1.0, -2.0]) < Z_MC * std / np.sqrt(n))
+    np.testing.assert_allclose(sym.std(0), std, rtol=Z_MC / np.sqrt(2 * n))
     np.testing.assert_allclose(sp.relaxed(head, noise), sym, rtol=1e-6)
     np.testing.assert_allclose(sp.mode(head)[0], [1.0, -2.0])
 
@@ -40,7 +45,8 @@ def test_categorical_log_prob_sample_and_relaxed(key):
     assert sym.shape == (30000, 2) and sym.dtype == jnp.int32
     p0 = np.exp(logits[:3]) / np.exp(logits[:3]).sum()
     freq = np.bincount(np.asarray(sym[:, 0]), minlength=3) / 30000
-    np.testing.assert_allclose(freq, p0, atol=0.015)
+    se = np.sqrt(p0 * (1 - p0) / 30000)  # binomial standard error of each frequency
+    assert np.all(np.abs(freq - p0) < Z_MC * se), (freq, p0, se)
     lp = sp.log_prob(head[:2], jnp.array([[2, 0], [0, 1]]))
     p1 = np.exp(logits[3:]) / np.exp(logits[3:]).sum()
     np.testing.assert_allclose(lp, [np.log(p0[2] * p1[0]), np.log(p0[0] * p1[1])], rtol=1e-5)
