@@ -25,6 +25,12 @@ def _alg1_loglik(fix, cuts, lam_m, lam_s, d_max):
     return total
 
 
+# float32 prefix sums against a float64 transcription: the worst relative error over 5 seeds
+# x 5 segmentations is 3.4e-7 (3 float32 eps) on log-likelihoods of order 300; rtol 2e-6
+# (17 eps) leaves a 6x margin.
+RTOL_LL = 2e-6
+
+
 def test_prefix_sum_likelihood_matches_alg1(key):
     rng = np.random.default_rng(0)
     fix = rng.uniform(-0.4, 0.4, (60, 2))
@@ -34,16 +40,16 @@ def test_prefix_sum_likelihood_matches_alg1(key):
         cuts = np.concatenate([[0], inner, [60]]).astype(np.int32)
         got = glide.segmentation_loglik(jnp.asarray(cuts), prefix, 80.0, 2.0, 1.2)
         np.testing.assert_allclose(float(got), _alg1_loglik(fix, cuts, 80.0, 2.0, 1.2),
-                                   rtol=1e-4, atol=1e-3)
+                                   rtol=RTOL_LL)
     # empty and single-fixation segments contribute nothing
     cuts = jnp.array([0, 0, 1, 1, 30, 60], jnp.int32)
     np.testing.assert_allclose(
         float(glide.segmentation_loglik(cuts, prefix, 80.0, 2.0, 1.2)),
-        _alg1_loglik(fix, np.asarray(cuts), 80.0, 2.0, 1.2), rtol=1e-4, atol=1e-3)
+        _alg1_loglik(fix, np.asarray(cuts), 80.0, 2.0, 1.2), rtol=RTOL_LL)
     f = lambda c, p: glide.segmentation_loglik(c, p, 80.0, 2.0, 1.2)  # noqa: E731
     check_jit_vmap(f, [(jnp.asarray([0, 10, 20, 60]), prefix),
-                       (jnp.asarray([0, 5, 40, 60]), prefix)], in_axes=(0, None), rtol=1e-5,
-                   atol=1e-3)
+                       (jnp.asarray([0, 5, 40, 60]), prefix)], in_axes=(0, None),
+                   rtol=RTOL_LL, atol=0)
 
 
 def test_model_sites_against_scipy(key):
@@ -62,7 +68,9 @@ def test_model_sites_against_scipy(key):
         return (plan, tr["plan"]["fn"].log_prob(plan), w, tr["proportions"]["fn"].log_prob(w),
                 tr["cuts"]["value"], f["fn"].log_prob(f["value"]))
 
-    out = [np.asarray(x) for x in sites(jax.random.split(key, 8))]
+    # 24 draws: both plans appear but with probability 0.3^24 + 0.7^24 = 2e-4 (8 draws
+    # missed one on seed 3).
+    out = [np.asarray(x) for x in sites(jax.random.split(key, 24))]
     assert set(out[0].tolist()) == {0, 1}
     for plan, lp_plan, w, lp_w, cuts, factor in zip(*out, strict=True):
         plan = int(plan)
@@ -74,7 +82,7 @@ def test_model_sites_against_scipy(key):
         if plan == 1:  # padded components are empty
             assert cuts[3] == cuts[4] == cuts[5] == 50
         np.testing.assert_allclose(factor, _alg1_loglik(np.asarray(fix), cuts, 80.0, 2.0, 1.2),
-                                   rtol=1e-4, atol=1e-3)
+                                   rtol=RTOL_LL)
 
 
 def test_cuts_from_proportions_rounding():
