@@ -126,7 +126,11 @@ def test_gradients_match_finite_differences():
                 lh = value_and_grads(tape, jnp.asarray(hi), jnp.asarray(vidx), tr, cfg)[0][b]
                 ll = value_and_grads(tape, jnp.asarray(lo), jnp.asarray(vidx), tr, cfg)[0][b]
                 fd = (float(lh) - float(ll)) / (2 * eps)
-                np.testing.assert_allclose(gp[b, j, w], fd, rtol=2e-2, atol=2e-2)
+                # Each loss is quadratic in one parameter, so the central difference is exact
+                # up to float32 rounding of the two losses: 8 ulps of the loss / (2 eps)
+                # (the worst over 5 seeds is 2.8 ulps).
+                ulp = float(np.spacing(np.float32(max(abs(float(lh)), abs(float(ll))))))
+                np.testing.assert_allclose(gp[b, j, w], fd, rtol=0, atol=8 * ulp / (2 * eps))
         # unused slots get no gradient
         assert np.all(gp[b, encs[b].needs[3]:] == 0)
     assert np.all(np.isfinite(np.asarray(gv)))
