@@ -15,7 +15,19 @@ of mutants per module; cosmic-ray mutates the files of the tree it runs in and t
 command per session (no per-module test selection); mutmut 3 runs one whole test selection
 through its trampolines and has no sampling. This runner is ~300 lines and has all three.
 
-    python -m benchmarks.mutation --modules jaxabs/glide --per-module 6 --seed 0
+How to run it. It is CPU-heavy (one pytest process per mutant, 10 s to 4 min each): run it
+niced, on a sample, in pieces. The scope is `TESTS` (the issue-27 modules); `--modules` takes
+path prefixes. `--per-module N --seed S` picks the same N mutants of a module every time, so
+a run stopped (Ctrl-C, `kill`, or `--budget-minutes` reached) and started again with the same
+arguments continues where it stopped; results accumulate in `results/mutation.json` (ignored
+by git). After adding tests, `--retry-survivors` runs the survivors again (a mutant killed
+stays killed when tests are only added). `--report` prints the per-module score and the
+survivors without running anything; a survivor is either killed by a new test or argued
+equivalent in `mutation_equivalents.json` (file, original and mutated line, reason).
+
+    nice -n 15 python -m benchmarks.mutation --per-module 3 --seed 27 --budget-minutes 60
+    nice -n 15 python -m benchmarks.mutation --modules jaxabs/glide --per-module 6 --seed 0
+    python -m benchmarks.mutation --retry-survivors --per-module 3 --seed 27
     python -m benchmarks.mutation --list --modules jaxabs/infer/_enumerate.py
     python -m benchmarks.mutation --report          # table of what the results file holds
 """
@@ -30,6 +42,7 @@ import json
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -44,11 +57,12 @@ EQUIVALENTS = Path(__file__).with_name("mutation_equivalents.json")
 # Known-answer tests first: pytest runs files in the order given and stops at the first failure.
 _KNOWN = "tests/glide/test_known_answers.py"
 _GLIDE = ["tests/glide/test_dp.py", "tests/glide/test_model.py"]
+_RL = ["tests/perceptor/test_known_answers_rl.py", "tests/perceptor/test_loss_pieces.py"]
 TESTS: dict[str, list[str]] = {
-    "jaxabs/perceptor/_train.py": ["tests/perceptor/test_train.py"],
-    "jaxabs/perceptor/_ppo.py": ["tests/perceptor/test_train.py",
-                                 "tests/perceptor/test_baselines.py"],
-    "jaxabs/perceptor/_symbols.py": ["tests/perceptor/test_symbols.py"],
+    "jaxabs/perceptor/_train.py": [*_RL, "tests/perceptor/test_train.py"],
+    "jaxabs/perceptor/_ppo.py": [*_RL, "tests/perceptor/test_baselines.py"],
+    "jaxabs/perceptor/_symbols.py": ["tests/perceptor/test_symbols.py",
+                                     "tests/perceptor/test_loss_pieces.py"],
     "jaxabs/pimachine/_interpreter.py": ["tests/pimachine/test_interpreter.py"],
     "jaxabs/pimachine/_tape.py": ["tests/pimachine/test_interpreter.py"],
     "jaxabs/pimachine/_optimise.py": ["tests/pimachine/test_interpreter.py",
@@ -272,18 +286,24 @@ def run_tests(scratch: Path, tests: list[str], timeout: float) -> tuple[str, flo
     return ("survived" if r.returncode == 0 else "killed"), time.monotonic() - t0
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt  # `kill PID` stops between writes and removes the scratch copy
+
+
 def run(files: list[str], *, per_module: int | None, seed: int, results_path: Path,
         timeout: float | None = None, root: Path = ROOT, tests_map: dict | None = None,
-        retry_survivors: bool = False, log=print) -> dict:
+        retry_survivors: bool = False, budget_s: float | None = None, log=print) -> dict:
     """Runs the sampled mutants of `files` not yet in `results_path`; returns the results dict.
 
     `tests_map` (default `TESTS`) maps each file to its test files; `retry_survivors` runs the
-    survivors of `files` again (after tests were added: results are keyed by module content)."""
+    survivors of `files` again (after tests were added: results are keyed by module content);
+    `budget_s` stops starting new mutants after that many seconds (rerun to continue)."""
     tests_map = TESTS if tests_map is None else tests_map
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     if retry_survivors:
-        results = {k: r for k, r in results.items()
-                   if not (r["status"] == "survived" and r["file"] in files)}
+        retry = {k for k, r in results.items() if r["status"] == "survived" and r["file"] in files}
+        results = {k: r for k, r in results.items() if k not in retry}
+    t_start = time.monotonic()
     scratch = make_scratch(root)
     baseline: dict[tuple, float] = {}
     try:
@@ -291,6 +311,10 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
             text = (root / file).read_text()
             todo = [m for m in sample(mutants(file, root), per_module, seed, file)
                     if result_key(file, text, m) not in results]
+            if retry_survivors:   # also survivors outside this sample (other seeds or sizes)
+                done = {m.ident for m in todo}
+                todo += [m for m in mutants(file, root) if m.ident not in done
+                         and result_key(file, text, m) in retry]
             if not todo:
                 continue
             tests = tests_map[file]
@@ -304,6 +328,9 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
             target = scratch / file
             try:
                 for m in todo:
+                    if budget_s is not None and time.monotonic() - t_start > budget_s:
+                        log(f"budget of {budget_s:.0f} s spent: stopping (rerun to continue)")
+                        return results
                     target.write_text(m.source)
                     st, sec = run_tests(scratch, tests, limit)
                     results[result_key(file, text, m)] = {
@@ -376,6 +403,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", action="store_true", help="summarise the results file only")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="run the selected modules' survivors again (e.g. after adding tests)")
+    ap.add_argument("--budget-minutes", type=float, default=None,
+                    help="start no new mutant after this many minutes (rerun to continue)")
     a = ap.parse_args(argv)
     files = _select(a.modules)
     if a.list:
@@ -386,8 +415,14 @@ def main(argv: list[str] | None = None) -> int:
     if a.report:
         results = json.loads(a.results.read_text()) if a.results.exists() else {}
     else:
-        results = run(files, per_module=a.per_module, seed=a.seed, results_path=a.results,
-                      timeout=a.timeout, retry_survivors=a.retry_survivors)
+        signal.signal(signal.SIGTERM, _sigterm)
+        budget = None if a.budget_minutes is None else 60.0 * a.budget_minutes
+        try:
+            results = run(files, per_module=a.per_module, seed=a.seed, results_path=a.results,
+                          timeout=a.timeout, retry_survivors=a.retry_survivors, budget_s=budget)
+        except KeyboardInterrupt:
+            print("mutation: interrupted; rerun with the same arguments to continue")
+            results = json.loads(a.results.read_text()) if a.results.exists() else {}
     summary = summarise(results, files)
     a.summary.parent.mkdir(parents=True, exist_ok=True)
     a.summary.write_text(json.dumps(summary, indent=1))
