@@ -109,6 +109,28 @@ def _gae(reward, value, mask, gamma, lam):
     return adv, adv + value
 
 
+def _ppo_loss(network, symbols, config: PPOConfig) -> Callable:
+    """`loss(params, obs, act, old_logp, adv, ret, mask) -> (loss, (pg, vf, ent))` over a
+    flat minibatch: the clipped surrogate on standardised advantages, the value regression
+    on the GAE returns and the entropy bonus (all means over `mask`)."""
+
+    def loss_fn(params, obs, act, old_logp, adv, ret, mask):
+        head, value = network.apply(params, obs)
+        logp = symbols.log_prob(head, act)
+        ratio = jnp.exp(logp - old_logp)
+        count = jnp.maximum(mask.sum(), 1.0)
+        mean = lambda x: jnp.sum(x * mask) / count
+        a_mu = mean(adv)
+        adv = (adv - a_mu) / (jnp.sqrt(mean((adv - a_mu) ** 2)) + 1e-8)
+        pg = -mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - config.clip_eps,
+                                                     1 + config.clip_eps) * adv))
+        vf = mean((value - ret) ** 2)
+        ent = mean(symbols.entropy(head))
+        return pg + config.vf_coef * vf - config.ent_coef * ent, (pg, vf, ent)
+
+    return loss_fn
+
+
 def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
               config: PPOConfig = PPOConfig(), symbols=None,
               callback: Callable | None = None) -> tuple[PerceptorState, dict[str, np.ndarray]]:
@@ -164,19 +186,7 @@ def train_ppo(env, program: Callable | None = None, *, key: jax.Array,
     size = n * t
     mb = size // config.minibatches
 
-    def loss_fn(params, obs, act, old_logp, adv, ret, mask):
-        head, value = network.apply(params, obs)
-        logp = symbols.log_prob(head, act)
-        ratio = jnp.exp(logp - old_logp)
-        count = jnp.maximum(mask.sum(), 1.0)
-        mean = lambda x: jnp.sum(x * mask) / count
-        a_mu = mean(adv)
-        adv = (adv - a_mu) / (jnp.sqrt(mean((adv - a_mu) ** 2)) + 1e-8)
-        pg = -mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - config.clip_eps,
-                                                     1 + config.clip_eps) * adv))
-        vf = mean((value - ret) ** 2)
-        ent = mean(symbols.entropy(head))
-        return pg + config.vf_coef * vf - config.ent_coef * ent, (pg, vf, ent)
+    loss_fn = _ppo_loss(network, symbols, config)
 
     def iteration(state: PerceptorState):
         key, k_roll, k_perm = jax.random.split(_wrap(state.key), 3)

@@ -107,13 +107,21 @@ def test_importance_sampling_posterior_equals_dp(key):
     mean = w @ c
     sd = np.sqrt(np.maximum(w @ c ** 2 - mean ** 2, 1e-12))
     err = np.abs(mean - np.asarray(seg_dp.mean_cuts))[1:-1]
-    assert np.all(err < 3 * sd[1:-1] / np.sqrt(ess) + 0.15), (mean, seg_dp.mean_cuts, ess)
+    # Tolerances: Z = 4 Monte Carlo standard errors (sd / sqrt(ESS)). Over seeds 0-4 the IS
+    # means differ from the DP's by at most 2.7 SE (0.14 fixations), including the bias of the
+    # rounded continuous prior against its integer restriction (about -0.1 on the second cut).
+    z = 4.0
+    assert np.all(err < z * sd[1:-1] / np.sqrt(ess)), (mean, seg_dp.mean_cuts, ess)
     # ... and the data moved the posterior far from the prior mean (8, 16)
     assert np.all(np.abs(np.asarray(seg_dp.mean_cuts)[1:3] - [8.0, 16.0]) > 1.0)
-    np.testing.assert_allclose(np.asarray(seg_is.mean_cuts), mean, rtol=1e-3, atol=1e-2)
-    # the DP's evidence agrees with the IS estimate log mean(weights)
-    np.testing.assert_allclose(float(seg_is.log_evidence[0]), float(seg_dp.log_evidence[0]),
-                               atol=0.2)
+    # float32 weighted sums over 1e5 samples: at most 3.1e-3 from the float64 ones (5 seeds).
+    np.testing.assert_allclose(np.asarray(seg_is.mean_cuts), mean, rtol=0, atol=6e-3)
+    # The DP's evidence against the IS estimate log mean(weights): IS's delta-method SE is
+    # sqrt(1/ESS - 1/N) = 0.022; the continuous prior's normalisation puts the IS value
+    # 0.07 to 0.13 above the DP's over 5 seeds (a bias, always positive), so 0 < d < 0.13 + 3 SE.
+    se_is = np.sqrt(1 / ess - 1 / 100_000)
+    d = float(seg_is.log_evidence[0]) - float(seg_dp.log_evidence[0])
+    assert 0.0 < d < 0.134 + 3 * se_is, (d, se_is)
     # IS with the DP posterior as proposal targets the same (continuous-Dirichlet) posterior
     # with a far higher ESS per sample
     seg_q = glide.infer_segments(fix, plans, key=key, num_samples=4000, method="is-dp", **kw)
@@ -122,10 +130,12 @@ def test_importance_sampling_posterior_equals_dp(key):
     cq = np.asarray(seg_q.extras.sample_cuts, np.float64)
     mq = wq @ cq
     sdq = np.sqrt(np.maximum(wq @ cq ** 2 - mq ** 2, 1e-12))
-    tol = 3 * np.sqrt(sd ** 2 / ess + sdq ** 2 / float(seg_q.ess))
-    assert np.all(np.abs(mq - mean)[1:-1] < tol[1:-1] + 0.05), (mq, mean, tol)
+    # Same target, two independent estimates: Z SE of the difference (worst of 5 seeds 1.3 SE).
+    tol = z * np.sqrt(sd ** 2 / ess + sdq ** 2 / float(seg_q.ess))
+    assert np.all(np.abs(mq - mean)[1:-1] < tol[1:-1]), (mq, mean, tol)
+    se_q = np.sqrt(1 / float(seg_q.ess) - 1 / 4000)
     np.testing.assert_allclose(float(seg_q.log_evidence[0]), float(seg_is.log_evidence[0]),
-                               atol=0.05)
+                               atol=z * np.hypot(se_is, se_q))  # worst of 5 seeds 0.052
 
 
 def test_thesis_is_is_the_general_importance_engine(key):

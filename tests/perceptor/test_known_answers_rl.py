@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from jaxabs import perceptor as pc
-from jaxabs.perceptor._ppo import _gae
+from jaxabs.perceptor._ppo import _gae, _ppo_loss
 
 RTOL = 1e-6  # ~8 float32 eps over a few operations of order-1 values
 
@@ -231,3 +231,62 @@ def test_gamma_and_lambda_ranges_are_checked(bad):
         pc.TrainConfig(gamma=bad)
     with pytest.raises(ValueError, match=r"`gae_lambda` in \[0, 1\]"):
         pc.TrainConfig(gae_lambda=bad)
+
+
+def _ppo_case(mask):
+    net, sp = _Free(), pc.GaussianSymbols(1, std_floor=0.0, init_log_std=0.0)
+    params = net.init(jax.random.key(0), jnp.zeros((1, 1)))
+    cfg = pc.PPOConfig(num_episodes=2, episode_length=2, minibatches=1, clip_eps=0.2,
+                       vf_coef=0.5, ent_coef=0.01)
+    act = jnp.array([[1.0], [0.0], [0.0], [2.0]])
+    logp_now = jnp.asarray(np.array([-0.5, 0.0, 0.0, -2.0]) - _C, jnp.float32)
+    old_logp = logp_now - jnp.array([0.5, -0.5, 0.1, 0.0])   # log ratios 0.5, -0.5, 0.1, 0
+    adv, ret = jnp.array([3.0, 1.0, 1.0, 3.0]), jnp.array([1.0, 0.0, 0.5, 2.0])
+    fn = _ppo_loss(net, sp, cfg)
+    args = (jnp.zeros((4, 1)), act, old_logp, adv, ret, jnp.asarray(mask, jnp.float32))
+    return jax.value_and_grad(lambda p: fn(p, *args), has_aux=True)(params)
+
+
+def test_ppo_loss_clipped_surrogate_value_and_entropy_by_hand():
+    (loss, (pg, vf, ent)), g = _ppo_case([1.0, 1.0, 1.0, 1.0])
+    # Standardised advantages: mean 2, std 1 -> [1, -1, -1, 1]. Ratios e^[0.5, -0.5, 0.1, 0]
+    # = [1.649, 0.607, 1.105, 1], clipped to [0.8, 1.2]: [1.2, 0.8, 1.105, 1]. The surrogate
+    # min(r A, clip(r) A) = [1.2, -0.8, -e^0.1, 1] (A > 0 takes the clipped 1.2; A < 0 the
+    # clipped -0.8 and, inside the clip range, -e^0.1), so pg = -(1.4 - e^0.1) / 4.
+    np.testing.assert_allclose(pg, -(1.4 - math.exp(0.1)) / 4, rtol=1e-5)
+    # Value loss mean((b - ret)^2) with b = 0.5: (0.25 + 0.25 + 0 + 2.25) / 4 = 0.6875.
+    np.testing.assert_allclose(vf, 0.6875, rtol=RTOL)
+    h = 0.5 * (1 + math.log(2 * math.pi))
+    np.testing.assert_allclose(ent, h, rtol=RTOL)
+    np.testing.assert_allclose(loss, -(1.4 - math.exp(0.1)) / 4 + 0.5 * 0.6875 - 0.01 * h,
+                               rtol=1e-5)
+    # d/db of 0.5 * mean((b - ret)^2) = mean(b - ret) = (-0.5 + 0.5 + 0 - 1.5) / 4.
+    np.testing.assert_allclose(g["params"]["b"], -0.375, rtol=RTOL)
+    # d/d mu of pg: only unclipped terms carry gradient (index 2: r = e^0.1 inside [0.8, 1.2];
+    # index 3: r = 1), d r / d mu = r (s - mu): -(-1 * e^0.1 * 0 + 1 * 1 * 2) / 4 = -0.5.
+    np.testing.assert_allclose(g["params"]["mu"], [-0.5], rtol=1e-5)
+
+
+def test_ppo_loss_masked_entries_do_not_count():
+    (_, (pg, vf, _)), _ = _ppo_case([1.0, 1.0, 1.0, 0.0])
+    # Over the first three: advantages [3, 1, 1], mean 5/3, std sqrt(8/9) -> [sqrt 2,
+    # -1/sqrt 2, -1/sqrt 2]; surrogate [1.2 sqrt 2, -0.8/sqrt 2, -e^0.1/sqrt 2].
+    r2 = math.sqrt(2.0)
+    np.testing.assert_allclose(pg, -(1.2 * r2 - 0.8 / r2 - math.exp(0.1) / r2) / 3, rtol=1e-5)
+    np.testing.assert_allclose(vf, (0.25 + 0.25 + 0.0) / 3, rtol=RTOL)
+
+
+def test_ppo_config_bounds():
+    # The smallest valid sizes are accepted as given; one below is refused by name.
+    cfg = pc.PPOConfig(num_actions=1, hidden=1, epochs=1, minibatches=1, iterations=0,
+                       gamma=1.0, gae_lambda=0.0)
+    assert (cfg.num_actions, cfg.hidden, cfg.epochs, cfg.iterations) == (1, 1, 1, 0)
+    for name in ("num_actions", "hidden", "epochs", "minibatches", "num_episodes"):
+        with pytest.raises(ValueError, match=rf"^PPOConfig: `{name}` must be an int >= 1, got "
+                                             r"int 0\."):
+            pc.PPOConfig(**{name: 0})
+    with pytest.raises(ValueError, match=r"^PPOConfig: `minibatches` must divide "
+                                         r"num_episodes \* episode_length\."):
+        pc.PPOConfig(num_episodes=3, episode_length=5, minibatches=2)
+    with pytest.raises(ValueError, match=r"^PPOConfig: `clip_eps` must be"):
+        pc.PPOConfig(clip_eps=0.0)

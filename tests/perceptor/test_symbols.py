@@ -73,3 +73,22 @@ def test_bad_symbol_specs():
         pc.CategoricalSymbols((1, 3))
     with pytest.raises(ValueError, match="head"):
         pc.GaussianSymbols(2).log_prob(jnp.zeros((1, 3)), jnp.zeros((1, 2)))
+
+
+def test_mixed_symbols_on_time_major_batches(key):
+    # make_loss calls log_prob/entropy on [T, N, P] heads: the parts are cut on the last axis.
+    g, c = pc.GaussianSymbols(1, std_floor=0.0), pc.CategoricalSymbols((3,))
+    sp = pc.MixedSymbols((g, c))
+    head = jax.random.normal(key, (2, 4, sp.num_outputs))          # [T=2, N=4, 2 + 3]
+    sym = jnp.concatenate([jnp.full((2, 4, 1), 0.5), jnp.ones((2, 4, 1))], -1)
+    lp = sp.log_prob(head, sym)
+    assert lp.shape == (2, 4)
+    mu = np.asarray(head[..., 0])
+    sd = np.exp(np.clip(np.asarray(head[..., 1]), -5.0, 2.0))  # log std clipped to [-5, 2]
+    logits = np.asarray(head[..., 2:], np.float64)
+    log_p1 = logits[..., 1] - np.log(np.exp(logits).sum(-1))
+    np.testing.assert_allclose(lp, scipy.stats.norm(mu, sd).logpdf(0.5) + log_p1, rtol=1e-5)
+    assert sp.entropy(head).shape == (2, 4)
+    with pytest.raises(ValueError, match=r"MixedSymbols: `head` must end in 5, got shape "
+                                         r"\(2, 4, 4\)"):
+        sp.log_prob(head[..., :4], sym)

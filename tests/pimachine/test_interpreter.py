@@ -242,3 +242,10 @@ def test_adagrad_accumulator_resets_when_a_variable_snaps():
     acc = np.stack([0.1 + g1[0] ** 2, 0.1 + g0[1] ** 2 + g1[1] ** 2])  # reset / kept
     want_p2 = p1 - 0.5 * g1 / np.sqrt(acc + 1e-7)
     np.testing.assert_allclose(np.asarray(two.params), want_p2, rtol=1e-5, atol=1e-6)
+
+
+def test_bucket_is_the_next_power_of_two():
+    from jaxabs.pimachine._tape import bucket
+
+    assert [bucket(n) for n in (0, 1, 2, 3, 4, 5, 8, 9, 1000)] == [1, 1, 2, 4, 4, 8, 8, 16, 1024]
+    assert bucket(3, minimum=16) == 16 and bucket(17, minimum=16) == 32
