@@ -121,17 +121,22 @@ def test_checkpoint_refuses_mismatched_target_and_garbage(tmp_path):
     state, _ = _state()
     path = jaxabs.save_checkpoint(tmp_path / "c.msgpack", state)
     wrong = state._replace(params={"w": jnp.zeros((3, 3)), "b": jnp.zeros(3)})
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match=r"^restore_checkpoint: .*c.msgpack: field "
+                                         r"`tree.params\['w'\]` has shape \(2, 3\), the target "
+                                         r"expects \(3, 3\)\.$"):
         jaxabs.restore_checkpoint(path, wrong)
     bad = tmp_path / "bad.msgpack"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a"):
+    with pytest.raises(ValueError, match=r"^restore_checkpoint: .*bad.msgpack is not a valid "
+                                         r"checkpoint"):
         jaxabs.restore_checkpoint(bad, state)
     truncated = tmp_path / "trunc.msgpack"
     truncated.write_bytes(path.read_bytes()[:40])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^restore_checkpoint: .*trunc.msgpack is not a valid "
+                                         r"checkpoint \(Unpack failed"):
         jaxabs.restore_checkpoint(truncated, state)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match=r"^restore_checkpoint: no checkpoint at "
+                                                r".*missing.msgpack\.$"):
         jaxabs.restore_checkpoint(tmp_path / "missing.msgpack", state)
 
 

@@ -34,7 +34,7 @@ def test_check_int_refuses_bool_float_str_and_checks_range():
     with pytest.raises(ValueError, match=r"`n` must be an int >= 0 and <= 9"):
         v.check_int(W, "n", 10, min=0, max=9)
     assert v.check_int(W, "n", None, allow_none=True) is None
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match=r"`n` must be an int, got NoneType None\."):
         v.check_int(W, "n", None)
 
 
@@ -72,7 +72,7 @@ def test_check_bool_and_choice():
         v.check_choice(W, "m", "DP", ("dp", "hmm"))
     with pytest.raises(TypeError, match="one of 1, 2"):
         v.check_choice(W, "m", "1", (1, 2))
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match=r"`m` must be one of 1, 2, got bool True\."):
         v.check_choice(W, "m", True, (1, 2))
 
 

@@ -73,7 +73,8 @@ def test_parse_errors(text, fragment):
 
 def test_parse_never_evaluates():
     # code-looking text is only ever tokens: unknown heads are errors, atoms are symbols
-    with pytest.raises(pm.ParseError):
+    with pytest.raises(pm.ParseError, match=r"^unknown function '__import__' \(known: .*\) at "
+                                            r"line 1, column 9 \(position 8\)"):
         pm.parse("(accel (__import__ 'os'))")
     p = pm.parse("(accel (+ os.system x))")
     assert p.root.arg.args[0] == pm.Var("os.system")

@@ -97,7 +97,9 @@ def test_execute_per_step_and_sequence():
     assert acts == ["pick", "place"]
     np.testing.assert_allclose(th[0], variables["a"][0], rtol=1e-6)
     np.testing.assert_allclose(th[1], variables["b"][1] + [0, 1.5], rtol=1e-6)
-    with pytest.raises(pm.ProgramTypeError):
+    with pytest.raises(pm.ProgramTypeError, match=r"^`\+` needs arguments of equal dimension: "
+                                                  r"`x` has dimension 1, `a` has dimension 2 "
+                                                  r"in `\(\+ x a\)`"):
         pm.execute(pm.parse("(act (+ x a))"), trace)
 
 

@@ -61,7 +61,7 @@ def test_scanner_finds_violations(tmp_path):
 def test_parser_never_evaluates(tmp_path):
     marker = tmp_path / "pwned"
     text = f"(accel (+ x __import__('os').system('touch {marker}')))"
-    with pytest.raises(pm.ParseError):
+    with pytest.raises(pm.ParseError, match=r"^unknown function \"'os'\" \(known: "):
         pm.parse(text)
     prog = pm.parse("(accel (+ x __import__))")  # a symbol, nothing more
     assert prog.variables() == ["__import__", "x"] and not marker.exists()
