@@ -19,8 +19,12 @@ def test_similarity_alignment_recovers_scale_and_rotation():
     np.testing.assert_allclose(m.weight, 3.0 * rot, atol=1e-8)
     np.testing.assert_allclose(pc.r2_score(y, m(z)), 1.0)
     np.testing.assert_allclose(pc.mae(y, m(z)), 0.0, atol=1e-10)
-    noisy = pc.r2_score(y, m(z) + 0.5 * rng.normal(size=y.shape))
-    np.testing.assert_allclose(noisy, 1 - 0.25 / y.var(0), atol=0.1)
+    noise = 0.5 * rng.normal(size=y.shape)
+    noisy = pc.r2_score(y, m(z) + noise)
+    # m(z) = y exactly, so R^2 = 1 - sum(noise^2) / sum((y - mean y)^2) per factor (float64).
+    want = 1 - (noise**2).sum(0) / ((y - y.mean(0)) ** 2).sum(0)
+    np.testing.assert_allclose(noisy, want, rtol=1e-12)
+    assert np.all(np.abs(noisy - (1 - 0.25 / y.var(0))) < 4 * 0.025)  # E[R^2], 4 SE at n = 200
 
 
 def test_linear_probe_and_std():

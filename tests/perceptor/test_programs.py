@@ -76,7 +76,10 @@ def test_lqr_gain_solves_care(key):
 def test_thesis_gain_from_thesis_model():
     a, b = pc.programs.cartpole_linearisation()
     k = pc.programs.lqr_gain(a, b, np.eye(4), 1.0)[0]
-    np.testing.assert_allclose(k, pc.programs.THESIS_K, atol=0.05)
+    # The thesis prints two decimals (+-0.005); its third gain, -30.74, is 0.14% off ours
+    # (-30.698, scipy's Riccati solver on the same eq. 47-48), beyond rounding.
+    np.testing.assert_allclose(k[[0, 1, 3]], pc.programs.THESIS_K[[0, 1, 3]], atol=0.005)
+    np.testing.assert_allclose(k[2], pc.programs.THESIS_K[2], rtol=1.5e-3)
 
 
 def test_lqr_gain_bad_shapes():
