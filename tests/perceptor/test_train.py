@@ -71,7 +71,11 @@ def test_reinforce_gradient_equals_analytic_on_gaussian_bandit(key):
     g_mu = -((sig - mu) / s**2) * adv[:, None]
     g_ls = -(((sig - mu) / s) ** 2 - 1.0) * adv[:, None]
     se_mu, se_ls = g_mu.std(0) / np.sqrt(n), g_ls.std(0) / np.sqrt(n)
-    np.testing.assert_allclose(grads["mu"], g_mu.mean(0), rtol=1e-3, atol=1e-4)
+    # The loss's gradient is the float32 mean of the per-episode terms: at most 1e-7 relative
+    # from the float64 mean over 5 seeds, rtol 1e-6 (8 float32 eps). Against the analytic
+    # gradient: 4 Monte Carlo SE (the worst of 5 seeds is 2.1 SE).
+    np.testing.assert_allclose(grads["mu"], g_mu.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(grads["log_std"], g_ls.mean(0), rtol=1e-6)
     assert np.all(np.abs(np.asarray(grads["mu"]) - want_mu) < 4 * se_mu)
     assert np.all(np.abs(np.asarray(grads["log_std"]) - want_log_std) < 4 * se_ls)
     assert float(jnp.abs(grads["b"])) == 0.0  # baseline_coef = 0: b only acts as control variate
