@@ -251,3 +251,31 @@ def test_bucket_is_the_next_power_of_two():
 
     assert [bucket(n) for n in (0, 1, 2, 3, 4, 5, 8, 9, 1000)] == [1, 1, 2, 4, 4, 8, 8, 16, 1024]
     assert bucket(3, minimum=16) == 16 and bucket(17, minimum=16) == 32
+
+
+def test_sequence_mode_loss_and_length_error_by_hand():
+    # Observed: pick at a_0, then place at b_1 (T = 2). Candidate 0 is exact; candidate 1 stops
+    # after the pick (T' = 1); candidate 2 picks at a_0 + [0, 0.5] (error 0.25 > e_max), so its
+    # place never executes. With action_error "sq" and length_error "sq" (eq. 58):
+    #   L0 = 0, matched; L1 = 0 + (1 - 2)^2 = 1; L2 = 0.25 + (1 - 2)^2 = 1.25.
+    # With length_error "none" the length terms vanish: 0, 0, 0.25.
+    rng = np.random.default_rng(5)
+    mem = {"a": rng.normal(size=(2, 2)), "b": rng.normal(size=(2, 2))}
+    thetas = np.stack([mem["a"][0], mem["b"][1]])
+    trace = pm.Trace(mem, ["pick", "place"], thetas)
+    cap = Capacity(2, 8, 4, 4, 4, 2)
+    acts = {"pick": 0, "place": 1}
+    progs = ["(do (pick a) (place b))", "(do (pick a))", "(do (pick (+ a [0 0.5])) (place b))"]
+    encs = [encode(pm.parse(p), cap, functions=FNS, var_index={"a": 0, "b": 1},
+                   var_dims={"a": 2, "b": 2}, action_index=acts) for p in progs]
+    tape, params, vidx = stack_encoded(encs)
+    tr = make_trace_arrays(trace, mode="sequence", K=2, W=2, var_order=["a", "b"],
+                           action_index=acts, d_max=10.0, e_max=0.1)
+    vv = jax.vmap(gather_vars, in_axes=(None, 0))(tr.mem, jnp.asarray(vidx))
+    tape = Tape(*map(jnp.asarray, tape))
+    for length_error, want in (("sq", [0.0, 1.0, 1.25]), ("none", [0.0, 0.0, 0.25])):
+        cfg = EvalConfig(FNS, cap.S, "sequence", "sq", length_error)
+        ev = _EVAL(tape, jnp.asarray(params), vv, tr, cfg)
+        np.testing.assert_allclose(ev.loss, want, rtol=1e-6, atol=1e-6)  # float32, order 1
+        np.testing.assert_array_equal(ev.length, [2.0, 1.0, 1.0])
+        np.testing.assert_array_equal(ev.matched, [True, False, False])
