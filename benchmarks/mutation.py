@@ -75,7 +75,7 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/glide/_model.py": _GLIDE,
     "jaxabs/glide/_dp.py": [_KNOWN, "tests/glide/test_dp.py"],
     "jaxabs/glide/_infer.py": _GLIDE,
-    "jaxabs/glide/_infer_alg1.py": _GLIDE,
+    "jaxabs/glide/_infer_alg1.py": [_KNOWN, *_GLIDE],
     "jaxabs/glide/_infer_dp.py": _GLIDE,
     "jaxabs/glide/_infer_is_dp.py": _GLIDE,
     "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE, "tests/glide/test_robustness.py",

@@ -127,3 +127,32 @@ def test_fit_diagonal_normal_by_hand():
     np.testing.assert_allclose(cov, np.diag([1553.36, 776.0]), rtol=1e-12)
     mu, cov = glide.fit_diagonal_normal(np.ones((3, 2)), robust=True, min_var=1e-4)
     np.testing.assert_allclose(cov, np.diag([1e-4, 1e-4]), rtol=1e-12)
+
+
+def test_alg1_summary_by_hand():
+    """Alg. 1's summary of four weighted draws: per-plan evidence, plan posterior, boundaries.
+
+    Weights w = [1, 3, 4, 2] (normalised [0.1, 0.3, 0.4, 0.2]) of plans [0, 0, 1, 0]; plans
+    0 and 2 have 2 actions (3 segments, 4 cuts), plan 1 has one (cuts padded with T = 10).
+    log p(F | plan) = log mean of that plan's weights: plan 0 log((1 + 3 + 2) / 3) = log 2,
+    plan 1 log(4 / 1), plan 2 (never drawn) -inf. Plan posterior [0.6, 0.4, 0] -> plan 0; its
+    boundaries average the draws of plans as long as it (weights 1, 3, 2 of 6):
+    (1 [0, 2, 5, 10] + 3 [0, 4, 7, 10] + 2 [0, 3, 6, 10]) / 6 = [0, 20/6, 38/6, 10]."""
+    import types
+
+    from jaxabs.glide._infer_alg1 import _summary
+
+    w = np.array([1.0, 3.0, 4.0, 2.0])
+    res = types.SimpleNamespace(
+        samples={"plan": jnp.array([0, 0, 1, 0]),
+                 "cuts": jnp.array([[0, 2, 5, 10], [0, 4, 7, 10], [0, 10, 10, 10],
+                                    [0, 3, 6, 10]])},
+        log_weights=jnp.asarray(np.log(w), jnp.float32),
+        log_normalized_weights=jnp.asarray(np.log(w / 10), jnp.float32), ess=jnp.float32(3.0))
+    out = _summary(res, jnp.zeros(3), jnp.array([2, 1, 2]))
+    plans, cuts, logw_n, ess, plan_probs, log_ev, chosen, mean_cuts = out
+    np.testing.assert_allclose(np.asarray(log_ev)[:2], np.log([2.0, 4.0]), rtol=1e-6)
+    assert np.asarray(log_ev)[2] == -np.inf
+    np.testing.assert_allclose(plan_probs, [0.6, 0.4, 0.0], rtol=1e-6, atol=1e-7)
+    assert int(chosen) == 0 and float(ess) == 3.0
+    np.testing.assert_allclose(mean_cuts, [0.0, 20 / 6, 38 / 6, 10.0], rtol=1e-6)
