@@ -57,6 +57,7 @@ EQUIVALENTS = Path(__file__).with_name("mutation_equivalents.json")
 # Known-answer tests first: pytest runs files in the order given and stops at the first failure.
 _KNOWN = "tests/glide/test_known_answers.py"
 _GLIDE = ["tests/glide/test_dp.py", "tests/glide/test_model.py"]
+_ROBUST = "tests/glide/test_robustness.py"   # impossible plans, priors, scale invariance
 _RL = ["tests/perceptor/test_known_answers_rl.py", "tests/perceptor/test_loss_pieces.py"]
 TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_train.py": [*_RL, "tests/perceptor/test_train.py"],
@@ -74,10 +75,10 @@ TESTS: dict[str, list[str]] = {
                                  "tests/pimachine/test_validation.py"],
     "jaxabs/glide/_model.py": _GLIDE,
     "jaxabs/glide/_dp.py": [_KNOWN, "tests/glide/test_dp.py"],
-    "jaxabs/glide/_infer.py": _GLIDE,
-    "jaxabs/glide/_infer_alg1.py": [_KNOWN, *_GLIDE],
-    "jaxabs/glide/_infer_dp.py": _GLIDE,
-    "jaxabs/glide/_infer_is_dp.py": _GLIDE,
+    "jaxabs/glide/_infer.py": [*_GLIDE, _ROBUST],
+    "jaxabs/glide/_infer_alg1.py": [_KNOWN, *_GLIDE, _ROBUST],
+    "jaxabs/glide/_infer_dp.py": [*_GLIDE, _ROBUST],
+    "jaxabs/glide/_infer_is_dp.py": [*_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE, "tests/glide/test_robustness.py",
                                        "tests/glide/test_pipeline.py"],
     "jaxabs/glide/_localise.py": [_KNOWN, "tests/glide/test_model.py",
