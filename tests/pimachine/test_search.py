@@ -38,7 +38,9 @@ def test_finds_linear_law_and_does_not_recompile(key):
     assert prog.variables() == ["v", "x"] and prog.num_params == 2
     unit = pm.Trace({"x": np.array([1.0, 0.0]), "v": np.array([0.0, 1.0])}, ["accel"] * 2,
                     np.zeros(2))
-    np.testing.assert_allclose(pm.execute(prog, unit)[1][:, 0], [-4.0, -0.5], rtol=1e-2)
+    # Coefficients rounded to 3 decimals: within one unit of the last decimal (seeds 1-5: 0 or
+    # 0.001 off).
+    np.testing.assert_allclose(pm.execute(prog, unit)[1][:, 0], [-4.0, -0.5], rtol=0, atol=1.5e-3)
     # A second search of the same shapes reuses the compiled optimiser
     before2 = trace_count()
     pm.induce(_oscillator(-6.0, -0.2), SPEC, key=jax.random.key(2), max_iterations=10)
@@ -47,7 +49,9 @@ def test_finds_linear_law_and_does_not_recompile(key):
     assert len(res2.history["iteration"]) == res2.iterations
     assert res2.best[0].cost <= res2.best[-1].cost and len(res2.best) <= 3  # k_best default
     acts, th = pm.execute(res2.program, _oscillator(-4.0, -0.5))
-    np.testing.assert_allclose(th[:, 0], _oscillator(-4.0, -0.5).thetas[:, 0], atol=2e-2)
+    # Within the search's own match tolerance e_max = 5e-3 (worst of seeds 1-5: 1.6e-3).
+    np.testing.assert_allclose(th[:, 0], _oscillator(-4.0, -0.5).thetas[:, 0], rtol=0,
+                               atol=SPEC.e_max)
 
 
 def _tower(rng, order, offset, noise=0.005):
