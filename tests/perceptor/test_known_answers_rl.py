@@ -290,3 +290,29 @@ def test_ppo_config_bounds():
         pc.PPOConfig(num_episodes=3, episode_length=5, minibatches=2)
     with pytest.raises(ValueError, match=r"^PPOConfig: `clip_eps` must be"):
         pc.PPOConfig(clip_eps=0.0)
+
+
+def test_train_ppo_feeds_its_gamma_and_lambda_to_gae(key, monkeypatch):
+    # The wiring the known answers above cannot see: a PPO iteration calls GAE with the
+    # config's gamma and lambda on the [T, N] rewards, and builds its loss from the config.
+    from jaxabs.perceptor import _ppo
+    from tests.perceptor.test_train import Point
+
+    seen, losses = [], []
+    real_gae, real_loss = _ppo._gae, _ppo._ppo_loss
+
+    def spy_gae(reward, value, mask, gamma, lam):
+        seen.append((gamma, lam, reward.shape))
+        return real_gae(reward, value, mask, gamma, lam)
+
+    def spy_loss(network, symbols, config):
+        losses.append(config)
+        return real_loss(network, symbols, config)
+
+    monkeypatch.setattr(_ppo, "_gae", spy_gae)
+    monkeypatch.setattr(_ppo, "_ppo_loss", spy_loss)
+    cfg = pc.PPOConfig(iterations=1, num_episodes=4, episode_length=3, hidden=4, minibatches=1,
+                       epochs=1, gamma=0.9, gae_lambda=0.7, chunk_size=1, verbose=False)
+    _, hist = pc.train_ppo(Point(), key=key, config=cfg)
+    assert seen == [(0.9, 0.7, (3, 4))] and losses == [cfg]
+    assert hist["env_steps"][-1] == 4 * 3
