@@ -298,13 +298,17 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
     """Runs the sampled mutants of `files` not yet in `results_path`; returns the results dict.
 
     `tests_map` (default `TESTS`) maps each file to its test files; `retry_survivors` runs the
-    survivors of `files` again (after tests were added: results are keyed by module content);
+    survivors of `files` again (after tests were added), matched by their original and mutated
+    line, so a survivor of an earlier version of the module is run on the current one;
     `budget_s` stops starting new mutants after that many seconds (rerun to continue)."""
     tests_map = TESTS if tests_map is None else tests_map
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    retry: dict[str, set] = {}   # file -> (original, mutated) of its survivors, any content
     if retry_survivors:
-        retry = {k for k, r in results.items() if r["status"] == "survived" and r["file"] in files}
-        results = {k: r for k, r in results.items() if k not in retry}
+        for k, r in list(results.items()):
+            if r["status"] == "survived" and r["file"] in files:
+                retry.setdefault(r["file"], set()).add((r["original"], r["mutated"]))
+                del results[k]
     t_start = time.monotonic()
     scratch = make_scratch(root)
     baseline: dict[tuple, float] = {}
@@ -313,10 +317,11 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
             text = (root / file).read_text()
             todo = [m for m in sample(mutants(file, root), per_module, seed, file)
                     if result_key(file, text, m) not in results]
-            if retry_survivors:   # also survivors outside this sample (other seeds or sizes)
+            if retry.get(file):   # survivors outside this sample, also of an edited module
                 done = {m.ident for m in todo}
                 todo += [m for m in mutants(file, root) if m.ident not in done
-                         and result_key(file, text, m) in retry]
+                         and (m.original, m.mutated) in retry[file]
+                         and result_key(file, text, m) not in results]
             if not todo:
                 continue
             tests = tests_map[file]

@@ -86,3 +86,22 @@ def test_runs_in_a_scratch_copy_and_resume_skips_done_mutants(tmp_path, monkeypa
     # an edited module is a different key: nothing of it counts as done
     (root / "jaxabs" / "mod.py").write_text(_MODULE + "\n")
     assert M.summarise(recs, ["jaxabs/mod.py"], root, eqs=[]) == {}
+
+
+def test_retry_survivors_follows_an_edited_module(tmp_path, monkeypatch):
+    monkeypatch.setenv("PYTEST_DISABLE_PLUGIN_AUTOLOAD", "1")
+    root = _repo(tmp_path / "repo")
+    results = tmp_path / "out.json"
+    kw = dict(seed=0, results_path=results, timeout=60, root=root,
+              tests_map={"jaxabs/mod.py": ["tests/test_mod.py"]}, log=lambda *_: None)
+    M.run(["jaxabs/mod.py"], per_module=2, **kw)
+    # The survivor (the default 3 -> 4) is found again after an edit shifted its line, and
+    # is run on the new content; nothing else is (a sample of 0).
+    edited = _MODULE.replace('"""Doc: 1 < 2 is not mutated."""\n',
+                             '"""Doc: 1 < 2 is not mutated."""\n\nimport math  # noqa\n')
+    (root / "jaxabs" / "mod.py").write_text(edited)
+    recs = M.run(["jaxabs/mod.py"], per_module=0, retry_survivors=True, **kw)
+    new = {k: r for k, r in recs.items() if k.startswith(f"jaxabs/mod.py@{M.content_hash(edited)}")}
+    assert [(r["line"], r["mutated"], r["status"]) for r in new.values()] == [
+        (5, "def f(x: int = 4) -> int:", "survived")]
+    assert sum(r["status"] == "survived" for r in recs.values()) == 1  # the old record replaced
