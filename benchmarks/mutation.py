@@ -77,7 +77,7 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/glide/_dp.py": [_KNOWN, "tests/glide/test_dp.py"],
     "jaxabs/glide/_infer.py": [*_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_alg1.py": [_KNOWN, *_GLIDE, _ROBUST],
-    "jaxabs/glide/_infer_dp.py": [*_GLIDE, _ROBUST],
+    "jaxabs/glide/_infer_dp.py": [_KNOWN, *_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_is_dp.py": [*_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE, "tests/glide/test_robustness.py",
                                        "tests/glide/test_pipeline.py"],

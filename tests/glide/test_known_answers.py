@@ -2,6 +2,7 @@
 
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -156,3 +157,19 @@ def test_alg1_summary_by_hand():
     np.testing.assert_allclose(plan_probs, [0.6, 0.4, 0.0], rtol=1e-6, atol=1e-7)
     assert int(chosen) == 0 and float(ess) == 3.0
     np.testing.assert_allclose(mean_cuts, [0.0, 20 / 6, 38 / 6, 10.0], rtol=1e-6)
+
+
+def test_dp_cut_marginals_cover_every_fixation_index():
+    """`extras.log_marginals` is `[K + 1, T + 1]` (a cut c_k lies in 0..T, padding cut off):
+    c_0 = 0 and c_K = T surely, every row is a distribution, and its mean is `mean_cuts`.
+    T = 13 fixations pads to a bucket of 16, so a slice that is too long or too short shows."""
+    rng = np.random.default_rng(2)
+    fix = np.concatenate([rng.normal(0, 0.02, (7, 2)), rng.normal(0.1, 0.02, (6, 2))])
+    plans = [(("pick", "a", "a-location"), ("place", "a", "building-area"))]
+    seg = glide.infer_segments(fix, plans, key=jax.random.key(0), method="dp", lambda_m=4.0,
+                               lambda_s=1.0, d_max=0.4, bucket=16)
+    p = np.exp(np.asarray(seg.extras.log_marginals, np.float64))
+    assert p.shape == (4, 14)                                   # K + 1 = 4 cuts, T + 1 = 14
+    np.testing.assert_allclose(p.sum(1), 1.0, rtol=1e-5)        # float32 logsumexp, 14 terms
+    assert p[0, 0] > 1 - 1e-6 and p[-1, -1] > 1 - 1e-6
+    np.testing.assert_allclose(p @ np.arange(14), np.asarray(seg.mean_cuts), rtol=1e-5)
