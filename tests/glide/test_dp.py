@@ -170,4 +170,6 @@ def test_dp_jit_vmap(small):
         fb = glide.chain_forward_backward(glide.thesis_scores(prefix, 3, 60.0, 3.0, 1.2))
         return fb.log_z, fb.mean_cuts
 
-    check_jit_vmap(f, [(p1,), (p2,)], rtol=1e-4, atol=1e-3)
+    # Eager, jit and vmap give bit-identical results here; rtol 1e-6 (8 float32 eps) leaves room
+    # for XLA's optimised programs (JAX_DISABLE_MOST_OPTIMIZATIONS=0).
+    check_jit_vmap(f, [(p1,), (p2,)], rtol=1e-6, atol=0)
