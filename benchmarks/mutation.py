@@ -20,16 +20,19 @@ niced, on a sample, in pieces. The scope is `TESTS` (the issue-27 modules); `--m
 path prefixes. `--per-module N --seed S` picks the same N mutants of a module every time, so
 a run stopped (Ctrl-C, `kill`, or `--budget-minutes` reached) and started again with the same
 arguments continues where it stopped; results accumulate in `results/mutation.json` (ignored
-by git). After adding tests, `--retry-survivors` runs the survivors again (a mutant killed
-stays killed when tests are only added). `--report` prints the per-module score and the
-survivors without running anything; a survivor is either killed by a new test or argued
-equivalent in `mutation_equivalents.json` (file, original and mutated line, reason).
+by git; `benchmarks/mutation_results.json` holds the last committed run: pass it as
+`--results` to continue from it in another checkout). After adding tests, `--retry-survivors`
+runs the survivors again, also those of an earlier version of the module, matched by line
+text (a mutant killed stays killed when tests are only added, so only survivors need a
+rerun). `--report` prints the per-module score and the survivors without running anything; a
+survivor is either killed by a new test or argued equivalent in `mutation_equivalents.json`
+(file, original and mutated line, reason). Killed-or-timed-out counts as killed.
 
     nice -n 15 python -m benchmarks.mutation --per-module 3 --seed 27 --budget-minutes 60
     nice -n 15 python -m benchmarks.mutation --modules jaxabs/glide --per-module 6 --seed 0
-    python -m benchmarks.mutation --retry-survivors --per-module 3 --seed 27
+    nice -n 15 python -m benchmarks.mutation --retry-survivors --per-module 0   # survivors only
     python -m benchmarks.mutation --list --modules jaxabs/infer/_enumerate.py
-    python -m benchmarks.mutation --report          # table of what the results file holds
+    python -m benchmarks.mutation --report --results benchmarks/mutation_results.json
 """
 
 from __future__ import annotations
