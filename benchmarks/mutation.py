@@ -307,11 +307,10 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
     tests_map = TESTS if tests_map is None else tests_map
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     retry: dict[str, set] = {}   # file -> (original, mutated) of its survivors, any content
-    if retry_survivors:
-        for k, r in list(results.items()):
+    if retry_survivors:   # kept in the results until rerun: an interrupted retry loses none
+        for r in results.values():
             if r["status"] == "survived" and r["file"] in files:
                 retry.setdefault(r["file"], set()).add((r["original"], r["mutated"]))
-                del results[k]
     t_start = time.monotonic()
     scratch = make_scratch(root)
     baseline: dict[tuple, float] = {}
@@ -320,11 +319,12 @@ def run(files: list[str], *, per_module: int | None, seed: int, results_path: Pa
             text = (root / file).read_text()
             todo = [m for m in sample(mutants(file, root), per_module, seed, file)
                     if result_key(file, text, m) not in results]
-            if retry.get(file):   # survivors outside this sample, also of an edited module
+            if retry.get(file):   # survivors, also outside this sample or of an edited module
                 done = {m.ident for m in todo}
                 todo += [m for m in mutants(file, root) if m.ident not in done
                          and (m.original, m.mutated) in retry[file]
-                         and result_key(file, text, m) not in results]
+                         and results.get(result_key(file, text, m), {}).get(
+                             "status", "survived") == "survived"]
             if not todo:
                 continue
             tests = tests_map[file]

@@ -104,4 +104,10 @@ def test_retry_survivors_follows_an_edited_module(tmp_path, monkeypatch):
     new = {k: r for k, r in recs.items() if k.startswith(f"jaxabs/mod.py@{M.content_hash(edited)}")}
     assert [(r["line"], r["mutated"], r["status"]) for r in new.values()] == [
         (5, "def f(x: int = 4) -> int:", "survived")]
-    assert sum(r["status"] == "survived" for r in recs.values()) == 1  # the old record replaced
+    # The old version's record stays (summaries count the current content only), and a
+    # survivor is rerun, not dropped, by the next retry (an interrupted retry loses nothing).
+    assert sum(r["status"] == "survived" for r in recs.values()) == 2
+    assert M.summarise(recs, ["jaxabs/mod.py"], root, eqs=[])["jaxabs/mod.py"]["mutants"] == 1
+    logs = []
+    M.run(["jaxabs/mod.py"], per_module=0, retry_survivors=True, **{**kw, "log": logs.append})
+    assert any("def f(x: int = 4)" in line for line in logs)
