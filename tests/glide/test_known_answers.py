@@ -2,6 +2,7 @@
 
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -127,3 +128,48 @@ def test_fit_diagonal_normal_by_hand():
     np.testing.assert_allclose(cov, np.diag([1553.36, 776.0]), rtol=1e-12)
     mu, cov = glide.fit_diagonal_normal(np.ones((3, 2)), robust=True, min_var=1e-4)
     np.testing.assert_allclose(cov, np.diag([1e-4, 1e-4]), rtol=1e-12)
+
+
+def test_alg1_summary_by_hand():
+    """Alg. 1's summary of four weighted draws: per-plan evidence, plan posterior, boundaries.
+
+    Weights w = [1, 3, 4, 2] (normalised [0.1, 0.3, 0.4, 0.2]) of plans [0, 0, 1, 0]; plans
+    0 and 2 have 2 actions (3 segments, 4 cuts), plan 1 has one (cuts padded with T = 10).
+    log p(F | plan) = log mean of that plan's weights: plan 0 log((1 + 3 + 2) / 3) = log 2,
+    plan 1 log(4 / 1), plan 2 (never drawn) -inf. Plan posterior [0.6, 0.4, 0] -> plan 0; its
+    boundaries average the draws of plans as long as it (weights 1, 3, 2 of 6):
+    (1 [0, 2, 5, 10] + 3 [0, 4, 7, 10] + 2 [0, 3, 6, 10]) / 6 = [0, 20/6, 38/6, 10]."""
+    import types
+
+    from jaxabs.glide._infer_alg1 import _summary
+
+    w = np.array([1.0, 3.0, 4.0, 2.0])
+    res = types.SimpleNamespace(
+        samples={"plan": jnp.array([0, 0, 1, 0]),
+                 "cuts": jnp.array([[0, 2, 5, 10], [0, 4, 7, 10], [0, 10, 10, 10],
+                                    [0, 3, 6, 10]])},
+        log_weights=jnp.asarray(np.log(w), jnp.float32),
+        log_normalized_weights=jnp.asarray(np.log(w / 10), jnp.float32), ess=jnp.float32(3.0))
+    out = _summary(res, jnp.zeros(3), jnp.array([2, 1, 2]))
+    plans, cuts, logw_n, ess, plan_probs, log_ev, chosen, mean_cuts = out
+    np.testing.assert_allclose(np.asarray(log_ev)[:2], np.log([2.0, 4.0]), rtol=1e-6)
+    assert np.asarray(log_ev)[2] == -np.inf
+    np.testing.assert_allclose(plan_probs, [0.6, 0.4, 0.0], rtol=1e-6, atol=1e-7)
+    assert int(chosen) == 0 and float(ess) == 3.0
+    np.testing.assert_allclose(mean_cuts, [0.0, 20 / 6, 38 / 6, 10.0], rtol=1e-6)
+
+
+def test_dp_cut_marginals_cover_every_fixation_index():
+    """`extras.log_marginals` is `[K + 1, T + 1]` (a cut c_k lies in 0..T, padding cut off):
+    c_0 = 0 and c_K = T surely, every row is a distribution, and its mean is `mean_cuts`.
+    T = 13 fixations pads to a bucket of 16, so a slice that is too long or too short shows."""
+    rng = np.random.default_rng(2)
+    fix = np.concatenate([rng.normal(0, 0.02, (7, 2)), rng.normal(0.1, 0.02, (6, 2))])
+    plans = [(("pick", "a", "a-location"), ("place", "a", "building-area"))]
+    seg = glide.infer_segments(fix, plans, key=jax.random.key(0), method="dp", lambda_m=4.0,
+                               lambda_s=1.0, d_max=0.4, bucket=16)
+    p = np.exp(np.asarray(seg.extras.log_marginals, np.float64))
+    assert p.shape == (4, 14)                                   # K + 1 = 4 cuts, T + 1 = 14
+    np.testing.assert_allclose(p.sum(1), 1.0, rtol=1e-5)        # float32 logsumexp, 14 terms
+    assert p[0, 0] > 1 - 1e-6 and p[-1, -1] > 1 - 1e-6
+    np.testing.assert_allclose(p @ np.arange(14), np.asarray(seg.mean_cuts), rtol=1e-5)

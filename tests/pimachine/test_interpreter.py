@@ -97,7 +97,9 @@ def test_execute_per_step_and_sequence():
     assert acts == ["pick", "place"]
     np.testing.assert_allclose(th[0], variables["a"][0], rtol=1e-6)
     np.testing.assert_allclose(th[1], variables["b"][1] + [0, 1.5], rtol=1e-6)
-    with pytest.raises(pm.ProgramTypeError):
+    with pytest.raises(pm.ProgramTypeError, match=r"^`\+` needs arguments of equal dimension: "
+                                                  r"`x` has dimension 1, `a` has dimension 2 "
+                                                  r"in `\(\+ x a\)`"):
         pm.execute(pm.parse("(act (+ x a))"), trace)
 
 
@@ -126,7 +128,11 @@ def test_gradients_match_finite_differences():
                 lh = value_and_grads(tape, jnp.asarray(hi), jnp.asarray(vidx), tr, cfg)[0][b]
                 ll = value_and_grads(tape, jnp.asarray(lo), jnp.asarray(vidx), tr, cfg)[0][b]
                 fd = (float(lh) - float(ll)) / (2 * eps)
-                np.testing.assert_allclose(gp[b, j, w], fd, rtol=2e-2, atol=2e-2)
+                # Each loss is quadratic in one parameter, so the central difference is exact
+                # up to float32 rounding of the two losses: 8 ulps of the loss / (2 eps)
+                # (the worst over 5 seeds is 2.8 ulps).
+                ulp = float(np.spacing(np.float32(max(abs(float(lh)), abs(float(ll))))))
+                np.testing.assert_allclose(gp[b, j, w], fd, rtol=0, atol=8 * ulp / (2 * eps))
         # unused slots get no gradient
         assert np.all(gp[b, encs[b].needs[3]:] == 0)
     assert np.all(np.isfinite(np.asarray(gv)))
@@ -195,3 +201,81 @@ def test_variable_snapping_switches_to_better_variable():
                     jnp.asarray(new), tr, cfg0)
     assert np.all(np.asarray(res0.vidx)[:, 0, 0] == 0)
     assert np.all(np.asarray(res0.loss) > 5 * np.asarray(res.loss))
+
+
+def test_adagrad_accumulator_resets_when_a_variable_snaps():
+    # Two candidates of one program shape: candidate 0 reads x and snaps to v (= x + 0.1, the
+    # variable the target 2 v needs) in the first step; candidate 1 reads v already and never
+    # switches. AdaGrad (optax.scale_by_rss, accumulator 0.1, eps 1e-7) steps
+    #   p_{i+1} = p_i - lr_i * g_i / sqrt(acc_i + g_i^2 + 1e-7),
+    # with lr_i = lr * final_lr_factor^(i / steps): lr_0 = 1, lr_1 = 0.25^(1/2) = 0.5.
+    # After a switch the accumulator restarts at 0.1 (thesis sec. 5.4.2), so candidate 0's
+    # second step divides by sqrt(0.1 + g_1^2) and candidate 1's by sqrt(0.1 + g_0^2 + g_1^2).
+    t = np.linspace(0, 3, 20)
+    x = np.sin(t)
+    trace = pm.Trace({"x": x, "v": x + 0.1}, ["accel"] * 20, 2.0 * (x + 0.1))
+    cap = Capacity(1, 8, 4, 4, 4, 1)
+    encs = [encode(pm.parse(f"(accel (* 1.5 {name}))"), cap, functions=FNS,
+                   var_index={"x": 0, "v": 1}, var_dims={"x": 1, "v": 1},
+                   action_index={"accel": 0}) for name in "xv"]
+    tr = make_trace_arrays(trace, mode="per_step", K=1, W=1, var_order=["x", "v"],
+                           action_index={"accel": 0}, d_max=3.0, e_max=0.01)
+    tape, params, vidx = stack_encoded(encs)
+    tape = Tape(*map(jnp.asarray, tape))
+    new = jnp.ones((2, 4), bool)  # full learning rate
+    ecfg = EvalConfig(FNS, cap.S)
+
+    def run(steps):
+        cfg = OptConfig(ecfg, steps=steps, learning_rate=1.0, snap_steps=2, var_lr=0.5,
+                        final_lr_factor=0.25)
+        return optimise(tape, jnp.asarray(params), jnp.asarray(vidx), new, tr, cfg)
+
+    one, two = run(1), run(2)
+    np.testing.assert_array_equal(np.asarray(one.switches), [1, 0])
+    np.testing.assert_array_equal(np.asarray(one.vidx)[:, 0, 0], [1, 1])
+    # (candidate 0 may switch again in step 2: that resets only what step 3 would use)
+    assert int(two.switches[1]) == 0
+    g0 = np.asarray(value_and_grads(tape, jnp.asarray(params), jnp.asarray(vidx), tr, ecfg)[1][0])
+    p1 = np.asarray(one.params)
+    g1 = np.asarray(value_and_grads(tape, one.params, one.vidx, tr, ecfg)[1][0])
+    assert np.all(np.abs(g0[:, 0, 0]) > 0.1) and np.all(np.abs(g1[:, 0, 0]) > 0.1)
+    want_p1 = params - g0 / np.sqrt(0.1 + g0**2 + 1e-7)
+    np.testing.assert_allclose(p1, want_p1, rtol=1e-5, atol=1e-6)  # float32, ~10 eps
+    acc = np.stack([0.1 + g1[0] ** 2, 0.1 + g0[1] ** 2 + g1[1] ** 2])  # reset / kept
+    want_p2 = p1 - 0.5 * g1 / np.sqrt(acc + 1e-7)
+    np.testing.assert_allclose(np.asarray(two.params), want_p2, rtol=1e-5, atol=1e-6)
+
+
+def test_bucket_is_the_next_power_of_two():
+    from jaxabs.pimachine._tape import bucket
+
+    assert [bucket(n) for n in (0, 1, 2, 3, 4, 5, 8, 9, 1000)] == [1, 1, 2, 4, 4, 8, 8, 16, 1024]
+    assert bucket(3, minimum=16) == 16 and bucket(17, minimum=16) == 32
+
+
+def test_sequence_mode_loss_and_length_error_by_hand():
+    # Observed: pick at a_0, then place at b_1 (T = 2). Candidate 0 is exact; candidate 1 stops
+    # after the pick (T' = 1); candidate 2 picks at a_0 + [0, 0.5] (error 0.25 > e_max), so its
+    # place never executes. With action_error "sq" and length_error "sq" (eq. 58):
+    #   L0 = 0, matched; L1 = 0 + (1 - 2)^2 = 1; L2 = 0.25 + (1 - 2)^2 = 1.25.
+    # With length_error "none" the length terms vanish: 0, 0, 0.25.
+    rng = np.random.default_rng(5)
+    mem = {"a": rng.normal(size=(2, 2)), "b": rng.normal(size=(2, 2))}
+    thetas = np.stack([mem["a"][0], mem["b"][1]])
+    trace = pm.Trace(mem, ["pick", "place"], thetas)
+    cap = Capacity(2, 8, 4, 4, 4, 2)
+    acts = {"pick": 0, "place": 1}
+    progs = ["(do (pick a) (place b))", "(do (pick a))", "(do (pick (+ a [0 0.5])) (place b))"]
+    encs = [encode(pm.parse(p), cap, functions=FNS, var_index={"a": 0, "b": 1},
+                   var_dims={"a": 2, "b": 2}, action_index=acts) for p in progs]
+    tape, params, vidx = stack_encoded(encs)
+    tr = make_trace_arrays(trace, mode="sequence", K=2, W=2, var_order=["a", "b"],
+                           action_index=acts, d_max=10.0, e_max=0.1)
+    vv = jax.vmap(gather_vars, in_axes=(None, 0))(tr.mem, jnp.asarray(vidx))
+    tape = Tape(*map(jnp.asarray, tape))
+    for length_error, want in (("sq", [0.0, 1.0, 1.25]), ("none", [0.0, 0.0, 0.25])):
+        cfg = EvalConfig(FNS, cap.S, "sequence", "sq", length_error)
+        ev = _EVAL(tape, jnp.asarray(params), vv, tr, cfg)
+        np.testing.assert_allclose(ev.loss, want, rtol=1e-6, atol=1e-6)  # float32, order 1
+        np.testing.assert_array_equal(ev.length, [2.0, 1.0, 1.0])
+        np.testing.assert_array_equal(ev.matched, [True, False, False])
