@@ -21,7 +21,11 @@ against env steps), for however far the runs got.
 
     python -m benchmarks.cartpole_long DIR [--quick] [--iters N] [--seeds N] [--first-seed S]
         [--methods thesis,default,pg,ppo,force] [--budget-s S] [--episodes N] [--length T]
-        [--summary-only]
+        [--summary-only] [--set key=value ...]
+
+`--set` takes the sizes below (`SETTINGS`: episodes, length, feat, hidden), quick and full
+defaults as for `python -m benchmarks SUITE --set`; `--episodes` / `--length` are the same
+as `--set episodes=N` / `--set length=T`.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from benchmarks._settings import Setting, parse_assignments, resolve
 from benchmarks.gridworld_long import _OutOfTime, _read_curve, _write_curve
 from jaxabs import perceptor as pc
 
@@ -42,11 +47,28 @@ METHODS = ("thesis", "default", "pg", "ppo", "force")
 _NAMES = ["x", "x_dot", "theta", "theta_dot"]
 
 
-def _sizes(quick: bool, episodes: int | None, length: int | None) -> dict:
-    s = (dict(episodes=16, length=100, feat=(8, 16, 16), hidden=64) if quick
-         else dict(episodes=32, length=200, feat=(16, 32, 32), hidden=256))
+SETTINGS = {
+    "episodes": Setting(16, 32, "episodes per iteration"),
+    "length": Setting(100, 200, "steps per episode"),
+    "feat": Setting("8,16,16", "16,32,32", "comma list of CNN features"),
+    "hidden": Setting(64, 256, "hidden units"),
+}
+
+
+def _sizes(quick: bool, episodes: int | None, length: int | None, items=()) -> dict:
+    """The run's sizes: the mode's `SETTINGS` defaults, `--set` items, then `--episodes` and
+    `--length` (ValueError on an unknown key or a bad value)."""
+    s = dict(resolve("cartpole_long", SETTINGS, quick=quick, overrides=parse_assignments(items)))
     s["episodes"] = episodes or s["episodes"]
     s["length"] = length or s["length"]
+    try:
+        s["feat"] = tuple(int(f) for f in s["feat"].split(","))
+    except ValueError:
+        raise ValueError(f"cartpole_long: setting 'feat' expects a comma list of ints, got "
+                         f"{s['feat']!r}.") from None
+    for k in ("episodes", "length", "hidden"):
+        if s[k] < 1:
+            raise ValueError(f"cartpole_long: setting {k!r} must be >= 1, got {s[k]}.")
     return s
 
 
@@ -175,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget-s", type=float, default=float("inf"))
     p.add_argument("--episodes", type=int, default=None)
     p.add_argument("--length", type=int, default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a size (repeatable): " + ", ".join(
+                       f"{k} (quick {v.quick!r}, full {v.full!r})" for k, v in SETTINGS.items()))
     a = p.parse_args(argv)
     methods = [m for m in a.methods.split(",") if m]
     bad = [m for m in methods if m not in METHODS]
@@ -186,7 +211,10 @@ def main(argv: list[str] | None = None) -> int:
         v = getattr(a, name)
         if v is not None and v < 1:
             p.error(f"--{name} must be >= 1, got {v}")
-    s = _sizes(a.quick, a.episodes, a.length)
+    try:
+        s = _sizes(a.quick, a.episodes, a.length, a.set)
+    except ValueError as e:
+        p.error(str(e))
     a.dir.mkdir(parents=True, exist_ok=True)
     deadline = time.perf_counter() + a.budget_s
     summary, curves = {"sizes": {**s, "feat": list(s["feat"])}, "iterations": a.iters,

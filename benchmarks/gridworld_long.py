@@ -14,10 +14,11 @@ renderer's images of the same specifications), and writes `DIR/summary.json`,
 
     python -m benchmarks.gridworld_long DIR [--quick] [--pose-iters N] [--cw-iters N]
         [--episodes N] [--cw-episodes N] [--pg-iters N] [--pg-episodes N] [--budget-s S]
-        [--eval-episodes N] [--seed S] [--refine-steps N]
+        [--eval-episodes N] [--seed S] [--refine-steps N] [--set key=value ...]
 
-Settings not named here (learning rates, reconstruction weight) are the suite's, with its
-`PC_GRID_*` environment overrides; the learning rule is the library's default.
+Settings not named here are the suite's: `--set key=value` takes the same keys as
+`python -m benchmarks perceptor-gridworld --set` (see its `--help`), e.g.
+`--set recon=10`; the learning rule is the library's default.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from benchmarks.suites.perceptor_gridworld import (
     _config,
     _first_reach,
     _oracle_return,
+    SETTINGS,
     _settings,
     _smooth,
     image_grid,
@@ -46,6 +48,7 @@ from benchmarks.suites.perceptor_gridworld import (
     spec_title,
     specifications,
 )
+from benchmarks._settings import parse_assignments, resolve
 from jaxabs import latest_checkpoint, save_checkpoint
 from jaxabs.perceptor import CategoricalSymbols, ProgramEnv, StackedConfig, train, train_stacked
 from jaxabs.perceptor import evaluate_symbols as evaluate
@@ -184,7 +187,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--refine-steps", type=int, default=None,
                    help="Adam steps of the decoder refit before re-perceiving decoder images "
                         "(default: the suite's; 0 skips re-perception)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting of the perceptor-gridworld suite (repeatable): "
+                        + ", ".join(sorted(SETTINGS)))
     a = p.parse_args(argv)
+    try:
+        values = resolve("perceptor-gridworld", SETTINGS, quick=a.quick,
+                         overrides=parse_assignments(a.set))
+        s = _settings(a.quick, values)
+    except ValueError as e:
+        p.error(str(e))
     if a.pg_iters < 0:
         p.error(f"--pg-iters must be >= 0, got {a.pg_iters}")
     for name in ("pose_iters", "cw_iters", "episodes", "cw_episodes", "pg_episodes",
@@ -209,7 +221,6 @@ def main(argv: list[str] | None = None) -> int:
     # Seed 0 keeps the keys of the runs quoted in README (1, 2, 3, 4).
     key = {name: jax.random.key(1000 * a.seed + i)
            for i, name in enumerate(("pose", "cw", "optimum", "eval", "pg"), start=1)}
-    s = _settings(a.quick)
     if a.episodes is not None:
         s["n"] = a.episodes
     s_cw = dict(s, n=a.cw_episodes or s["n"])

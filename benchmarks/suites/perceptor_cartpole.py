@@ -4,18 +4,17 @@ env throughput, and the latent analysis against a beta-VAE (Fig. 26).
 Quick mode uses the pure-JAX twin with 100-step episodes and small batches (it must
 show learning in minutes on a 2-core CPU); full mode uses 200-step episodes, the
 thesis's horizon, larger batches, and adds a perceptor run on the Brax/MJX env.
-Sizes can be overridden with `PC_BENCH_<KEY>=value` environment variables (keys
-of the size tables below, e.g. `PC_BENCH_ITERS=300`).
+Sizes are the suite's settings (`--set iters=300`; `python -m benchmarks perceptor-cartpole
+--help` lists them with their quick and full values).
 """
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 
 QUICK = dict(episode_length=100, episodes=16, iters=60, pg_iters=60, ppo_iters=30, ppo_epochs=2,
              ppo_p_iters=30, lr="3e-3", pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64,
@@ -27,13 +26,18 @@ FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=250, ppo_iters=
             mjx_iters=200, chunk=10, min_log_std=-1.0)
 
 
-def _sizes(quick: bool) -> dict:
-    sizes = dict(QUICK if quick else FULL)
-    for k, v in sizes.items():
-        env = os.environ.get(f"PC_BENCH_{k.upper()}")
-        if env is not None:
-            sizes[k] = type(v)(env)
-    return sizes
+_HELP = dict(episode_length="steps per episode", episodes="episodes per iteration",
+             iters="perceptor iterations", pg_iters="policy-gradient iterations",
+             ppo_iters="PPO iterations", ppo_epochs="PPO epochs per batch",
+             ppo_p_iters="iterations of the perceptor with the PPO update (0: skip)",
+             lr="comma list of perceptor learning rates (one run each)",
+             pg_lr="policy-gradient learning rate", ppo_lr="PPO learning rate",
+             feat="comma list of CNN features", hidden="hidden units",
+             tp_batch="comma list of throughput batch sizes", tp_steps="throughput steps",
+             vae_episodes="episodes of the latent analysis", vae_steps="beta-VAE fit steps",
+             mjx_iters="perceptor iterations on the MJX env (0: skip)",
+             chunk="iterations per jitted chunk", min_log_std="log-std floor of the symbols")
+SETTINGS = {k: Setting(v, FULL[k], _HELP[k]) for k, v in QUICK.items()}
 
 
 def _first_reach(hist: dict, threshold: float) -> dict:
@@ -82,7 +86,7 @@ def _collect(env, state, key, episodes, length):
 @register("perceptor-cartpole", thesis="Fig. 25, Fig. 26, sec. 4.5.1",
           description="Cart-pole from pixels: perceptor gradients (LQR program) vs policy "
           "gradients vs PPO; env throughput (pure-JAX twin, MJX, host callback); latent "
-          "alignment R^2/DCI vs a beta-VAE.")
+          "alignment R^2/DCI vs a beta-VAE.", settings=SETTINGS)
 def run(ctx):
     import jax
     import matplotlib
@@ -92,7 +96,7 @@ def run(ctx):
 
     from jaxabs import perceptor as pc
 
-    sz = _sizes(ctx.quick)
+    sz = dict(ctx.settings)
     T, N = sz["episode_length"], sz["episodes"]
     feat = tuple(int(f) for f in sz["feat"].split(","))
     threshold = 195.0 * T / 200.0

@@ -22,14 +22,13 @@ Quick mode uses 36x32 images and a small CNN (CPU minutes); the full mode the
 
 from __future__ import annotations
 
-import os
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks import register
+from benchmarks import Setting, register
 from jaxabs import save_checkpoint
 from jaxabs.perceptor import (
     CategoricalSymbols,
@@ -60,42 +59,41 @@ RECON_CW = 10.0
 NAMES = {"go_to_pose": ("x", "y", "alpha"), "collect_wood": ("x", "y", "alpha", "x_w", "y_w")}
 
 
-def _settings(quick: bool) -> dict:
-    """Sizes; `PC_GRID_ITERS_SCALE=0.25` scales every iteration count (e.g. a short GPU run),
-    `PC_GRID_RECON` overrides the reconstruction weight, `PC_GRID_RECON_CW` that of collect
-    wood,
-    `PC_GRID_EPISODES` the episodes per iteration, `PC_GRID_POSE_LR_DIV` how many times lower
-    the pre-trained pose perceptor's learning rate is in stacked training (default 30),
-    `PC_GRID_REFINE_STEPS` the Adam steps of the decoder refit before re-perception,
-    `PC_GRID_ABLATION=1` adds the feedforward-perceptor ablation to quick mode (full mode
-    always runs it)."""
+SETTINGS = {
+    "iters_scale": Setting(1.0, 1.0, "scales every iteration count (e.g. 0.25 for a short GPU "
+                           "run)"),
+    "episodes": Setting(32, 128, "episodes per iteration"),
+    "recon": Setting(RECON, RECON, "reconstruction weight (go to pose)"),
+    "recon_cw": Setting(RECON_CW, RECON_CW, "reconstruction weight of collect wood"),
+    "pose_lr_div": Setting(30.0, 30.0, "how many times lower the pre-trained pose perceptor's "
+                           "learning rate is in stacked training"),
+    "refine_steps": Setting(300, 2000, "Adam steps of the decoder refit before re-perception"),
+    "ablation": Setting(False, True, "also run the feedforward-perceptor ablation (Fig. 35-36)"),
+}
+
+
+def _settings(quick: bool, values=None) -> dict:
+    """The sizes of one run: the mode's base sizes with the `SETTINGS` values (`values`, a
+    mapping resolved by `benchmarks._settings.resolve`; None: the mode's defaults)."""
+    v = {k: d.default(quick) for k, d in SETTINGS.items()}
+    v.update(values or {})
     s = _base_settings(quick)
-    ablation = os.environ.get("PC_GRID_ABLATION", "0")
-    if ablation not in ("0", "1"):
-        raise ValueError(f"PC_GRID_ABLATION must be 0 or 1, got {ablation!r}.")
-    if quick and ablation == "1":
+    if v["ablation"]:
         s["it_ff"], s["it_wood_ff"] = s["it_pose"], s["it_wood"]
-    scale = float(os.environ.get("PC_GRID_ITERS_SCALE", "1"))
-    if scale <= 0:
-        raise ValueError(f"PC_GRID_ITERS_SCALE must be > 0, got {scale}.")
-    s["recon"] = float(os.environ.get("PC_GRID_RECON", s["recon"]))
-    s["recon_cw"] = float(os.environ.get("PC_GRID_RECON_CW", s["recon_cw"]))
-    episodes = os.environ.get("PC_GRID_EPISODES", str(s["n"]))
-    if not episodes.isdigit() or int(episodes) < 1:
-        raise ValueError(f"PC_GRID_EPISODES must be a positive int, got {episodes!r}.")
-    s["n"] = int(episodes)
-    refine = os.environ.get("PC_GRID_REFINE_STEPS", str(s["refine_steps"]))
-    if not refine.isdigit() or int(refine) < 1:
-        raise ValueError(f"PC_GRID_REFINE_STEPS must be a positive int, got {refine!r}.")
-    s["refine_steps"] = int(refine)
-    s["pose_lr_div"] = float(os.environ.get("PC_GRID_POSE_LR_DIV", s["pose_lr_div"]))
-    if not s["pose_lr_div"] >= 1:
-        raise ValueError(f"PC_GRID_POSE_LR_DIV must be >= 1, got {s['pose_lr_div']}.")
-    for name, k in (("PC_GRID_RECON", "recon"), ("PC_GRID_RECON_CW", "recon_cw")):
-        if not s[k] >= 0:
-            raise ValueError(f"{name} must be >= 0, got {s[k]}.")
+    else:
+        s["it_ff"] = s["it_wood_ff"] = 0
+    checks = (("iters_scale", v["iters_scale"] > 0, "> 0"), ("episodes", v["episodes"] >= 1, ">= 1"),
+              ("recon", v["recon"] >= 0, ">= 0"), ("recon_cw", v["recon_cw"] >= 0, ">= 0"),
+              ("pose_lr_div", v["pose_lr_div"] >= 1, ">= 1"),
+              ("refine_steps", v["refine_steps"] >= 1, ">= 1"))
+    for key, ok, what in checks:
+        if not ok:
+            raise ValueError(f"benchmark suite 'perceptor-gridworld': setting {key!r} must be "
+                             f"{what}, got {v[key]!r}.")
+    s.update(recon=v["recon"], recon_cw=v["recon_cw"], n=v["episodes"],
+             refine_steps=v["refine_steps"], pose_lr_div=v["pose_lr_div"])
     for k in [k for k in s if k.startswith("it_")]:
-        s[k] = max(int(round(s[k] * scale)), 1) if s[k] else 0
+        s[k] = max(int(round(s[k] * v["iters_scale"])), 1) if s[k] else 0
     return s
 
 
@@ -305,9 +303,9 @@ def reperception(task: str, env, state, *, key: jax.Array, refine_steps: int,
 @register("perceptor-gridworld",
           description="perceptor gradients + A* in a 2.5D grid world: curves vs policy "
                       "gradients, stacked perceptors, confusion matrices, decoder images",
-          thesis="Fig. 29-37 (sec. 4.5.2-4.5.4)")
+          thesis="Fig. 29-37 (sec. 4.5.2-4.5.4)", settings=SETTINGS)
 def run(ctx):
-    s = _settings(ctx.quick)
+    s = _settings(ctx.quick, ctx.settings)
     spec = s["spec"]
     key = jax.random.key(0)
     keys = iter(jax.random.split(key, 32))
