@@ -53,13 +53,16 @@ HEADLINES = {
          lambda m: f"prior proposal ESS {m['is_ess_median']:.0f}", ""),
     ],
     "perceptor-zoo": [
-        ("zoo tasks x seeds reaching 95% of the optimum greedily, without collapse (8 tasks x 3)",
+        ("zoo tasks x seeds reaching 95% of the optimum greedily, without collapse (x 3 seeds; "
+         "quick: 4 tasks, full: 8)",
          lambda m: _pct(m["default_success_fraction"]),
          lambda m: (f"thesis eq. 39-41: {_pct(m['thesis (eq. 39-41)_success_fraction'])}"
                     if "thesis (eq. 39-41)_success_fraction" in m else "thesis rule: full mode"),
          "—"),
         ("cost per iteration, default / previous default",
          lambda m: f"{m['default_over_previous_s_per_iteration']:.2f}×", lambda m: "", "—"),
+        ("one piece out of the default (full mode): tasks x seeds succeeding",
+         lambda m: _ablation(m), lambda m: "", "—"),
     ],
     "perceptor-cartpole": [
         ("return after the quick run (max 100): perceptor / policy gradients / PPO",
@@ -127,6 +130,16 @@ HEADLINES = {
     ],
 }
 """Per suite: (result, jaxabs(metrics), baseline(metrics), thesis) rows for its table."""
+
+
+def _ablation(m: dict) -> str:
+    """`- std floor 83%, ...` from the zoo's `<rule>_success_fraction` metrics of the rules
+    that take one piece out of the default (KeyError when none ran)."""
+    parts = [f"{k.removesuffix('_success_fraction')} {_pct(v)}" for k, v in m.items()
+             if k.startswith(("- ", "+ ")) and k.endswith("_success_fraction")]
+    if not parts:
+        raise KeyError("ablation")
+    return "; ".join(parts)
 
 
 def _safe(fn, metrics) -> str:

@@ -34,13 +34,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from benchmarks._settings import parse_assignments, resolve
 from benchmarks.suites.perceptor_gridworld import (
     NAMES,
     POSE,
+    SETTINGS,
     _config,
     _first_reach,
     _oracle_return,
-    SETTINGS,
     _settings,
     _smooth,
     image_grid,
@@ -48,7 +49,6 @@ from benchmarks.suites.perceptor_gridworld import (
     spec_title,
     specifications,
 )
-from benchmarks._settings import parse_assignments, resolve
 from jaxabs import latest_checkpoint, save_checkpoint
 from jaxabs.perceptor import CategoricalSymbols, ProgramEnv, StackedConfig, train, train_stacked
 from jaxabs.perceptor import evaluate_symbols as evaluate

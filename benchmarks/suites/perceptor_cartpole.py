@@ -16,9 +16,11 @@ import numpy as np
 
 from benchmarks import Setting, register
 
-QUICK = dict(episode_length=100, episodes=16, iters=60, pg_iters=60, ppo_iters=30, ppo_epochs=2,
-             ppo_p_iters=30, lr="3e-3", pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64,
-             tp_batch="128", tp_steps=50, vae_episodes=8, vae_steps=150, mjx_iters=0, chunk=10,
+# Quick mode is part of the main job's 5 minutes (issue 26): the PPO-update perceptor is a
+# full-mode run, and the beta-VAE fit is short (it took 128 s of the quick run at 150 steps).
+QUICK = dict(episode_length=100, episodes=16, iters=40, pg_iters=40, ppo_iters=20, ppo_epochs=2,
+             ppo_p_iters=0, lr="3e-3", pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64,
+             tp_batch="128", tp_steps=50, vae_episodes=4, vae_steps=40, mjx_iters=0, chunk=10,
              min_log_std=-1.0)
 FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=250, ppo_iters=150, ppo_epochs=4,
             ppo_p_iters=150, lr="1e-3,3e-3", pg_lr=1e-3, ppo_lr=5e-4, feat="16,32,32",

@@ -67,7 +67,7 @@ SETTINGS = {
     "recon_cw": Setting(RECON_CW, RECON_CW, "reconstruction weight of collect wood"),
     "pose_lr_div": Setting(30.0, 30.0, "how many times lower the pre-trained pose perceptor's "
                            "learning rate is in stacked training"),
-    "refine_steps": Setting(300, 2000, "Adam steps of the decoder refit before re-perception"),
+    "refine_steps": Setting(100, 2000, "Adam steps of the decoder refit before re-perception"),
     "ablation": Setting(False, True, "also run the feedforward-perceptor ablation (Fig. 35-36)"),
 }
 
@@ -82,7 +82,8 @@ def _settings(quick: bool, values=None) -> dict:
         s["it_ff"], s["it_wood_ff"] = s["it_pose"], s["it_wood"]
     else:
         s["it_ff"] = s["it_wood_ff"] = 0
-    checks = (("iters_scale", v["iters_scale"] > 0, "> 0"), ("episodes", v["episodes"] >= 1, ">= 1"),
+    checks = (("iters_scale", v["iters_scale"] > 0, "> 0"),
+              ("episodes", v["episodes"] >= 1, ">= 1"),
               ("recon", v["recon"] >= 0, ">= 0"), ("recon_cw", v["recon_cw"] >= 0, ">= 0"),
               ("pose_lr_div", v["pose_lr_div"] >= 1, ">= 1"),
               ("refine_steps", v["refine_steps"] >= 1, ">= 1"))
@@ -99,10 +100,11 @@ def _settings(quick: bool, values=None) -> dict:
 
 def _base_settings(quick: bool) -> dict:
     if quick:
-        return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=200, it_pg=50,
-                    it_ff=0, it_wood=50, it_wood_ff=0, it_wood_pg=50, eval_episodes=100,
+        # Sizes for the main job's 5 minutes (issue 26); full mode is the thesis's.
+        return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=150, it_pg=30,
+                    it_ff=0, it_wood=30, it_wood_ff=0, it_wood_pg=30, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON, pose_lr_div=30.0, recon_cw=RECON_CW,
-                    refine_steps=300)
+                    refine_steps=100)
     # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)
     # 128 rather than 32 takes go-to-pose heading from 87% to 99% in 500 iterations and stacked
     # collect wood to the optimum in ~400 iterations instead of ~3000; on a GPU it costs little.

@@ -420,6 +420,10 @@ def rules() -> dict[str, Rule]:
 
 
 QUICK_RULES = ("default", "thesis (eq. 39-41)")
+# Quick mode (the main job's minute): four cheap tasks that still span image / vector
+# observations, Gaussian / categorical symbols, discrete / continuous actions, horizons 1-15,
+# dense / sparse rewards and host / JAX programs; full mode runs all eight.
+QUICK_TASKS = ("dot", "bandit", "eight", "reach")
 
 
 def _with_floor(task: Task, floor: float | None) -> Task:
@@ -439,10 +443,11 @@ def _with_floor(task: Task, floor: float | None) -> Task:
 
 
 def run_rule(tasks: list[Task], rule: Rule, *, seeds: int = 3, log=print,
-             optima=None) -> list[dict]:
+             optima=None, evals: int = 10) -> list[dict]:
     """Runs one rule on every task; returns the per-task result dicts."""
     return [run_task(_with_floor(t, rule.std_floor), rule.config, seeds=seeds, log=log,
-                     opt=None if optima is None else optima[t.name]) for t in tasks]
+                     evals=evals, opt=None if optima is None else optima[t.name])
+            for t in tasks]
 
 
 def summary_row(rule: str, res: dict) -> dict:
@@ -486,7 +491,7 @@ def iteration_cost(rule_a: Rule, rule_b: Rule, *, iterations: int = 20, quick: b
 
 
 def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: float = 1.0,
-            seeds: int = 3, log=print, timing: bool = True) -> dict:
+            seeds: int = 3, log=print, timing: bool = True, evals: int = 10) -> dict:
     """Runs the named rules on the zoo; writes `out_dir/perceptor-zoo_full.json`; returns the
     suite's result dict (metrics, tables, notes)."""
     tasks = make_tasks(task_names, scale=scale)
@@ -497,7 +502,8 @@ def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: fl
         raise ValueError(f"run_zoo: unknown rules {unknown}; known: {list(all_rules)}")
     results, tables, metrics = {}, {"zoo": [], "ablation": []}, {}
     for name in rule_names:
-        results[name] = run_rule(tasks, all_rules[name], seeds=seeds, log=log, optima=optima)
+        results[name] = run_rule(tasks, all_rules[name], seeds=seeds, log=log, optima=optima,
+                                 evals=evals)
         rows = [summary_row(name, r) for r in results[name]]
         ok = sum(s["success"] for r in results[name] for s in r["seeds"])
         total = sum(len(r["seeds"]) for r in results[name])
@@ -531,18 +537,20 @@ def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: fl
           "seeds; full mode adds the thesis's literal rule and every ablation.",
           settings={
               "rules": Setting("default", "", "comma list of rules (empty: every rule)"),
-              "tasks": Setting("", "", "comma list of task short names (empty: all)"),
+              "tasks": Setting(",".join(QUICK_TASKS), "", "comma list of task short names "
+                               "(empty: all)"),
               "scale": Setting(1.0, 2.0, "iteration-budget scale"),
               "seeds": Setting(3, 3, "seeds per task (vmapped)"),
-              "timing": Setting(True, True, "measure the cost per iteration against the "
+              "timing": Setting(False, True, "measure the cost per iteration against the "
                                 "previous default"),
+              "evals": Setting(4, 10, "greedy evaluations (512 episodes each) per run"),
           })
 def run(ctx):
     s = ctx.settings
     names = tuple(r for r in s["rules"].split(",") if r) or tuple(rules())
     return run_zoo(ctx.out_dir, rule_names=names, scale=s["scale"], seeds=s["seeds"],
                    task_names=tuple(t for t in s["tasks"].split(",") if t) or None,
-                   timing=s["timing"], log=ctx.log)
+                   timing=s["timing"], evals=s["evals"], log=ctx.log)
 
 
 def main(argv=None) -> int:
@@ -557,10 +565,11 @@ def main(argv=None) -> int:
     p.add_argument("--scale", type=float, default=1.0, help="budget scale")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--no-timing", action="store_true")
+    p.add_argument("--evals", type=int, default=10, help="greedy evaluations per run")
     a = p.parse_args(argv)
     res = run_zoo(a.out, rule_names=tuple(r for r in a.rules.split(",") if r),
                   task_names=tuple(t for t in a.tasks.split(",") if t) or None, scale=a.scale,
-                  seeds=a.seeds, timing=not a.no_timing)
+                  seeds=a.seeds, timing=not a.no_timing, evals=a.evals)
     (a.out / "perceptor-zoo_tables.json").write_text(json.dumps(res, indent=1))
     for title, rows in res["tables"].items():
         print(title)
