@@ -534,7 +534,8 @@ def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: fl
           description="Perceptor gradients with the library defaults on 8 env x program pairs "
           "(images/vectors, Gaussian/categorical/mixed symbols, discrete/continuous/multi-"
           "discrete actions, horizons 1-200, dense/sparse rewards, host/JAX, stateful), 3 "
-          "seeds; full mode adds the thesis's literal rule and every ablation.",
+          "seeds (quick mode: 4 of the tasks); full mode adds the thesis's literal rule and "
+          "every ablation.",
           settings={
               "rules": Setting("default", "", "comma list of rules (empty: every rule)"),
               "tasks": Setting(",".join(QUICK_TASKS), "", "comma list of task short names "
