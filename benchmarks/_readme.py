@@ -28,6 +28,7 @@ METHODS = (
                                      "perceptor-gridworld")),
     ("π-machine (ch. 5)", ("pimachine-physics", "pimachine-lfd", "pimachine-srbench",
                            "pimachine-throughput", "pimachine-dqn")),
+    ("Beyond the thesis: demonstrations -> program -> perceptor", ("loop",)),
     ("Shared pieces", ("infer", "bridge", "reliability")),
 )
 """Which suites make each method's table, in order."""
@@ -157,9 +158,11 @@ def _rows(record: dict) -> list[dict]:
         return rows
     m = record.get("metrics", {})
     if record.get("suite") in HEADLINES:
-        return [{"result": r, "jaxabs": _safe(j, m), "baseline": _safe(b, m),
+        # a headline whose metric this run did not measure (e.g. full mode only) is left out
+        rows = [{"result": r, "jaxabs": _safe(j, m), "baseline": _safe(b, m),
                  "thesis": _safe(t, m)}
                 for r, j, b, t in HEADLINES[record["suite"]]]
+        return [r for r in rows if r["jaxabs"] != "—"] or rows[:1]
     metrics = [(k, v) for k, v in record.get("metrics", {}).items()
                if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
     return [{"result": k, "jaxabs": v, "baseline": "", "thesis": ""} for k, v in metrics[:3]]
