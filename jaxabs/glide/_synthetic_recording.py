@@ -5,12 +5,14 @@ and the end-to-end pipeline against.
 The head trajectory, cubes and tags are `simulate`'s; each scene frame is drawn with the
 ceiling renderer's geometry (`render_scene`) from the glasses' true pose (the cubes stay where
 they start: the renderer has no hand). Gaze is restructured into fixations: inside each dwell
-on an item, runs of `fixation_s` seconds look at one point (the mean of the simulator's
-targets of the run) with the tracker's noise, joined by one-sample saccades; transitions
-between items are the simulator's fast paths (saccades). Blinks (gaze missing, worn 0) start
-during transitions; frames are dropped at random (their timestamps skip); time 0 of the
-recording is `clock_offset_s` before the first frame and gaze sample; Pupil Core gets a
-negative Pupil-Time epoch.
+on an item, runs of `fixation_s` seconds look at one point with the tracker's noise: the
+first at the mean of the simulator's targets of the dwell, each later one a saccade of 2-3 cm
+(`refixation_m`) away, joined by one-sample saccades; transitions between items are the
+simulator's fast paths (saccades). Blinks (gaze missing, worn 0) start during transitions;
+frames are dropped at random (their timestamps skip); time 0 of the recording is
+`clock_offset_s` before the first frame and gaze sample; Pupil Core gets a negative
+Pupil-Time epoch. Frames run on their own clock (`frame_hz` need not divide `gaze_hz`), each
+rendered from the head pose interpolated to its time.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxabs import _validate as V
+from jaxabs.glide._headpose import HeadPoses, poses_at
 from jaxabs.glide._recording import Intrinsics, Recording, TrackerFixations
 from jaxabs.glide._render import render_scene, tag_texture
 from jaxabs.glide._simulate import DemoConfig, SceneConfig, _rng, simulate
@@ -62,11 +66,13 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
     Args:
       key: JAX PRNG key.
       folder: where to write (must be empty or absent).
-      format: one of `glide.FORMATS` (tobii-g3 requires `drop_rate = 0`: its frame times are
-        the video's presentation times).
-      gaze_hz, frame_hz: gaze and scene-video rates (`gaze_hz` a multiple of `frame_hz`).
+      format: one of `glide.FORMATS` (tobii-g3 frame times are the video's presentation
+        times: dropped frames leave gaps in them).
+      gaze_hz, frame_hz: gaze and scene-video rates (any pair, e.g. 200 Hz and 30 fps: each
+        frame is rendered from the head pose interpolated to its time).
       fixation_s: range of a fixation's duration inside a dwell.
-      refixation_m: range of the distance of a dwell's later fixations from its first.
+      refixation_m: range of the amplitude (m on the table) of a refixation saccade inside a
+        dwell; refixations stay within its upper end of the dwell's first fixation.
       noise_px, outlier_rate: tracker noise per axis and one-sample jump rate.
       blink_rate: probability per transition of a blink; `blink_s` its duration range.
       drop_rate: fraction of scene frames dropped.
@@ -79,12 +85,10 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
     Returns:
       a `SyntheticRecording`.
     """
-    step = int(round(gaze_hz / frame_hz))
-    if step < 1 or abs(step * frame_hz - gaze_hz) > 1e-6:
-        raise ValueError("synthetic_recording: `gaze_hz` must be a multiple of `frame_hz`.")
-    if format == "tobii-g3" and drop_rate > 0:
-        raise ValueError("synthetic_recording: tobii-g3 has no frame-time file; use "
-                         "`drop_rate=0`.")
+    fn = "synthetic_recording"
+    gaze_hz = V.check_float(fn, "gaze_hz", gaze_hz, min=0.0, min_open=True)
+    frame_hz = V.check_float(fn, "frame_hz", frame_hz, min=0.0, min_open=True)
+    drop_rate = V.check_float(fn, "drop_rate", drop_rate, min=0.0, max=1.0, max_open=True)
     scene = SceneConfig() if scene is None else scene
     if clock_offset_s is None:
         clock_offset_s = 0.0 if format == "tobii-g3" else 0.8
@@ -109,16 +113,29 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
             continue
         idx = np.nonzero(labels == seg)[0]
         a, centre = idx[0], targets[idx].mean(0)
+        point = centre
         while a <= idx[-1]:
             m = max(int(round(rng.uniform(*fixation_s) * gaze_hz)), 2)
             b = min(a + m, idx[-1] + 1)
             if idx[-1] + 1 - b < 0.1 * gaze_hz:   # a short remainder joins this fixation
                 b = idx[-1] + 1
-            # the first fixation at the item's anchor, refixations 2.5-4 cm around it
-            # (1.5-2.5 degrees at arm's length: a refixation saccade within the item)
-            ang = rng.uniform(0, 2 * np.pi)
-            off = 0.0 if a == idx[0] else rng.uniform(*refixation_m)
-            gaze_target[a:b] = centre + off * np.array([np.cos(ang), np.sin(ang), 0.0])
+            # the first fixation at the item's anchor; each refixation a saccade of
+            # `refixation_m` from the fixation before (about 1.3-2.2 degrees at 0.8 m) that
+            # stays within that distance of the anchor. (Points drawn around the anchor alone
+            # put 12% of the refixations between two later points within 1 cm of each other:
+            # no saccade a detector could see, yet a true onset.)
+            if a > idx[0]:
+                step_m = rng.uniform(*refixation_m)
+                for _ in range(16):
+                    ang = rng.uniform(0, 2 * np.pi)
+                    cand = point + step_m * np.array([np.cos(ang), np.sin(ang), 0.0])
+                    if np.linalg.norm(cand - centre) <= refixation_m[1]:
+                        break
+                else:
+                    back = centre - point
+                    cand = point + step_m * back / max(np.linalg.norm(back), 1e-12)
+                point = cand
+            gaze_target[a:b] = point
             fix_runs.append((a, b - 1))
             a = b
     gaze = _project(poses, gaze_target, k) + rng.normal(0, noise_px, (n, 2))
@@ -144,12 +161,16 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
         n = min(n, max(int(duration_s * gaze_hz), 2))
         gaze, valid, poses = gaze[:n], valid[:n], poses[:n]
         runs = [(a, b) for a, b in runs if b < n]
-    t_gaze = clock_offset_s + np.arange(n) / gaze_hz
-    frame_idx = np.arange(0, n, step)
-    keep = rng.uniform(size=frame_idx.size) >= drop_rate
+    t_rel = np.arange(n) / gaze_hz
+    t_gaze = clock_offset_s + t_rel
+    # frames on their own clock (k / frame_hz), each from the head pose at its time
+    t_fr = np.arange(int(np.floor(t_rel[-1] * frame_hz + 1e-6)) + 1) / frame_hz
+    keep = rng.uniform(size=t_fr.size) >= drop_rate
     keep[[0, -1]] = True
-    frame_idx = frame_idx[keep]
-    t_frame = clock_offset_s + frame_idx / gaze_hz
+    t_fr = t_fr[keep]
+    frame_poses, _ = poses_at(HeadPoses(t_rel, poses, np.full(n, 2, np.int8),
+                                        np.zeros(n, np.int32), np.zeros(n)), t_fr)
+    t_frame = clock_offset_s + t_fr
     truth = TrackerFixations(t_gaze[[a for a, _ in runs]], t_gaze[[b for _, b in runs]],
                              np.array([np.nanmean(gaze[a:b + 1], 0) for a, b in runs]))
     intr = Intrinsics(np.asarray(k, np.float64), np.zeros(5), "radial")
@@ -167,12 +188,12 @@ def synthetic_recording(key, folder, format: str = "neon-cloud", *,  # noqa: A00
     bank = np.round(frame_rng.normal(0, 2.0, (6, h, w, 3))).astype(np.int16)
 
     def frames():
-        for i in frame_idx:
-            img = render_scene(k, poses[i], (h, w), table_radius=scene.table_radius,
+        for pose in frame_poses:
+            img = render_scene(k, pose, (h, w), table_radius=scene.table_radius,
                                cubes=cube_render, cube_size=scene.cube_size, tags=tex_tags)
             noisy = img.astype(np.int16) + bank[frame_rng.integers(bank.shape[0])]
             yield np.clip(noisy, 0, 255).astype(np.uint8)
 
     out = write_recording(folder, rec, format, frames=frames())
     return SyntheticRecording(Path(out), demo, {i: c for i, c in demo.tags}, truth,
-                              poses[frame_idx], poses, rec)
+                              frame_poses, poses, rec)

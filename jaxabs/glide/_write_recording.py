@@ -3,9 +3,10 @@
 The inverse of the readers, file for file, in the layouts of `design/eye-tracker-formats.md`:
 "neon-cloud", "invisible-cloud", "neon-native", "core-export" (the Player export in
 `exports/000/` with `world.intrinsics` and `info.player.json` in the recording folder) and
-"tobii-g3". The scene video is written with OpenCV (`mp4v`). Tobii G3 has no frame-time
-file (frame times are the video's presentation times, at a constant rate here), so it is
-written only for evenly spaced frames.
+"tobii-g3". The scene video is written with OpenCV (`mp4v`, constant rate). Tobii G3 has no
+frame-time file: its frame times are the video's presentation times, so where they are not
+evenly spaced (dropped frames) the MP4's sample-duration table is rewritten to carry them
+(`_retime_mp4`); they must start at 0.
 """
 
 from __future__ import annotations
@@ -40,6 +41,96 @@ def _video(path: Path, frames, size_wh, fps: float) -> int:
         n += 1
     w.release()
     return n
+
+
+_CONTAINERS = (b"moov", b"trak", b"mdia", b"minf", b"stbl", b"edts")
+
+
+def _boxes(buf: bytes, start: int, end: int):
+    """`(type, offset, size, header size)` of the ISO-BMFF boxes in `buf[start:end]`."""
+    import struct
+
+    off = start
+    while off + 8 <= end:
+        size, typ = struct.unpack(">I4s", buf[off:off + 8])
+        hdr = 8
+        if size == 1:
+            size, hdr = struct.unpack(">Q", buf[off + 8:off + 16])[0], 16
+        elif size == 0:
+            size = end - off
+        yield typ, off, size, hdr
+        off += size
+
+
+def _retime_mp4(path: Path, times_s) -> None:
+    """Gives the (single-track, OpenCV-written) MP4 at `path` the frame presentation times
+    `times_s` (from 0): its sample-duration table (`stts`) gets one duration per frame and
+    the media, track, movie and edit durations follow. OpenCV writes constant-rate videos
+    only; a camera that drops frames leaves gaps in the presentation times instead, which is
+    all Tobii G3 exports have of frame timing. The `moov` box must follow `mdat` (as OpenCV's
+    FFmpeg writer puts it), so sample offsets do not move."""
+    import struct
+
+    buf = bytearray(path.read_bytes())
+    top = {t: (o, n) for t, o, n, _ in _boxes(buf, 0, len(buf))}
+    if b"moov" not in top or b"mdat" not in top or top[b"moov"][0] < top[b"mdat"][0]:
+        raise ValueError(f"write_recording: cannot retime {path}: expected an MP4 with its "
+                         f"moov box after mdat.")
+    found: dict = {}
+
+    def walk(start, end, parents):
+        for typ, off, size, hdr in _boxes(buf, start, end):
+            if typ in _CONTAINERS:
+                walk(off + hdr, off + size, parents + [off])
+            elif typ in (b"mvhd", b"tkhd", b"mdhd", b"elst", b"stts"):
+                found.setdefault(typ, (off, hdr, parents))
+
+    walk(0, len(buf), [])
+    if set(found) != {b"mvhd", b"tkhd", b"mdhd", b"elst", b"stts"}:
+        raise ValueError(f"write_recording: cannot retime {path}: missing boxes "
+                         f"{sorted({b'mvhd', b'tkhd', b'mdhd', b'elst', b'stts'} - set(found))}.")
+
+    def field(typ, v0, v1):  # offset and width of a duration / timescale field (version 0/1)
+        off, hdr, _ = found[typ]
+        return (off + hdr + v1[0], v1[1]) if buf[off + hdr] == 1 else (off + hdr + v0[0], v0[1])
+
+    def get(at):
+        return int.from_bytes(buf[at[0]:at[0] + at[1]], "big")
+
+    def put(at, v):
+        buf[at[0]:at[0] + at[1]] = int(v).to_bytes(at[1], "big")
+
+    media_scale = get(field(b"mdhd", (12, 4), (20, 4)))
+    movie_scale = get(field(b"mvhd", (12, 4), (20, 4)))
+    ticks = np.round(np.asarray(times_s, np.float64) * media_scale).astype(np.int64)
+    d = np.diff(ticks)
+    d = np.append(d, int(np.median(d)) if d.size else media_scale // 30)
+    if np.any(d <= 0):
+        raise ValueError(f"write_recording: frame times must increase by at least "
+                         f"1/{media_scale} s to be written into {path}.")
+    runs = []
+    for v in d.tolist():
+        if runs and runs[-1][1] == v:
+            runs[-1][0] += 1
+        else:
+            runs.append([1, v])
+    off, hdr, parents = found[b"stts"]
+    old_size = get((off, 4))
+    new = struct.pack(">I4sII", 16 + 8 * len(runs), b"stts", 0, len(runs)) + b"".join(
+        struct.pack(">II", c, v) for c, v in runs)
+    total = int(d.sum())
+    movie = int(round(total * movie_scale / media_scale))
+    put(field(b"mdhd", (16, 4), (24, 8)), total)
+    put(field(b"mvhd", (16, 4), (24, 8)), movie)
+    put(field(b"tkhd", (20, 4), (28, 8)), movie)
+    e_off, e_hdr, _ = found[b"elst"]
+    if get((e_off + e_hdr + 4, 4)) == 1:  # one edit: the whole media
+        put((e_off + e_hdr + 8, 8 if buf[e_off + e_hdr] == 1 else 4), movie)
+    grow = len(new) - old_size
+    for p in parents:  # the containers holding stts grow with it (32-bit sizes here)
+        put((p, 4), get((p, 4)) + grow)
+    buf[off:off + old_size] = new
+    path.write_bytes(bytes(buf))
 
 
 def _fps(rec: Recording) -> float:
@@ -219,6 +310,9 @@ def _tobii(folder: Path, rec: Recording, frames):
         fh.write("\n".join(lines) + "\n")
     if frames is not None:
         _video(folder / "scenevideo.mp4", frames, rec.frame_size, _fps(rec))
+        d = np.diff(rec.frame_times_s)
+        if d.size and np.ptp(d) > 1e-6:  # dropped frames: gaps in the presentation times
+            _retime_mp4(folder / "scenevideo.mp4", rec.frame_times_s)
 
 
 def write_recording(folder, recording: Recording, format: str, *,  # noqa: A002
@@ -250,11 +344,9 @@ def write_recording(folder, recording: Recording, format: str, *,  # noqa: A002
         raise ValueError(f"write_recording: `folder` {str(out)!r} is not empty.")
     out.mkdir(parents=True, exist_ok=True)
     if format == "tobii-g3":
-        d = np.diff(recording.frame_times_s)
-        if d.size and np.ptp(d) > 1e-6 or (recording.frame_times_s.size and
-                                          abs(recording.frame_times_s[0]) > 1e-9):
+        if recording.frame_times_s.size and abs(recording.frame_times_s[0]) > 1e-9:
             raise ValueError("write_recording: tobii-g3 frame times are the video's "
-                             "presentation times; `frame_times_s` must be evenly spaced from 0.")
+                             "presentation times; `frame_times_s` must start at 0.")
         _tobii(out, recording, frames)
     elif format == "core-export":
         _core(out, recording, frames, float(pupil_epoch))
