@@ -2,17 +2,22 @@
 
 Letters: F frames, G gaze samples, M tag corners seen in a frame.
 
-Each frame (or every k-th) is searched for AprilTags 36h11 with OpenCV's ArUco detector
-(subpixel corners). The corners of all tags of the known map seen in the frame go into one
-PnP, robust to outlier tags (misdetected, or moved since the map was made): RANSAC over tags,
-with one hypothesis from all tags (`SOLVEPNP_SQPNP`) and one per tag (`SOLVEPNP_IPPE`), each
-refined (Levenberg-Marquardt) on the tags it explains; the hypothesis explaining most tags
-within `ransac_px` (every corner) wins. (OpenCV's `solvePnPRansac` over corners found no
-model on these coplanar tag corners in OpenCV 5.1, hence the tag-level RANSAC.) Lens
-distortion is removed from the corners first (radial or fisheye model). Frames without a
+Each frame (or every k-th) is searched for AprilTags 36h11 with OpenCV's ArUco detector;
+each tag's corners are refined by fitting lines to its four edges (`refine_corners`: OpenCV's
+per-corner SUBPIX refinement pulled them 0.26 px inward, which cost 0.56 deg median head
+rotation error on the synthetic recordings against 0.28 deg with edge fits). The corners of
+all tags of the known map seen in the frame go into one PnP, robust to outlier tags
+(misdetected, or moved since the map was made): RANSAC over tags, with one hypothesis from all
+tags (`SOLVEPNP_SQPNP`) and one per tag (`SOLVEPNP_IPPE`), each refined (Levenberg-Marquardt)
+on the tags it explains; the hypothesis explaining most tags within `ransac_px` (every corner)
+wins. (OpenCV's `solvePnPRansac` over corners found no model on these coplanar tag corners in
+OpenCV 5.1, hence the tag-level RANSAC.) Lens distortion is removed from the corners first
+(radial or fisheye model). Measured camera centres are then combined with their neighbours'
+(`centre_window_s`) and the rotations re-solved given them (`_centre_prior`). Frames without a
 good pose are filled by interpolation between the nearest detections (linear in position,
-SLERP in rotation) when those are at most `max_gap_s` apart. `quality` per frame:
-2 = measured in this frame, 1 = interpolated, 0 = no pose (NaN).
+SLERP in rotation) when those are at most `max_gap_s` apart, and poses are averaged over
+`smooth_s`. `quality` per frame: 2 = measured in this frame, 1 = interpolated, 0 = no pose
+(NaN).
 The thesis's path (a SLAM trajectory scaled by tags, `calibrate_from_tags`) stays for users who
 have a SLAM trajectory.
 """
@@ -47,10 +52,76 @@ class HeadPoses(NamedTuple):
 
 def _detector():
     params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    params.cornerRefinementWinSize = 5
+    # corners are refined by `refine_corners` (edge fits); OpenCV's SUBPIX biased them inward
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
     return cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), params)
+
+
+def refine_corners(grey, quad, *, samples: int = 12, max_shift_px: float = 1.5):
+    """Corners `[4, 2]` of a tag's black square refined by fitting its four edges.
+
+    OpenCV's corner refinement (`cornerSubPix` on each corner) pulls the outer corners of a
+    small black square inward: by 0.26 px on average on the synthetic recordings' 20-40 px
+    tags, a 1-2 % scale error that PnP turns into 10-20 mm of depth and, with one or two
+    tags in view, about 0.5 deg of rotation. Here each edge is located along its normal at
+    `samples` points between the corners as the gradient-weighted mean position of the
+    dark-to-light step (unbiased for a symmetric blur), within +-0.8 of the black border's
+    width of the current edge; a line is fitted to those points and adjacent lines are
+    intersected (the approach of the AprilTag detector's own line fit, at a fraction of
+    OpenCV's `CORNER_REFINE_APRILTAG` cost). A corner that moves more than `max_shift_px`,
+    or an edge without a clear step, keeps the input.
+
+    Args:
+      grey: `[H, W]` uint8 image.
+      quad: `[4, 2]` corners in image order (as `detectMarkers` returns them).
+
+    Returns:
+      `[4, 2]` float64 corners.
+    """
+    q = np.asarray(quad, np.float64).reshape(4, 2)
+    centre = q.mean(0)
+    side = np.mean(np.linalg.norm(q - np.roll(q, -1, 0), axis=1))
+    reach = float(np.clip(0.8 * side / 8.0, 1.0, 4.0))  # the black border is side / 8 wide
+    offs = np.linspace(-reach, reach, int(np.ceil(reach * 4)) * 2 + 1)
+    frac = np.linspace(0.15, 0.85, samples)
+    lines = []
+    for e in range(4):
+        a, b = q[e], q[(e + 1) % 4]
+        d = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+        n = np.array([d[1], -d[0]])
+        if np.dot(n, (a + b) / 2 - centre) < 0:
+            n = -n  # outward: dark (inside) to light (outside)
+        pts = a[None] + frac[:, None] * (b - a)[None]                    # [S, 2]
+        grid = pts[:, None, :] + offs[None, :, None] * n[None, None, :]  # [S, O, 2]
+        prof = cv2.remap(grey, grid[..., 0].astype(np.float32), grid[..., 1].astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        grad = np.clip(np.diff(prof, axis=1), 0.0, None)                   # [S, O-1]
+        mids = (offs[1:] + offs[:-1]) / 2
+        wsum = grad.sum(1)
+        step = prof[:, -1] - prof[:, 0]
+        ok = (wsum > 0) & (step > 20.0)
+        if ok.sum() < 3:
+            lines.append(None)
+            continue
+        shift = (grad[ok] * mids[None]).sum(1) / wsum[ok]
+        edge = pts[ok] + shift[:, None] * n[None]
+        mu = edge.mean(0)
+        _, _, vt = np.linalg.svd(edge - mu)
+        lines.append((mu, vt[0]))
+    out = q.copy()
+    for c in range(4):  # corner c joins edge c-1 (into it) and edge c (out of it)
+        l1, l2 = lines[(c - 1) % 4], lines[c]
+        if l1 is None or l2 is None:
+            continue
+        m = np.stack([l1[1], -l2[1]], 1)
+        if abs(np.linalg.det(m)) < 1e-6:
+            continue
+        t = np.linalg.solve(m, l2[0] - l1[0])
+        p = l1[0] + t[0] * l1[1]
+        if np.linalg.norm(p - q[c]) <= max_shift_px:
+            out[c] = p
+    return out
 
 
 def _undistort(px, intrinsics):
@@ -85,7 +156,8 @@ def pose_from_tags(image, intrinsics, tag_map: dict, *, ransac_px: float = 3.0,
     return None if got is None else got[:3]
 
 
-def _measure(image, intrinsics, tag_map: dict, *, ransac_px: float, min_tags: int, detector):
+def _measure(image, intrinsics, tag_map: dict, *, ransac_px: float, min_tags: int, detector,
+             refine: bool = True):
     """`pose_from_tags`, with the inlier corners: `(pose, tags, rms, world [M, 3], undistorted
     pixels [M, 2], covariance of the camera centre [3, 3])`, or None."""
     from jaxabs.glide._recording import Intrinsics
@@ -101,7 +173,8 @@ def _measure(image, intrinsics, tag_map: dict, *, ransac_px: float, min_tags: in
     for c, i in zip(corners, ids.reshape(-1), strict=True):
         if int(i) in tag_map:
             obj.append(np.asarray(tag_map[int(i)], np.float64).reshape(4, 3))
-            im.append(np.asarray(c, np.float64).reshape(4, 2))
+            im.append(refine_corners(grey, c) if refine else np.asarray(c, np.float64)
+                      .reshape(4, 2))
             owner += [int(i)] * 4
     if len(obj) < min_tags:
         return None
@@ -287,8 +360,9 @@ def estimate_head_poses(recording, tag_map: dict, *, every: int = 1, ransac_px: 
         a linear fit of its neighbours' within this window (s), trusted to this many metres
         (`_centre_prior`), and its rotation re-solved from the tags' bearings given that
         centre (0 s turns it off). With one or two small tags in view PnP trades rotation
-        against translation (about 1 deg against 14 mm at 0.8 m); on the synthetic
-        recordings this halved the median rotation error of such frames.
+        against translation (about 1 deg against 14 mm at 0.8 m); on 12 synthetic
+        recordings the fixation onsets matched within 50 ms went from 91 % to 94 % (rotation
+        error p95 0.82 -> 0.77 deg).
 
     Returns:
       `HeadPoses` for all F frames.
