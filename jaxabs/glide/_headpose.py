@@ -81,9 +81,6 @@ def refine_corners(grey, quad, *, samples: int = 12, max_shift_px: float = 1.5):
     """
     q = np.asarray(quad, np.float64).reshape(4, 2)
     centre = q.mean(0)
-    side = np.mean(np.linalg.norm(q - np.roll(q, -1, 0), axis=1))
-    reach = float(np.clip(0.8 * side / 8.0, 1.0, 4.0))  # the black border is side / 8 wide
-    offs = np.linspace(-reach, reach, int(np.ceil(reach * 4)) * 2 + 1)
     frac = np.linspace(0.15, 0.85, samples)
     lines = []
     for e in range(4):
@@ -92,6 +89,11 @@ def refine_corners(grey, quad, *, samples: int = 12, max_shift_px: float = 1.5):
         n = np.array([d[1], -d[0]])
         if np.dot(n, (a + b) / 2 - centre) < 0:
             n = -n  # outward: dark (inside) to light (outside)
+        # the black border is 1/8 of the square's width across this edge (foreshortened tags
+        # are narrow one way): stay inside it, and as far out into the white margin
+        across = abs(np.dot((a + b) / 2 - (q[(e + 2) % 4] + q[(e + 3) % 4]) / 2, n))
+        reach = float(np.clip(0.8 * across / 8.0, 0.75, 4.0))
+        offs = np.linspace(-reach, reach, int(np.ceil(reach * 4)) * 2 + 1)
         pts = a[None] + frac[:, None] * (b - a)[None]                    # [S, 2]
         grid = pts[:, None, :] + offs[None, :, None] * n[None, None, :]  # [S, O, 2]
         prof = cv2.remap(grey, grid[..., 0].astype(np.float32), grid[..., 1].astype(np.float32),
