@@ -94,7 +94,7 @@ def run_recordings(ctx, glide) -> dict:
                 key = jax.random.key(9000 + 31 * fi + d)
                 t0 = time.perf_counter()
                 s = glide.synthetic_recording(key, Path(tmp) / f"{fmt}-{d}", fmt, frame_hz=fps,
-                                              drop_rate=0.0 if fmt == "tobii-g3" else 0.02)
+                                              drop_rate=0.02)
                 t1 = time.perf_counter()
                 res = glide.from_recording(s.folder, s.demo.plans, tag_map=s.tag_map,
                                            key=jax.random.fold_in(key, 1))

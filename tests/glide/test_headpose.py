@@ -101,3 +101,55 @@ def test_interpolation_and_quality_flags(tmp_path):
                                atol=0.005)
     with pytest.raises(TypeError, match=r"estimate_head_poses: `tag_map` must be a non-empty"):
         glide.estimate_head_poses(rec, {})
+
+
+def _inward_px(corners, true):
+    out = true - true.mean(0)
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    return -np.sum((corners - true) * out, axis=1)
+
+
+def test_edge_refined_corners_remove_the_inward_bias():
+    import cv2
+
+    from jaxabs.glide._headpose import refine_corners
+    from jaxabs.glide._render import project_np
+
+    tags = _tags()
+    pose = np.asarray(glide.look_at(np.array([0.05, -0.9, 0.75]), np.zeros(3)), np.float64)
+    grey = cv2.cvtColor(_image(pose, tags), cv2.COLOR_BGR2GRAY)
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(
+        cv2.aruco.DICT_APRILTAG_36h11), params)
+    corners, ids, _ = det.detectMarkers(grey)
+    assert sorted(ids.reshape(-1).tolist()) == [0, 1, 2, 3]   # 35 px tags at 1.2 m
+    sub, edge = [], []
+    for c, i in zip(corners, ids.reshape(-1), strict=True):
+        true = project_np(tags[int(i)], K, pose)
+        sub.append(_inward_px(c.reshape(4, 2), true))
+        edge.append(_inward_px(refine_corners(grey, c), true))
+    # OpenCV's per-corner SUBPIX pulls the outer corners of the black square inward
+    # (measured 0.39 px here); the edge fits do not (0.04 px)
+    assert np.mean(sub) > 0.25
+    assert abs(np.mean(edge)) < 0.12
+    # a corner the edges cannot explain keeps its input (no edge: a flat image)
+    flat = np.full((480, 640), 128, np.uint8)
+    quad = np.array([[100.0, 100], [140, 100], [140, 140], [100, 140]])
+    np.testing.assert_array_equal(refine_corners(flat, quad), quad)
+
+
+def test_poses_at_bridges_a_dropped_frame_at_20_fps():
+    # 20 fps with the frame at 0.10 s dropped: its neighbours are 0.1 s apart
+    times = np.array([0.0, 0.05, 0.15, 0.2])
+    poses = np.tile(np.eye(4), (4, 1, 1))
+    poses[:, 0, 3] = times                   # x = t metres
+    head = glide.HeadPoses(times, poses, np.full(4, 2, np.int8), np.full(4, 4, np.int32),
+                           np.zeros(4))
+    at, ok = glide.poses_at(head, [0.1, 0.125, 0.3])
+    assert ok.tolist() == [True, True, False]             # 0.3 s: after the last frame
+    np.testing.assert_allclose(at[:2, 0, 3], [0.1, 0.125], atol=1e-12)
+    _, ok = glide.poses_at(head, [0.1], max_gap_s=0.06)
+    assert ok.tolist() == [False]
+    with pytest.raises(ValueError, match=r"poses_at: `max_gap_s`"):
+        glide.poses_at(head, [0.1], max_gap_s=-1.0)

@@ -86,3 +86,29 @@ def test_from_recording_end_to_end(tmp_path, fmt):
     assert res.segmentation.plan == s.demo.plan
     for cube, xy in s.demo.cube_positions.items():
         assert np.linalg.norm(res.locations[glide.cube_location(cube)][0] - xy) < 0.10, cube
+
+
+def test_synthetic_tobii_with_drops_at_30_fps_and_200_hz(tmp_path):
+    # frame rate not dividing the gaze rate, and dropped frames in a format whose frame times
+    # are the video's presentation times
+    import jax
+
+    s = glide.synthetic_recording(jax.random.key(2), tmp_path / "g3", "tobii-g3", gaze_hz=200.0,
+                                  frame_hz=30.0, drop_rate=0.2, duration_s=1.0)
+    rec = glide.read_recording(s.folder)
+    assert rec.gaze_times_s.size == 200
+    np.testing.assert_allclose(np.diff(rec.gaze_times_s), 0.005, atol=2e-6)
+    slots = np.round(rec.frame_times_s * 30.0)
+    np.testing.assert_allclose(rec.frame_times_s, slots / 30.0, atol=1e-4)   # on a 30 fps grid
+    assert rec.num_frames == s.recording.num_frames < 30                      # some dropped
+    assert np.diff(slots).max() >= 2
+    # each frame is rendered from the head pose interpolated to its own time (k / 30 s lies
+    # between gaze samples unless 3 divides k): linear in position
+    pos = s.gaze_poses[:, :3, 3]
+    i = np.floor(slots * 200.0 / 30.0 + 1e-9).astype(int)
+    w = (slots * 200.0 / 30.0 - i)[:, None]
+    assert np.any(w > 0.1)
+    np.testing.assert_allclose(s.frame_poses[:, :3, 3], pos[i] + w * (pos[i + 1] - pos[i]),
+                               atol=1e-9)
+    head = glide.estimate_head_poses(rec, s.tag_map)
+    assert np.all(head.quality == 2)
