@@ -84,47 +84,48 @@ def refine_corners(grey, quad, *, samples: int = 12, max_shift_px: float = 1.5):
       `[4, 2]` float64 corners.
     """
     q = np.asarray(quad, np.float64).reshape(4, 2)
-    centre = q.mean(0)
+    a, b = q, np.roll(q, -1, 0)                                   # edge e runs a[e] -> b[e]
+    d = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-9)
+    n = np.stack([d[:, 1], -d[:, 0]], 1)
+    mid = (a + b) / 2
+    n *= np.where(np.sum(n * (mid - q.mean(0)), axis=1) < 0, -1.0, 1.0)[:, None]  # outward
+    # the black border is 1/8 of the square's width across each edge (foreshortened tags are
+    # narrow one way): search within it, and as far out into the white margin
+    across = np.abs(np.sum((mid - np.roll(mid, -2, 0)) * n, axis=1))
+    reach = np.clip(0.8 * across / 8.0, 0.75, 4.0)                               # [4]
+    unit = np.linspace(-1.0, 1.0, 17)                                            # [O]
+    offs = reach[:, None] * unit[None]                                           # [4, O]
     frac = np.linspace(0.15, 0.85, samples)
-    lines = []
-    for e in range(4):
-        a, b = q[e], q[(e + 1) % 4]
-        d = (b - a) / max(np.linalg.norm(b - a), 1e-9)
-        n = np.array([d[1], -d[0]])
-        if np.dot(n, (a + b) / 2 - centre) < 0:
-            n = -n  # outward: dark (inside) to light (outside)
-        # the black border is 1/8 of the square's width across this edge (foreshortened tags
-        # are narrow one way): stay inside it, and as far out into the white margin
-        across = abs(np.dot((a + b) / 2 - (q[(e + 2) % 4] + q[(e + 3) % 4]) / 2, n))
-        reach = float(np.clip(0.8 * across / 8.0, 0.75, 4.0))
-        offs = np.linspace(-reach, reach, int(np.ceil(reach * 4)) * 2 + 1)
-        pts = a[None] + frac[:, None] * (b - a)[None]                    # [S, 2]
-        grid = pts[:, None, :] + offs[None, :, None] * n[None, None, :]  # [S, O, 2]
-        prof = cv2.remap(grey, grid[..., 0].astype(np.float32), grid[..., 1].astype(np.float32),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-        grad = np.clip(np.diff(prof, axis=1), 0.0, None)                   # [S, O-1]
-        mids = (offs[1:] + offs[:-1]) / 2
-        wsum = grad.sum(1)
-        step = prof[:, -1] - prof[:, 0]
-        ok = (wsum > 0) & (step > 20.0)
-        if ok.sum() < 3:
-            lines.append(None)
-            continue
-        shift = (grad[ok] * mids[None]).sum(1) / wsum[ok]
-        edge = pts[ok] + shift[:, None] * n[None]
-        mu = edge.mean(0)
-        _, _, vt = np.linalg.svd(edge - mu)
-        lines.append((mu, vt[0]))
+    pts = a[:, None] + frac[None, :, None] * (b - a)[:, None]                   # [4, S, 2]
+    grid = pts[:, :, None] + offs[:, None, :, None] * n[:, None, None]          # [4, S, O, 2]
+    g = grid.reshape(4 * samples, -1, 2).astype(np.float32)
+    prof = cv2.remap(grey, g[..., 0], g[..., 1], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    prof = prof.reshape(4, samples, -1)
+    grad = np.clip(np.diff(prof, axis=2), 0.0, None)                            # [4, S, O-1]
+    mids = (offs[:, 1:] + offs[:, :-1]) / 2                                     # [4, O-1]
+    wsum = grad.sum(2)
+    ok = (wsum > 0) & (prof[..., -1] - prof[..., 0] > 20.0)                     # [4, S]
+    shift = np.sum(grad * mids[:, None], axis=2) / np.maximum(wsum, 1e-12)
+    edge = pts + shift[..., None] * n[:, None]                                  # [4, S, 2]
+    w = ok.astype(np.float64)
+    cnt = w.sum(1)
+    mu = np.sum(edge * w[..., None], axis=1) / np.maximum(cnt, 1.0)[:, None]   # [4, 2]
+    dev = (edge - mu[:, None]) * w[..., None]
+    cov = np.einsum("esi,esj->eij", dev, edge - mu[:, None])
+    _, vec = np.linalg.eigh(cov)
+    direction = vec[:, :, 1]                                                     # [4, 2]
+    good = cnt >= 3
     out = q.copy()
     for c in range(4):  # corner c joins edge c-1 (into it) and edge c (out of it)
-        l1, l2 = lines[(c - 1) % 4], lines[c]
-        if l1 is None or l2 is None:
+        e1, e2 = (c - 1) % 4, c
+        if not (good[e1] and good[e2]):
             continue
-        m = np.stack([l1[1], -l2[1]], 1)
+        m = np.stack([direction[e1], -direction[e2]], 1)
         if abs(np.linalg.det(m)) < 1e-6:
             continue
-        t = np.linalg.solve(m, l2[0] - l1[0])
-        p = l1[0] + t[0] * l1[1]
+        t = np.linalg.solve(m, mu[e2] - mu[e1])
+        p = mu[e1] + t[0] * direction[e1]
         if np.linalg.norm(p - q[c]) <= max_shift_px:
             out[c] = p
     return out
