@@ -12,10 +12,20 @@ protocols"): a window of at least `min_duration_s` whose dispersion
 `(max az - min az) + (max el - min el)` is at most `max_dispersion_deg` is a fixation, grown
 while the dispersion stays under it. Defaults: 1.5 deg and 80 ms (Pupil Player's defaults for
 its I-DT; Salvucci & Goldberg suggest 0.5-1 deg for desktop trackers, whose noise is lower).
-On the synthetic recordings (`synthetic_recording`, 120 Hz, 0.1 deg noise) 1.5 deg with the
-3-sample median and head-motion compensation found the most fixation onsets within 50 ms:
-89% with head poses from the tags (glide benchmark, 14 recordings; I2MC 64%, the same I-DT on
-uncompensated pixel angles 73%), 92-95% with the true head poses.
+On 12 synthetic recordings (`synthetic_recording`, 120 Hz, 1 px noise) with head poses from
+the tags, 1.5 deg with the 3-sample median and head-motion compensation matched 96% of the true
+onsets within 50 ms (1.25 deg: 98%, with 16% more fixations detected; 1.0 deg: 95%; I-VT:
+90%).
+Where the misses came from (issue 29, from 88.5%): (1) head-pose error, which head-motion
+compensation turns into gaze drift and late onsets: OpenCV's SUBPIX corners were biased
+inward (0.56 deg median rotation error; edge fits in `estimate_head_poses`, 0.1 deg) and the
+poses were averaged over 0.1 s, blurring head turns; (2) the simulator's truth, whose
+refixations inside a dwell could land within 1 cm of the one before (no saccade, yet an
+onset); (3) what is left: refixation saccades of 2 cm at about 1.1 m (1 deg, less where
+foreshortened) that stay under the dispersion threshold and merge into the fixation before.
+Blinks and the minimum duration caused none of the misses (all were merged refixations or
+late / early onsets): a blink ends a fixation (`max_gap_s`), and the truth keeps a fixation
+only up to a blink inside it.
 
 I-VT (the Tobii I-VT filter of Olsen 2012, "The Tobii I-VT fixation filter"): the angular
 velocity over a `velocity_window_s` = 20 ms window; samples below `velocity_deg_s` = 30 deg/s
