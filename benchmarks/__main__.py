@@ -4,6 +4,8 @@ python -m benchmarks list                  the registered suites
 python -m benchmarks report [--out DIR]    DIR/index.html from the suite records in DIR
 python -m benchmarks readme [--out DIR]    README.md's results tables from the records in DIR
 python -m benchmarks quick [--out DIR]     every suite in quick mode (the main job)
+python -m benchmarks quick --jobs N        ... N suites at a time (default: one per core,
+                                           up to 4, on a machine without an accelerator)
 python -m benchmarks SUITE [--quick] [--out DIR] [--set key=value ...] [--seeds N]
 python -m benchmarks SUITE --help          the suite's settings, their quick and full values
 
@@ -41,6 +43,9 @@ def _parser(names: list[str]) -> argparse.ArgumentParser:
     p.add_argument("--compile-cache", default=str(Path.home() / ".cache" / "jaxabs" / "xla"),
                    metavar="DIR", help="JAX's persistent compilation cache, shared by suites and "
                    "runs (default: %(default)s; 'off' disables it)")
+    p.add_argument("--jobs", default="auto", metavar="N",
+                   help="quick / all: suites run at once, each in its own process ('auto': one "
+                   "per CPU core up to 4 where JAX has no GPU/TPU plugin, else 1)")
     p.add_argument("-h", "--help", action="store_true", help="this help, or a suite's settings")
     return p
 
@@ -53,6 +58,26 @@ def _enable_compile_cache(path: Path) -> None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def _jobs(value: str) -> int:
+    """`--jobs`: a positive int, or 'auto' (cores up to 4; 1 beside an accelerator, which
+    several processes would have to share)."""
+    import importlib.util
+    import os
+
+    if value == "auto":
+        accelerator = any(importlib.util.find_spec(m) is not None for m in
+                          ("jax_cuda12_plugin", "jax_cuda13_plugin", "jax_rocm60_plugin",
+                           "libtpu"))
+        return 1 if accelerator else max(1, min(os.cpu_count() or 1, 4))
+    try:
+        jobs = int(value)
+    except ValueError:
+        jobs = 0
+    if jobs < 1:
+        raise ValueError(f"--jobs: expected a positive integer or 'auto', got {value!r}.")
+    return jobs
 
 
 def _overrides(args, names: list[str]) -> dict[str, list[tuple[str, str]]]:
@@ -129,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     try:
+        jobs = _jobs(args.jobs) if args.target in ("quick", "all") else 1
         per_suite = _overrides(args, names)
         from benchmarks._settings import resolve
 
@@ -137,11 +163,19 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if args.compile_cache != "off":
-        _enable_compile_cache(Path(args.compile_cache))
     failed, records, t_start = [], [], time.perf_counter()
     if args.target in ("quick", "all"):
         failed += [f"{mod} (import failed)" for mod in broken]
+    if jobs > 1:
+        from benchmarks._parallel import run_parallel
+
+        records, failed_runs = run_parallel(
+            {n: all_suites[n] for n in names}, jobs=jobs, quick=quick, out_dir=args.out,
+            compile_cache=args.compile_cache, quiet=args.quiet, overrides=per_suite)
+        failed += failed_runs
+        names = []  # ran
+    elif args.compile_cache != "off":
+        _enable_compile_cache(Path(args.compile_cache))
     for i, name in enumerate(names, 1):
         print(
             f"[{i}/{len(names)}] {name} ({'quick' if quick else 'full'}) ... "
@@ -159,9 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.target in ("quick", "all"):
         from benchmarks._report import write_report
 
-        print(f"report: {write_report(args.out, records, failed=failed, total_s=total)}")
+        print(f"report: {write_report(args.out, records, failed=failed, total_s=total, jobs=jobs)}")
     print(
-        f"\n{len(names) - len(failed)}/{len(names)} suites done in {total:.1f} s; results in "
+        f"\n{len(records)}/{len(records) + len(failed)} suites done in {total:.1f} s"
+        f"{f' ({jobs} at a time)' if jobs > 1 else ''}; results in "
         f"{args.out}/" + (f"; FAILED: {', '.join(failed)}" if failed else "")
     )
     return 1 if failed else 0

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Context", "environment", "run_suite", "format_table", "time_jitted"]
+__all__ = ["CompileClock", "Context", "environment", "run_suite", "format_table", "time_jitted"]
 
 
 def environment() -> dict[str, Any]:
@@ -162,6 +162,38 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join([line(cols), sep, *(line(r) for r in cells)])
 
 
+class CompileClock:
+    """Seconds JAX spends tracing, lowering and compiling (or loading from the persistent
+    cache) while entered, from `jax.monitoring`'s duration events."""
+
+    EVENTS = {
+        "/jax/core/compile/jaxpr_trace_duration": "trace_s",
+        "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+        "/jax/core/compile/backend_compile_duration": "compile_s",
+    }
+
+    def __init__(self):
+        self.totals = dict.fromkeys(self.EVENTS.values(), 0.0)
+        self.compiles = 0
+
+    def __call__(self, event: str, duration: float, **_) -> None:
+        name = self.EVENTS.get(event)
+        if name is not None:
+            self.totals[name] += duration
+            self.compiles += name == "compile_s"
+
+    def __enter__(self) -> CompileClock:
+        import jax.monitoring
+
+        jax.monitoring.register_event_duration_secs_listener(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import jax.monitoring
+
+        jax.monitoring.unregister_event_duration_listener(self)
+
+
 def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
               overrides: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
     """Runs one suite, writes `out_dir/<suite>.json`, prints its table; returns the record.
@@ -174,9 +206,10 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
     settings = resolve(suite.name, getattr(suite, "settings", {}), quick=quick,
                        overrides=overrides)
     ctx = Context(suite.name, quick=quick, out_dir=out_dir, verbose=verbose, settings=settings)
-    t0 = time.perf_counter()
-    result = suite.fn(ctx) or {}
-    wall = time.perf_counter() - t0
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    with CompileClock() as clock:
+        result = suite.fn(ctx) or {}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     unknown = set(result) - {"metrics", "table", "tables", "timings", "notes", "headline"}
     if unknown:
         raise ValueError(f"suite {suite.name!r} returned unknown keys {sorted(unknown)}.")
@@ -187,6 +220,8 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
         "quick": quick,
         "settings": dict(settings),
         "wall_s": wall,
+        # where the wall time went: CPU seconds of all threads, and JAX's compile pipeline
+        "time": {"wall_s": wall, "cpu_s": cpu, **clock.totals, "compiles": clock.compiles},
         "metrics": result.get("metrics", {}),
         "table": result.get("table", []),
         "tables": result.get("tables", {}),
@@ -201,7 +236,8 @@ def run_suite(suite, *, quick: bool, out_dir: Path, verbose: bool = True,
     env = record["environment"]
     print(
         f"\n## {suite.name} ({'quick' if quick else 'full'}; {env['device_kind']} x"
-        f"{env['device_count']}, {env['cpu_count']} CPUs; {wall:.1f} s)"
+        f"{env['device_count']}, {env['cpu_count']} CPUs; {wall:.1f} s, of which compiling "
+        f"{clock.totals['compile_s']:.1f} s; {cpu:.1f} CPU s)"
     )
     if record["table"]:
         print(format_table(record["table"]))

@@ -23,6 +23,8 @@ class Suite:
     description: str
     thesis: str = ""  # the thesis figure/table it reproduces
     settings: Mapping[str, Setting] = field(default_factory=dict)  # `--set key=value`
+    exclusive: bool = False  # its results are wall-clock measurements: it runs alone
+    cost: float = 0.0  # rough quick-mode seconds, to start long suites first (a hint only)
 
 
 _SUITES: dict[str, Suite] = {}
@@ -31,7 +33,8 @@ _BROKEN: dict[str, str] = {}  # suite module -> import error
 
 
 def register(name: str, *, description: str, thesis: str = "",
-             settings: Mapping[str, Setting] | None = None):
+             settings: Mapping[str, Setting] | None = None, exclusive: bool = False,
+             cost: float = 0.0):
     """Decorator: `@register("bridge", description=...)` on `def run(ctx) -> dict`.
 
     `settings` declares the suite's settings (name -> `Setting(quick, full, help)`); a run
@@ -53,7 +56,8 @@ def register(name: str, *, description: str, thesis: str = "",
                 raise TypeError(f"benchmark suite {name!r}: setting {key!r} must be an "
                                 f"identifier mapped to a Setting, got {s!r}.")
         _SUITES[name] = Suite(name, fn, description, thesis,
-                              types.MappingProxyType(dict(settings or {})))
+                              types.MappingProxyType(dict(settings or {})), bool(exclusive),
+                              float(cost))
         return fn
 
     return deco

@@ -64,8 +64,11 @@ def load_records(out_dir: Path) -> list[dict]:
 
 
 def write_report(out_dir: Path, records: Sequence[dict] | None = None, *,
-                 failed: Sequence[str] = (), total_s: float | None = None) -> Path:
-    """Writes `out_dir/index.html` from `records` (default: every record in `out_dir`)."""
+                 failed: Sequence[str] = (), total_s: float | None = None,
+                 jobs: int = 1) -> Path:
+    """Writes `out_dir/index.html` from `records` (default: every record in `out_dir`).
+
+    `total_s` is the whole run's wall time, with `jobs` suites run at a time."""
     out_dir = Path(out_dir)
     records = load_records(out_dir) if records is None else list(records)
     env = records[0]["environment"] if records else {}
@@ -76,10 +79,17 @@ def write_report(out_dir: Path, records: Sequence[dict] | None = None, *,
             f"{env.get('device_kind')} x{env.get('device_count')} ({env.get('backend')}), "
             f"{env.get('cpu_count')} CPUs; jax {env.get('jax')}, python {env.get('python')}; "
             f"commit {env.get('git_commit')}; {env.get('date')}") + "</p>")
+    def clock(r):  # where a suite's time went (records from before 2026-12-18 lack it)
+        t = r.get("time", {})
+        return {"CPU s": t.get("cpu_s", ""), "compile s": t.get("compile_s", ""),
+                "compiles": t.get("compiles", "")}
+
     summary = [{"suite": r["suite"], "mode": "quick" if r.get("quick") else "full",
-                "thesis": r.get("thesis", ""), "wall s": r.get("wall_s")} for r in records]
+                "thesis": r.get("thesis", ""), "wall s": r.get("wall_s"), **clock(r)}
+               for r in records]
     if total_s is not None:
-        summary.append({"suite": "total", "mode": "", "thesis": "", "wall s": total_s})
+        summary.append({"suite": f"total ({jobs} at a time)" if jobs > 1 else "total",
+                        "mode": "", "thesis": "", "wall s": total_s})
     parts.append("<h2>Suites</h2>" + _table(summary))
     if failed:
         parts.append('<p class="fail">failed: ' + html.escape(", ".join(failed)) + "</p>")

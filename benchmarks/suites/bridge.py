@@ -43,7 +43,7 @@ def _rollout(program):
 
 
 @register(
-    "bridge",
+    "bridge", cost=3, exclusive=True,
     description="host-program (pure_callback) overhead per step vs pure JAX, 200-step jitted scan",
     thesis="sec. 4.3 (black-box programs)",
 )

@@ -50,7 +50,7 @@ def _score_row(name, res, dqn_mean=None):
 
 
 @register(
-    "pimachine-dqn",
+    "pimachine-dqn", cost=65,
     description="pi-machine explains a DQN playing Pong from one game; scores of the induced "
                 "program's greedy policy vs the DQN and random (100 games)",
     thesis="sec. 5.5.2, Fig. 42",

@@ -303,7 +303,8 @@ def _sweep_point(glide, key, base_cfg, n, rates, samples, methods=SWEEP_METHODS)
     return {m: float(np.mean(np.asarray(v) < 0.1)) for m, v in res.items()}
 
 
-@register("glide", description="GLIDE symbol grounding from simulated eye tracking: thesis IS vs "
+@register("glide", cost=54,
+          description="GLIDE symbol grounding from simulated eye tracking: thesis IS vs "
           "exact DP vs mixture model vs ruptures / HMM / I-DT", thesis="ch. 3, Fig. 18-20",
           settings=SETTINGS)
 def run(ctx):

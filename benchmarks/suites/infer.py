@@ -148,7 +148,8 @@ def _glide_model_factory(plan_lengths, *, lambda_m: float, lambda_s: float, d_ma
 # -- the suite ----------------------------------------------------------------------------------
 
 
-@register("infer", description="Importance sampling for NumPyro models (Appendix A, GLIDE) vs "
+@register("infer", cost=32,
+          description="Importance sampling for NumPyro models (Appendix A, GLIDE) vs "
           "hand-rolled Predictive+log_likelihood and NUTS", thesis="App. A.3, Fig. 45; sec. 3.4.3",
           settings={"nuts_samples": Setting(2_000, 20_000, "NUTS draws (after 500 warm-up)"),
                     "curve_samples": Setting(100_000, 1_000_000,

@@ -56,7 +56,7 @@ def _true_state_returns(env, program, key, n):
     return np.asarray(jax.jit(jax.vmap(episode))(jax.random.split(key, n)))
 
 
-@register("loop", thesis="sec. 6.2.2 (future work), ch. 4-5; issue 28",
+@register("loop", cost=27, thesis="sec. 6.2.2 (future work), ch. 4-5; issue 28",
           description="Closing the loop on cart-pole: LQR demonstrations -> induced linear "
           "controller (pi-machine) -> perceptor trained through it (pm.to_jax + pc.train); "
           "the joint loop from observations only; behaviour cloning (and PPO) at the same "

@@ -85,7 +85,7 @@ def _collect(env, state, key, episodes, length):
     return jax.device_get(traj)
 
 
-@register("perceptor-cartpole", thesis="Fig. 25, Fig. 26, sec. 4.5.1",
+@register("perceptor-cartpole", cost=151, thesis="Fig. 25, Fig. 26, sec. 4.5.1",
           description="Cart-pole from pixels: perceptor gradients (LQR program) vs policy "
           "gradients vs PPO; env throughput (pure-JAX twin, MJX, host callback); latent "
           "alignment R^2/DCI vs a beta-VAE.", settings=SETTINGS)

@@ -302,7 +302,7 @@ def reperception(task: str, env, state, *, key: jax.Array, refine_steps: int,
     return metrics, images
 
 
-@register("perceptor-gridworld",
+@register("perceptor-gridworld", cost=117,
           description="perceptor gradients + A* in a 2.5D grid world: curves vs policy "
                       "gradients, stacked perceptors, confusion matrices, decoder images",
           thesis="Fig. 29-37 (sec. 4.5.2-4.5.4)", settings=SETTINGS)

@@ -530,7 +530,7 @@ def run_zoo(out_dir: Path, *, rule_names=QUICK_RULES, task_names=None, scale: fl
     return {"metrics": metrics, "tables": tables, "notes": notes}
 
 
-@register("perceptor-zoo", thesis="sec. 4.4 (Alg. 3), issue 23",
+@register("perceptor-zoo", cost=57, thesis="sec. 4.4 (Alg. 3), issue 23",
           description="Perceptor gradients with the library defaults on 8 env x program pairs "
           "(images/vectors, Gaussian/categorical/mixed symbols, discrete/continuous/multi-"
           "discrete actions, horizons 1-200, dense/sparse rewards, host/JAX, stateful), 3 "

@@ -19,7 +19,7 @@ from benchmarks.suites._pimachine_common import tower_demo
 from jaxabs import pimachine as pm
 
 
-@register("pimachine-lfd", description="pi-machine: tower-building programs from "
+@register("pimachine-lfd", cost=41, description="pi-machine: tower-building programs from "
           "demonstrations, with generalisation to new scenes", thesis="Fig. 43, sec. 5.5.3",
           settings={"demos": Setting(10, 300, "tower-building demonstrations")})
 def run(ctx):

@@ -109,7 +109,7 @@ def _ours(trace, noise, seed, max_iterations, rel_tol=1e-3):
     return res, predict
 
 
-@register("pimachine-physics", description="pi-machine: laws of motion from 1 s traces, "
+@register("pimachine-physics", cost=51, description="pi-machine: laws of motion from 1 s traces, "
           "vs PySINDy, pyoperon, gplearn", thesis="Fig. 41, sec. 5.5.1",
           settings={"systems": Setting(2, 20, "random oscillators per noise level"),
                     "iterations": Setting(30, 60, "A* iterations per law")})

@@ -415,7 +415,8 @@ def _solve(m, prob, Xtr, ytr, Xte, yte, budget, seed, noise):
                 compile_s=out.get("compile", 0.0), model=out["text"])
 
 
-@register("pimachine-srbench", description="pi-machine beyond the thesis: SRBench ground-truth "
+@register("pimachine-srbench", cost=15, exclusive=True,
+          description="pi-machine beyond the thesis: SRBench ground-truth "
           "recovery (all 100 Feynman equations, Strogatz-14, noise 0 / 1e-3 / 1e-2) vs PySINDy, "
           "pyoperon, gplearn, kozax; resumable per-problem JSONL",
           thesis="ch. 5 extended (richer DSL); SRBench 2021 targets", settings=SETTINGS)

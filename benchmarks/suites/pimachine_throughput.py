@@ -62,7 +62,8 @@ def _kozax_gp(batch, steps):
         device_type=jax.default_backend())
 
 
-@register("pimachine-throughput", description="pi-machine: candidate-steps/s vs batch size "
+@register("pimachine-throughput", cost=22, exclusive=True,
+          description="pi-machine: candidate-steps/s vs batch size "
           "(forward + backward over a 100-step trace), kozax on the same programs",
           thesis="sec. 5.5 (speed; thesis ~1e3 candidate-steps/s in Clojure)",
           settings={"batches": Setting("256", "", "comma list of batch sizes (empty: "

@@ -408,7 +408,7 @@ def all_cases(quick: bool = True, workdir: Path | None = None) -> list[Case]:
 
 
 @register(
-    "reliability",
+    "reliability", cost=42,
     description="bad-input and fault cases: expected vs observed errors",
     thesis="(engineering; issue 9)",
 )

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from benchmarks import format_table, time_jitted
@@ -119,3 +120,79 @@ def test_a_suite_module_that_fails_to_import_is_reported_not_fatal(tmp_path):
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("bridge")
     assert "(needs_missing)" in res.stdout and "not_a_real_module_xyz" in res.stdout
+
+
+def test_run_suite_records_where_the_time_went(tmp_path):
+    import jax
+
+    def fn(ctx):
+        jax.jit(lambda x: jnp.sin(x) * 3)(jnp.ones(5)).block_until_ready()
+        return {}
+
+    rec = run_suite(Suite("clocked", fn, ""), quick=True, out_dir=tmp_path, verbose=False)
+    t = rec["time"]
+    assert t["compiles"] >= 1 and 0 < t["compile_s"] <= t["wall_s"]
+    assert t["cpu_s"] > 0 and t["trace_s"] > 0 and t["lower_s"] > 0
+
+
+def test_compile_clock_counts_only_while_entered():
+    import jax
+
+    from benchmarks._harness import CompileClock
+
+    x = np.ones(7, np.float32)
+    with CompileClock() as clock:
+        jax.jit(lambda x: jnp.cos(x) - 1)(x).block_until_ready()
+    n, compile_s = clock.compiles, clock.totals["compile_s"]
+    assert n == 1 and compile_s > 0
+    jax.jit(lambda x: jnp.tan(x) + 2)(x).block_until_ready()
+    assert clock.compiles == n and clock.totals["compile_s"] == compile_s
+
+
+def test_parallel_schedule_exclusive_first_then_longest():
+    from benchmarks._parallel import schedule
+
+    fake = {"a": Suite("a", None, "", cost=5), "b": Suite("b", None, "", cost=50),
+            "t": Suite("t", None, "", exclusive=True, cost=1), "c": Suite("c", None, "", cost=20)}
+    assert schedule(fake, Path("/nonexistent")) == (["t"], ["b", "c", "a"])
+
+
+def test_parallel_schedule_prefers_the_last_runs_time(tmp_path):
+    from benchmarks._parallel import schedule
+
+    (tmp_path / "a.json").write_text(json.dumps({"suite": "a", "wall_s": 99.0}))
+    fake = {"a": Suite("a", None, "", cost=5), "b": Suite("b", None, "", cost=50)}
+    assert schedule(fake, tmp_path) == ([], ["a", "b"])
+
+
+def test_run_parallel_runs_children_and_reports_failures(tmp_path, capsys):
+    from benchmarks._parallel import run_parallel
+
+    def command(name, *, out_dir, overrides, **_):
+        code = (f"import json,sys; json.dump({{'suite': {name!r}, 'set': {list(overrides)!r}}}, "
+                f"open({str(out_dir / (name + '.json'))!r}, 'w')); print('table of', {name!r});"
+                f"sys.exit({1 if name == 'bad' else 0})")
+        return [sys.executable, "-c", code]
+
+    fake = {n: Suite(n, None, "", cost=c) for n, c in (("x", 3), ("bad", 2), ("y", 1))}
+    records, failed = run_parallel(fake, jobs=2, quick=True, out_dir=tmp_path,
+                                   compile_cache="off", quiet=True,
+                                   overrides={"y": [("k", "v")]}, command=command)
+    assert [r["suite"] for r in records] == ["x", "y"] and failed == ["bad"]
+    assert records[1]["set"] == [["k", "v"]]  # each child gets its own settings
+    out = capsys.readouterr()
+    assert "table of x" in out.out and "table of y" in out.out
+    assert "[bad] FAILED (exit 1)" in out.err
+    assert (tmp_path / "logs" / "x.log").read_text().strip() == "table of x"
+    with pytest.raises(ValueError, match="`jobs` must be an int >= 1, got 0"):
+        run_parallel(fake, jobs=0, quick=True, out_dir=tmp_path, compile_cache="off",
+                     quiet=True, overrides={})
+
+
+def test_jobs_option():
+    from benchmarks.__main__ import _jobs
+
+    assert _jobs("3") == 3 and 1 <= _jobs("auto") <= 4
+    for bad in ("0", "-2", "many"):
+        with pytest.raises(ValueError, match="--jobs: expected a positive integer or 'auto'"):
+            _jobs(bad)
