@@ -66,7 +66,8 @@ HEADLINES = {
          lambda m: _ablation(m), lambda m: "", "—"),
     ],
     "perceptor-cartpole": [
-        ("return after the quick run (max 100): perceptor / policy gradients / PPO",
+        ("return after the quick run (max 100; the true state in quick mode, pixels in "
+         "full): perceptor / policy gradients / PPO",
          lambda m: f"{m['perceptor_final_return']:.1f}",
          lambda m: f"PG {m['policy_final_return']:.1f}, PPO {m['ppo_final_return']:.1f}",
          "perceptor 3000 it vs PG 7000 it to 195"),

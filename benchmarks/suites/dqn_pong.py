@@ -55,7 +55,7 @@ def _score_row(name, res, dqn_mean=None):
                 "program's greedy policy vs the DQN and random (100 games)",
     thesis="sec. 5.5.2, Fig. 42",
     settings={
-        "games": Setting(20, 100, "Pong games played per policy"),
+        "games": Setting(10, 100, "Pong games played per policy"),
         "iterations": Setting(10, 60, "A* iterations of each induction"),
         "seconds": Setting(30.0, 600.0, "wall budget of each induction (s)"),
     },

@@ -1,9 +1,13 @@
 """perceptor-cartpole: perceptor gradients vs policy gradients vs PPO from pixels (Fig. 25),
 env throughput, and the latent analysis against a beta-VAE (Fig. 26).
 
-Quick mode uses the pure-JAX twin with 100-step episodes and small batches (it must
-show learning in minutes on a 2-core CPU); full mode uses 200-step episodes, the
-thesis's horizon, larger batches, and adds a perceptor run on the Brax/MJX env.
+Quick mode uses the pure-JAX twin with 100-step episodes and small batches, and learns
+from the true state (`--set observation=pixels` for pixels): from pixels no method rises
+above chance within a 2-core CPU's minutes (60 iterations of 16 episodes stay at 22-24;
+the thesis needs 3000), so quick mode shows the three methods learning on the same network
+and batch, and the pixel comparison is full mode's and `benchmarks.cartpole_long`'s. The
+throughput rows always render pixels. Full mode uses 200-step episodes, the thesis's
+horizon, larger batches, and adds a perceptor run on the Brax/MJX env.
 Sizes are the suite's settings (`--set iters=300`; `python -m benchmarks perceptor-cartpole
 --help` lists them with their quick and full values).
 """
@@ -17,15 +21,16 @@ import numpy as np
 from benchmarks import Setting, register
 
 # Quick mode is part of the main job's 5 minutes (issue 26): the PPO-update perceptor is a
-# full-mode run, and the beta-VAE fit is short (it took 128 s of the quick run at 150 steps).
-QUICK = dict(episode_length=100, episodes=16, iters=40, pg_iters=40, ppo_iters=20, ppo_epochs=2,
+# full-mode run, and learning is from the true state (150 iterations there cost what 10 from
+# pixels do; all three methods reach 97.5 of 100 within them, 2026-12-18).
+QUICK = dict(episode_length=100, episodes=16, iters=150, pg_iters=150, ppo_iters=150, ppo_epochs=2,
              ppo_p_iters=0, lr="3e-3", pg_lr=3e-3, ppo_lr=1e-3, feat="8,16,16", hidden=64,
              tp_batch="128", tp_steps=50, vae_episodes=4, vae_steps=40, mjx_iters=0, chunk=10,
-             min_log_std=-1.0)
+             min_log_std=-1.0, observation="state")
 FULL = dict(episode_length=200, episodes=32, iters=300, pg_iters=250, ppo_iters=150, ppo_epochs=4,
             ppo_p_iters=150, lr="1e-3,3e-3", pg_lr=1e-3, ppo_lr=5e-4, feat="16,32,32",
             hidden=256, tp_batch="1024,8192", tp_steps=200, vae_episodes=50, vae_steps=2000,
-            mjx_iters=200, chunk=10, min_log_std=-1.0)
+            mjx_iters=200, chunk=10, min_log_std=-1.0, observation="pixels")
 
 
 _HELP = dict(episode_length="steps per episode", episodes="episodes per iteration",
@@ -38,7 +43,9 @@ _HELP = dict(episode_length="steps per episode", episodes="episodes per iteratio
              tp_batch="comma list of throughput batch sizes", tp_steps="throughput steps",
              vae_episodes="episodes of the latent analysis", vae_steps="beta-VAE fit steps",
              mjx_iters="perceptor iterations on the MJX env (0: skip)",
-             chunk="iterations per jitted chunk", min_log_std="log-std floor of the symbols")
+             chunk="iterations per jitted chunk", min_log_std="log-std floor of the symbols",
+             observation="what the learning runs observe: 'pixels' or 'state' (the true "
+                         "state; no beta-VAE then)")
 SETTINGS = {k: Setting(v, FULL[k], _HELP[k]) for k, v in QUICK.items()}
 
 
@@ -103,7 +110,12 @@ def run(ctx):
     feat = tuple(int(f) for f in sz["feat"].split(","))
     threshold = 195.0 * T / 200.0
     params = pc.envs.CartPoleParams(max_steps=T)
-    twin = pc.envs.CartPoleTwin(params)
+    if sz["observation"] not in ("pixels", "state"):
+        raise ValueError(f"benchmark suite 'perceptor-cartpole': setting 'observation' must be "
+                         f"'pixels' or 'state', got {sz['observation']!r}.")
+    pixels = sz["observation"] == "pixels"
+    twin = pc.envs.CartPoleTwin(params)  # rendered: the throughput rows
+    learn_env = twin if pixels else pc.envs.CartPoleTwin(params, observation="state")
     table, timings, notes, metrics = [], {}, [], {}
     ctx.log(f"sizes: {sz}; device {jax.devices()[0].device_kind}")
 
@@ -143,16 +155,16 @@ def run(ctx):
         t0 = time.perf_counter()
         name = "perceptor (LQR)" + ("" if i == 0 else f", lr {lr:g}")
         runs[name] = pc.train(
-            twin, pc.programs.lqr_jax(), symbols=symbols, key=jax.random.key(0),
+            learn_env, pc.programs.lqr_jax(), symbols=symbols, key=jax.random.key(0),
             config=pc.TrainConfig(iterations=sz["iters"], learning_rate=lr, **common))
         ctx.log(f"{name} done in {time.perf_counter() - t0:.1f}s")
     t0 = time.perf_counter()
     runs["policy gradients (sigmoid layer)"] = pc.train(
-        twin, None, symbols=pc.CategoricalSymbols((2,)), key=jax.random.key(0),
+        learn_env, None, symbols=pc.CategoricalSymbols((2,)), key=jax.random.key(0),
         config=pc.TrainConfig(iterations=sz["pg_iters"], learning_rate=sz["pg_lr"], **common))
     ctx.log(f"policy gradients done in {time.perf_counter() - t0:.1f}s")
     t0 = time.perf_counter()
-    runs["PPO"] = pc.train_ppo(twin, key=jax.random.key(0), config=pc.PPOConfig(
+    runs["PPO"] = pc.train_ppo(learn_env, key=jax.random.key(0), config=pc.PPOConfig(
         iterations=sz["ppo_iters"], learning_rate=sz["ppo_lr"], epochs=sz["ppo_epochs"], **common))
     ctx.log(f"PPO done in {time.perf_counter() - t0:.1f}s")
     if sz["ppo_p_iters"] > 0:
@@ -160,11 +172,11 @@ def run(ctx):
         # separates what the program's structure buys from what the optimiser does.
         t0 = time.perf_counter()
         runs["perceptor (LQR), PPO update"] = pc.train_ppo(
-            twin, pc.programs.lqr_jax(), symbols=symbols, key=jax.random.key(0),
+            learn_env, pc.programs.lqr_jax(), symbols=symbols, key=jax.random.key(0),
             config=pc.PPOConfig(iterations=sz["ppo_p_iters"], learning_rate=sz["ppo_lr"],
                                 epochs=sz["ppo_epochs"], ent_coef=0.0, **common))
         ctx.log(f"perceptor with the PPO update done in {time.perf_counter() - t0:.1f}s")
-    if sz["mjx_iters"] > 0:
+    if sz["mjx_iters"] > 0 and pixels:
         t0 = time.perf_counter()
         runs["perceptor (LQR), MJX env"] = pc.train(
             mjx, pc.programs.lqr(), symbols=symbols, key=jax.random.key(0),
@@ -172,9 +184,10 @@ def run(ctx):
         ctx.log(f"perceptor on MJX (host LQR) done in {time.perf_counter() - t0:.1f}s")
 
     # Oracle: the LQR program on the true state.
+    state_twin = pc.envs.CartPoleTwin(params, observation="state")  # no rendering
     oracle = jax.jit(jax.vmap(lambda k: jax.lax.scan(
-        lambda s, _: (lambda n: (n, n.reward))(twin.step(s, pc.programs.lqr_jax()(
-            s.info["symbols"][None])[0])), twin.reset(k), None, length=T)[1].sum()))(
+        lambda s, _: (lambda n: (n, n.reward))(state_twin.step(s, pc.programs.lqr_jax()(
+            s.info["symbols"][None])[0])), state_twin.reset(k), None, length=T)[1].sum()))(
         jax.random.split(jax.random.key(1), 64))
     metrics["oracle_lqr_mean_return"] = float(np.mean(oracle))
 
@@ -222,7 +235,8 @@ def run(ctx):
         ax.set_xlabel(xl)
         ax.set_ylabel(f"mean return ({N} episodes, max {T})")
         ax.legend(fontsize=7)
-    axes[0].set_title("Cart-pole from pixels (Fig. 25)")
+    axes[0].set_title("Cart-pole from pixels (Fig. 25)" if pixels else
+                      "Cart-pole from the true state (quick mode; Fig. 25 is from pixels)")
     ctx.savefig(fig, "learning_curves")
 
     # 3. Latent analysis (sec. 4.5.1.5, Fig. 26).
@@ -230,7 +244,7 @@ def run(ctx):
                key=lambda n: float(np.mean(runs[n][1]["mean_return"][-10:])))
     notes.append(f"latent analysis uses the run {best!r} (best final return)")
     state = runs[best][0]
-    traj = _collect(twin, state, jax.random.key(7), sz["vae_episodes"], T)
+    traj = _collect(learn_env, state, jax.random.key(7), sz["vae_episodes"], T)
     mask = np.asarray(traj.mask) > 0  # [T, E]
     obs, truth = np.asarray(traj.obs), np.asarray(traj.true_symbols)
     e0 = mask[:, 0]
@@ -245,19 +259,23 @@ def run(ctx):
         held[:, 0] = False
         if held.sum() < 20:
             held = mask
-        vae = pc.train_beta_vae(obs[mask], key=jax.random.key(3), config=pc.VAEConfig(
-            beta=0.1, steps=sz["vae_steps"], conv_features=feat, hidden=sz["hidden"]))
-        timings["beta_vae_fit"] = {"run_s": vae.seconds}
-        z_all, zs_all = pc.vae_encode(vae, obs.reshape((-1, *obs.shape[2:])))
-        z_all, zs_all = z_all.reshape((*mask.shape, 4)), zs_all.reshape((*mask.shape, 4))
-        probe = pc.linear_probe(z_all[:, 0][e0], truth[:, 0][e0])
-        probe_all = pc.linear_probe(z_all[held], truth[held])  # in-sample upper bound
         names = ["x", "x_dot", "theta", "theta_dot"]
-        for method, pred, lat in (("perceptor (aligned, 1 episode)", align(mean[held]), mean[held]),
-                                  ("beta-VAE (linear probe, 1 episode)", probe(z_all[held]),
-                                   z_all[held]),
-                                  ("beta-VAE (linear probe, in-sample)", probe_all(z_all[held]),
-                                   z_all[held])):
+        latents = [("perceptor (aligned, 1 episode)", align(mean[held]), mean[held])]
+        if pixels:  # the beta-VAE baseline encodes frames
+            vae = pc.train_beta_vae(obs[mask], key=jax.random.key(3), config=pc.VAEConfig(
+                beta=0.1, steps=sz["vae_steps"], conv_features=feat, hidden=sz["hidden"]))
+            timings["beta_vae_fit"] = {"run_s": vae.seconds}
+            z_all, zs_all = pc.vae_encode(vae, obs.reshape((-1, *obs.shape[2:])))
+            z_all, zs_all = z_all.reshape((*mask.shape, 4)), zs_all.reshape((*mask.shape, 4))
+            probe = pc.linear_probe(z_all[:, 0][e0], truth[:, 0][e0])
+            probe_all = pc.linear_probe(z_all[held], truth[held])  # in-sample upper bound
+            latents += [("beta-VAE (linear probe, 1 episode)", probe(z_all[held]), z_all[held]),
+                        ("beta-VAE (linear probe, in-sample)", probe_all(z_all[held]),
+                         z_all[held])]
+        else:
+            notes.append("state observations: the beta-VAE baseline of Fig. 26 (it encodes "
+                         "frames) runs with observation=pixels")
+        for method, pred, lat in latents:
             r2 = pc.r2_score(truth[held], pred)
             err = pc.mae(truth[held], pred)
             d = pc.dci(lat, truth[held])
@@ -276,11 +294,13 @@ def run(ctx):
         ep = 1 if mask.shape[1] > 1 else 0
         m_ep = mask[:, ep]
         t_ax = np.arange(int(m_ep.sum()))
-        fig, axes = plt.subplots(4, 2, figsize=(11, 8), sharex=True)
-        for col, (title, mu, sd) in enumerate((
-                ("perceptor (aligned)", align(mean[:, ep][m_ep]), align.std(std[:, ep][m_ep])),
-                ("beta-VAE (linear probe, in-sample)", probe_all(z_all[:, ep][m_ep]),
-                 probe_all.std(zs_all[:, ep][m_ep])))):
+        panels = [("perceptor (aligned)", align(mean[:, ep][m_ep]), align.std(std[:, ep][m_ep]))]
+        if pixels:
+            panels.append(("beta-VAE (linear probe, in-sample)", probe_all(z_all[:, ep][m_ep]),
+                           probe_all.std(zs_all[:, ep][m_ep])))
+        fig, axes = plt.subplots(4, len(panels), figsize=(5.5 * len(panels), 8), sharex=True,
+                                 squeeze=False)
+        for col, (title, mu, sd) in enumerate(panels):
             for i, n in enumerate(names):
                 ax = axes[i, col]
                 ax.plot(t_ax, truth[:, ep][m_ep][:, i], "k", lw=1, label="true")
@@ -290,11 +310,12 @@ def run(ctx):
                 if i == 0:
                     ax.set_title(title)
                     ax.legend(fontsize=7)
-        axes[-1, 0].set_xlabel("time step")
-        axes[-1, 1].set_xlabel("time step")
+        for ax in axes[-1]:
+            ax.set_xlabel("time step")
         ctx.savefig(fig, "fig26_latents")
 
     notes.append(f"device: {jax.devices()[0].device_kind}; learning runs on the pure-JAX twin "
+                 f"from {'pixels' if pixels else 'the true state'} "
                  f"({N} episodes x {T} steps per iteration)" + (
                      "; MJX run uses the host-callback LQR" if sz["mjx_iters"] else ""))
     notes.append(f"threshold = 195/200 of the horizon = {threshold:g}; env steps count "

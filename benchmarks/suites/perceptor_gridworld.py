@@ -101,8 +101,10 @@ def _settings(quick: bool, values=None) -> dict:
 def _base_settings(quick: bool) -> dict:
     if quick:
         # Sizes for the main job's 5 minutes (issue 26); full mode is the thesis's.
-        return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=150, it_pg=30,
-                    it_ff=0, it_wood=30, it_wood_ff=0, it_wood_pg=30, eval_episodes=100,
+        # (from pixels none of the agents nears the optimum at these sizes; the zoo's grid
+        # world and `benchmarks.gridworld_long` show the learning, quick mode the pipeline)
+        return dict(spec=SMALL, feats=(8, 16), hidden=64, n=32, it_pose=80, it_pg=20,
+                    it_ff=0, it_wood=20, it_wood_ff=0, it_wood_pg=20, eval_episodes=100,
                     lr=3e-3, lr_pg=3e-3, recon=RECON, pose_lr_div=30.0, recon_cw=RECON_CW,
                     refine_steps=100)
     # 128 episodes per iteration: on the one-hot view (tests/perceptor/test_gridworld_agents.py)

@@ -177,7 +177,10 @@ def run(ctx):
         held = simulate_pendulum(9.8, theta0=-0.8 * th0)
         truth = lambda Z: -9.8 * np.sin(Z[:, 0])  # noqa: E731
         # match within 1%: sin(0.2) differs from 0.2 by 0.7% (the small-angle law)
-        res, pred = _ours(trace, 0.0, 7, 20 if quick else 40, rel_tol=1e-2)
+        # the large swing has no exact law in this DSL: quick mode shows the search's best
+        # within a few iterations rather than the same miss after many
+        res, pred = _ours(trace, 0.0, 7, (20 if th0 == 0.2 else 8) if quick else 40,
+                          rel_tol=1e-2)
         compile_s += res.compile_seconds
         if th0 == 0.2:
             curves["pendulum"] = res
