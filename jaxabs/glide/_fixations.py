@@ -15,7 +15,7 @@ its I-DT; Salvucci & Goldberg suggest 0.5-1 deg for desktop trackers, whose nois
 On 12 synthetic recordings (`synthetic_recording`, 120 Hz, 1 px noise) with head poses from
 the tags, 1.5 deg with the 3-sample median and head-motion compensation matched 96% of the true
 onsets within 50 ms (1.25 deg: 98%, with 16% more fixations detected; 1.0 deg: 95%; I-VT:
-90%).
+90%; I2MC on the same compensated angles, as in the glide benchmark: 60%).
 Where the misses came from (issue 29, from 88.5%): (1) head-pose error, which head-motion
 compensation turns into gaze drift and late onsets: OpenCV's SUBPIX corners were biased
 inward (0.56 deg median rotation error; edge fits in `estimate_head_poses`, 0.1 deg) and the

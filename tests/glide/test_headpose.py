@@ -153,3 +153,32 @@ def test_poses_at_bridges_a_dropped_frame_at_20_fps():
     assert ok.tolist() == [False]
     with pytest.raises(ValueError, match=r"poses_at: `max_gap_s`"):
         glide.poses_at(head, [0.1], max_gap_s=-1.0)
+
+
+def test_gap_fill_follows_a_turning_head():
+    # the head turns faster and faster (yaw = 20 t^2 deg) and moves on a parabola; no tag is
+    # seen for 0.4 s: the cubic fill uses the motion on both sides, SLERP only the ends
+    from scipy.spatial.transform import Rotation
+
+    from jaxabs.glide._headpose import _slerp_fill
+
+    t = np.arange(0, 1.5, 1 / 30)
+    poses = np.tile(np.eye(4), (t.size, 1, 1))
+    poses[:, :3, :3] = Rotation.from_euler("z", 20.0 * t[:, None] ** 2, degrees=True).as_matrix()
+    poses[:, :3, 3] = np.stack([0.1 * t, 0.2 * t**2, np.zeros_like(t)], 1)
+    measured = (t < 0.5) | (t > 0.9)
+    filled, q = _slerp_fill(t, np.where(measured[:, None, None], poses, np.nan), measured, 1.0)
+    gap = ~measured
+    assert q[gap].tolist() == [1] * int(gap.sum()) and np.all(q[measured] == 2)
+    ends = np.nonzero(measured)[0]
+    a, b = ends[ends < np.argmax(gap)][-1], ends[ends > np.argmax(gap)][0]
+    s = (t[gap] - t[a]) / (t[b] - t[a])
+    linear = Rotation.from_euler("z", 20.0 * (t[a] ** 2 + s[:, None] * (t[b] ** 2 - t[a] ** 2)),
+                                 degrees=True)
+    truth = Rotation.from_matrix(poses[gap, :3, :3])
+    err = np.degrees((Rotation.from_matrix(filled[gap, :3, :3]).inv() * truth).magnitude())
+    err_linear = np.degrees((linear.inv() * truth).magnitude())
+    assert err_linear.max() > 0.7                   # the chord of the turn: 0.8 deg
+    assert err.max() < 0.25 * err_linear.max()
+    pos_err = np.linalg.norm(filled[gap, :3, 3] - poses[gap, :3, 3], axis=1)
+    assert pos_err.max() < 0.0035                   # linear: 8 mm at the middle
