@@ -105,10 +105,15 @@ def _overrides(args, names: list[str]) -> dict[str, list[tuple[str, str]]]:
 
 def main(argv: list[str] | None = None) -> int:
     from benchmarks._harness import run_suite
-    from benchmarks._registry import suites, unavailable
+    from benchmarks._registry import load, suites, unavailable
 
-    all_suites = suites()
-    broken = unavailable()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--suite-module" in argv[:-1]:  # a --jobs child: import its suite's module alone
+        i = argv.index("--suite-module")
+        all_suites, broken = load(argv[i + 1]), {}
+        del argv[i:i + 2]
+    else:
+        all_suites, broken = suites(), unavailable()
     parser = _parser(list(all_suites))
     args = parser.parse_args(argv)
     if args.help:
@@ -177,12 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     elif args.compile_cache != "off":
         _enable_compile_cache(Path(args.compile_cache))
     for i, name in enumerate(names, 1):
-        print(
-            f"[{i}/{len(names)}] {name} ({'quick' if quick else 'full'}) ... "
-            f"elapsed {time.perf_counter() - t_start:.0f} s",
-            file=sys.stderr,
-            flush=True,
-        )
+        if len(names) > 1:  # (a single suite, e.g. a --jobs child, needs no counter)
+            print(f"[{i}/{len(names)}] {name} ({'quick' if quick else 'full'}) ... "
+                  f"elapsed {time.perf_counter() - t_start:.0f} s", file=sys.stderr, flush=True)
         try:
             records.append(run_suite(all_suites[name], quick=quick, out_dir=args.out,
                                      verbose=not args.quiet, overrides=per_suite[name]))

@@ -43,9 +43,10 @@ def schedule(suites: Mapping[str, object], out_dir: Path) -> tuple[list[str], li
 
 
 def _command(name: str, *, quick: bool, out_dir: Path, compile_cache: str, quiet: bool,
-             overrides: Sequence[tuple[str, str]]) -> list[str]:
+             overrides: Sequence[tuple[str, str]], module: str | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "benchmarks", name, "--out", str(out_dir),
            "--compile-cache", compile_cache]
+    cmd += ["--suite-module", module] if module else []
     cmd += ["--quick"] if quick else []
     cmd += ["--quiet"] if quiet else []
     for key, value in overrides:
@@ -77,7 +78,8 @@ def run_parallel(suites: Mapping[str, object], *, jobs: int, quick: bool, out_di
     def start(name):
         log = (logs / f"{name}.log").open("w")
         cmd = command(name, quick=quick, out_dir=out_dir, compile_cache=compile_cache,
-                       quiet=quiet, overrides=overrides.get(name, ()))
+                       quiet=quiet, overrides=overrides.get(name, ()),
+                       module=getattr(getattr(suites[name], "fn", None), "__module__", None))
         print(f"[{len(done) + len(running) + 1}/{len(suites)}] {name} "
               f"({'quick' if quick else 'full'}) ... elapsed "
               f"{time.perf_counter() - t_start:.0f} s", file=sys.stderr, flush=True)

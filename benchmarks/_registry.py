@@ -13,7 +13,7 @@ from typing import Any
 
 from benchmarks._settings import Setting
 
-__all__ = ["Suite", "get", "register", "suites", "unavailable"]
+__all__ = ["Suite", "get", "load", "register", "suites", "unavailable"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,14 @@ def _discover() -> None:
                 _BROKEN[mod.name] = f"{type(e).__name__}: {e}"
                 print(f"benchmarks: suite module {mod.name!r} is unavailable: {e}", file=sys.stderr)
     _DISCOVERED = True
+
+
+def load(module: str) -> dict[str, Suite]:
+    """The suites registered after importing only `module` (a `--jobs` child's fast start:
+    the other suites' imports, brax and mujoco among them, are skipped)."""
+    with contextlib.redirect_stdout(sys.stderr):
+        importlib.import_module(module)
+    return dict(sorted(_SUITES.items()))
 
 
 def suites() -> dict[str, Suite]:

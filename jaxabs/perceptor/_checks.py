@@ -148,6 +148,9 @@ def check_program(env, program: Callable, symbols, *, num_episodes: int,
 _WATCHED = ("loss", "grad_norm")
 
 
+_all_finite = jax.jit(_v.all_finite)  # one compile per parameter tree, not two per leaf
+
+
 def stop_if_nonfinite(caller: str, step: int, state, metrics, *, kept=None) -> None:
     """Stops training with a `ValueError` when it has diverged.
 
@@ -175,7 +178,7 @@ def stop_if_nonfinite(caller: str, step: int, state, metrics, *, kept=None) -> N
                 if first is None or i < first:
                     value = v.reshape(v.shape[0], -1)[int(np.argmax(bad))][0]
                     first, what = i, f"the {name.replace('_', ' ')} became {value}"
-    params_ok = bool(_v.all_finite(getattr(state, "params", None)))
+    params_ok = bool(_all_finite(getattr(state, "params", None)))
     if first is None and params_ok:
         return
     if first is None:

@@ -282,8 +282,12 @@ def init(env, symbols: Symbols, *, key: jax.Array, config: TrainConfig = TrainCo
     obs_shape = _obs_shape(env)
     network = network if network is not None else default_network(obs_shape, symbols, config)
     k_init, k_next = jax.random.split(key)
-    params = network.init(k_init, jnp.zeros((1, *obs_shape), jnp.float32))
-    opt_state = _optimizer(config).init(params)
+
+    def fresh(k):  # one compile, not one per initialiser and layer (eager flax init)
+        params = network.init(k, jnp.zeros((1, *obs_shape), jnp.float32))
+        return params, _optimizer(config).init(params)
+
+    params, opt_state = jax.jit(fresh)(k_init)
     return PerceptorState(params=params, opt_state=opt_state, step=jnp.zeros((), jnp.int32),
                           key=_key_data(k_next), network=network, symbols=symbols)
 

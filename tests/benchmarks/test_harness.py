@@ -196,3 +196,16 @@ def test_jobs_option():
     for bad in ("0", "-2", "many"):
         with pytest.raises(ValueError, match="--jobs: expected a positive integer or 'auto'"):
             _jobs(bad)
+
+
+def test_a_jobs_child_imports_only_its_suite_module():
+    from benchmarks._parallel import _command
+    from benchmarks._registry import load
+
+    cmd = _command("bridge", quick=True, out_dir=Path("o"), compile_cache="off", quiet=False,
+                   overrides=[("a", "1")], module="benchmarks.suites.bridge")
+    assert cmd[1:] == ["-m", "benchmarks", "bridge", "--out", "o", "--compile-cache", "off",
+                       "--suite-module", "benchmarks.suites.bridge", "--quick", "--set", "a=1"]
+    assert load("benchmarks.suites.bridge")["bridge"].fn.__module__ == "benchmarks.suites.bridge"
+    res = _cli("--suite-module", "benchmarks.suites.bridge", "bridge", "--help")
+    assert res.returncode == 0 and "suite 'bridge' declares no settings" in res.stdout
