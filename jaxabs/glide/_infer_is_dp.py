@@ -148,6 +148,7 @@ def _group(key, prefix, t_eff, plan_logits, lambda_m, lambda_s, d_max, *, num_sa
     cuts = res.samples["cuts"]
     pad = ((0, 0), (0, k1_max - cuts.shape[1]))
     w = jnp.exp(res.log_normalized_weights)
+    w = w / jnp.maximum(jnp.sum(w), 1e-38)  # float32 exps of 1e4 weights sum to 1 +- 4e-5
     mean = jnp.pad(w @ cuts.astype(w.dtype), pad[1], mode="edge")
     return (res.log_evidence, res.samples["plan"], jnp.pad(cuts, pad, mode="edge"),
             res.log_normalized_weights, res.ess, mean)
