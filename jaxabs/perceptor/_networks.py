@@ -7,6 +7,14 @@ by the perceptor psi_theta (head of P raw outputs, see `_symbols`) and the
 baseline b_phi (a scalar), with an optional transposed-convolution decoder
 omega_v (Fig. 28) for the autoencoding perceptor. Vector observations get an
 MLP trunk instead, so the same network adapts to any env's observation shape.
+
+`PartsPerceptorNet` gives each part of a `MixedSymbols` its own `PerceptorNet`
+(as the thesis's stacked perceptors give pose and wood their own networks,
+sec. 4.5.2): one shared trunk lets the part with the largest score gradients
+(a Gaussian, whose score grows as 1 / std) take the trunk over, and the other
+parts' heads then read features of the wrong thing (issue 23: on the zoo's
+shapes task the categorical symbol followed the dot's quadrant, not its shape,
+and stayed at chance).
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-__all__ = ["PerceptorNet"]
+__all__ = ["PartsPerceptorNet", "PerceptorNet"]
 
 
 class PerceptorNet(nn.Module):
@@ -101,3 +109,54 @@ class PerceptorNet(nn.Module):
             x = self.dec_out(x)
             return x[:, : self.obs_shape[0], : self.obs_shape[1], :]
         return self.dec_out(nn.relu(self.dec_dense1(z)))
+
+
+class PartsPerceptorNet(nn.Module):
+    """One `PerceptorNet` per symbol part; the head is the parts' heads concatenated.
+
+    The baseline b_phi is the first part's; with `decoder=True` the first part's
+    network also carries the decoder of the whole (concatenated) latent.
+
+    Attributes:
+        obs_shape: one observation's shape (see `PerceptorNet`).
+        part_outputs: the head size of each part, in order (P = their sum).
+        conv_features, hidden, decoder, latent_size, head_scale: as in `PerceptorNet`.
+
+    Example:
+        >>> net = PartsPerceptorNet(obs_shape=(3,), part_outputs=(4, 3), hidden=8)
+        >>> params = net.init(jax.random.key(0), jnp.zeros((1, 3)))
+        >>> [x.shape for x in net.apply(params, jnp.zeros((5, 3)))]
+        [(5, 7), (5,)]
+    """
+
+    obs_shape: tuple[int, ...]
+    part_outputs: tuple[int, ...]
+    conv_features: Sequence[int] = (16, 32, 32)
+    hidden: int = 256
+    decoder: bool = False
+    latent_size: int = 0
+    head_scale: float = 0.01
+
+    @property
+    def num_outputs(self) -> int:
+        return sum(self.part_outputs)
+
+    def setup(self):
+        if not self.part_outputs or any(
+                isinstance(p, bool) or not isinstance(p, int) or p <= 0 for p in self.part_outputs):
+            raise ValueError("PartsPerceptorNet: `part_outputs` must be a non-empty tuple of "
+                             f"positive ints, got {self.part_outputs!r}.")
+        self.parts = [PerceptorNet(obs_shape=self.obs_shape, num_outputs=p,
+                                   conv_features=self.conv_features, hidden=self.hidden,
+                                   decoder=self.decoder and i == 0, latent_size=self.latent_size,
+                                   head_scale=self.head_scale, name=f"part{i}")
+                      for i, p in enumerate(self.part_outputs)]
+
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """`obs [B, *obs_shape] -> (head [B, P], baseline [B])`."""
+        outs = [part(obs) for part in self.parts]
+        return jnp.concatenate([h for h, _ in outs], -1), outs[0][1]
+
+    def decode(self, z: jax.Array) -> jax.Array:
+        """The first part's decoder of the whole latent `z [B, Z]` (see `PerceptorNet.decode`)."""
+        return self.parts[0].decode(z)

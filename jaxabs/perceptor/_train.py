@@ -49,7 +49,7 @@ from jaxabs.perceptor._checks import (
     stop_if_nonfinite,
     training_fingerprint,
 )
-from jaxabs.perceptor._networks import PerceptorNet
+from jaxabs.perceptor._networks import PartsPerceptorNet, PerceptorNet
 from jaxabs.perceptor._symbols import CategoricalSymbols, GaussianSymbols, MixedSymbols
 
 __all__ = ["PerceptorState", "TrainConfig", "Trajectory", "discounted_returns", "init",
@@ -256,11 +256,19 @@ def _optimizer(config: TrainConfig) -> optax.GradientTransformation:
 
 
 def default_network(obs_shape: tuple[int, ...], symbols: Symbols,
-                    config: TrainConfig) -> PerceptorNet:
-    """The Fig. 24 network (CNN trunk for images, MLP for vectors) for `obs_shape`."""
-    return PerceptorNet(obs_shape=tuple(obs_shape), num_outputs=symbols.num_outputs,
-                        conv_features=config.conv_features, hidden=config.hidden,
-                        decoder=config.autoencode, latent_size=symbols.latent_size)
+                    config: TrainConfig) -> PerceptorNet | PartsPerceptorNet:
+    """The Fig. 24 network (CNN trunk for images, MLP for vectors) for `obs_shape`.
+
+    A `MixedSymbols` of several parts gets one such network per part
+    (`PartsPerceptorNet`): on a shared trunk the Gaussian part's score gradients
+    (~1/std, 20-30x the categorical's on the zoo's shapes task) decide the features,
+    and the categorical part never learns (issue 23).
+    """
+    kw = dict(obs_shape=tuple(obs_shape), conv_features=config.conv_features,
+              hidden=config.hidden, decoder=config.autoencode, latent_size=symbols.latent_size)
+    if isinstance(symbols, MixedSymbols) and len(symbols.parts) > 1:
+        return PartsPerceptorNet(part_outputs=tuple(p.num_outputs for p in symbols.parts), **kw)
+    return PerceptorNet(num_outputs=symbols.num_outputs, **kw)
 
 
 def init(env, symbols: Symbols, *, key: jax.Array, config: TrainConfig = TrainConfig(),
