@@ -18,7 +18,7 @@ MIXED = pc.MixedSymbols((pc.GaussianSymbols(2), pc.CategoricalSymbols((3,))))
 
 def _setup(net, obs_shape):
     obs = jax.random.uniform(jax.random.key(1), (6, *obs_shape))
-    params = net.init(jax.random.key(0), obs[:1])
+    params = jax.jit(net.init)(jax.random.key(0), obs[:1])
     return obs, params
 
 
@@ -40,7 +40,7 @@ def test_gaussian_score_never_moves_the_categorical_logits(obs_shape):
     def cat_loss(p):
         return -jnp.mean(cat.log_prob(net.apply(p, obs)[0][:, 4:], sym[:, 2:]) * adv)
 
-    gg, gc = jax.grad(gauss_loss)(params), jax.grad(cat_loss)(params)
+    gg, gc = jax.jit(jax.grad(gauss_loss))(params), jax.jit(jax.grad(cat_loss))(params)
     shared = sum(float(jnp.sum(jnp.abs(a * b))) for a, b in zip(
         jax.tree_util.tree_leaves(gg), jax.tree_util.tree_leaves(gc), strict=True))
     assert shared == 0.0
@@ -70,6 +70,7 @@ def test_parts_net_is_the_part_networks_side_by_side():
             jax.random.key(0), obs[:1])
 
 
+@pytest.mark.slow
 def test_mixed_symbols_train_with_autoencoder_on_parts_net():
     """The first part carries the decoder of the whole latent; one iteration runs finite."""
     env = pc.envs.CartPoleTwin(pc.envs.CartPoleParams(max_steps=4), observation="state")
