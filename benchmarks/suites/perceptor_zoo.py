@@ -177,7 +177,10 @@ def gridworld_task(iterations: int = 2000, pixels: bool = False):
 
 def mixed_task(iterations: int = 600):
     """16x16 image of a square / horizontal bar / vertical bar at a position; mixed symbols
-    (2 Gaussian + 1 categorical); multi-discrete action [x > 0, y > 0, shape]; 8 steps."""
+    (2 Gaussian + 1 categorical); multi-discrete action [x > 0, y > 0, shape]; 8 steps.
+
+    The library gives each symbol part its own network (`pc.PartsPerceptorNet`); on one
+    shared trunk the categorical followed the dot's quadrant and stayed at chance."""
     import jax
     import jax.numpy as jnp
 
