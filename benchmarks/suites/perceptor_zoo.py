@@ -468,27 +468,40 @@ def summary_row(rule: str, res: dict) -> dict:
             "ms_per_iteration": round(res["s_per_iteration"] * 1e3, 1)}
 
 
-def iteration_cost(rule_a: Rule, rule_b: Rule, *, iterations: int = 20, quick: bool = True
+def iteration_cost(rule_a: Rule, rule_b: Rule, *, iterations: int = 16, quick: bool = True
                    ) -> dict:
-    """Seconds per `pc.train` iteration of two rules on pixel cart-pole, same run, same sizes
-    (compile excluded), measured alternately to share the machine's load."""
+    """Seconds per jitted iteration of two rules on pixel cart-pole, same process, same sizes
+    (compile excluded): blocks of 2 iterations, interleaved (ABBA...) so both rules share the
+    machine's load, the fastest block of each rule kept. Back-to-back runs of 20 iterations
+    gave 1.35x and 1.83x for the same two rules on the 2-core CPU at load 10; interleaved,
+    1.09x (issue 23)."""
     import jax
 
     from jaxabs import perceptor as pc
 
     t, n, feat, hidden = (100, 16, (8, 16, 16), 64) if quick else (200, 32, (16, 32, 32), 256)
     env = pc.envs.CartPoleTwin(pc.envs.CartPoleParams(max_steps=t))
-    out = {}
-    for label, rule in (("a", rule_a), ("b", rule_b), ("a2", rule_a), ("b2", rule_b)):
+    runs = {}
+    for label, rule in (("a", rule_a), ("b", rule_b)):
         sym = pc.GaussianSymbols(4) if rule.std_floor is None else pc.GaussianSymbols(
             4, std_floor=rule.std_floor)
-        cfg = dataclasses.replace(rule.config, iterations=iterations, num_episodes=n,
+        cfg = dataclasses.replace(rule.config, iterations=max(iterations, 2), num_episodes=n,
                                   episode_length=t, conv_features=feat, hidden=hidden,
-                                  chunk_size=iterations, verbose=False)
-        _, hist = pc.train(env, pc.programs.lqr_jax(), symbols=sym, key=jax.random.key(0),
-                           config=cfg)
-        out[label] = float(hist["wall_s"][-1]) / iterations
-    a, b = min(out["a"], out["a2"]), min(out["b"], out["b2"])
+                                  verbose=False)
+        state = pc.init(env, sym, key=jax.random.key(0), config=cfg)
+        step = jax.jit(pc.make_iteration(env, pc.programs.lqr_jax(), sym, cfg, state.network))
+        state, m = step(state)
+        jax.block_until_ready(m)
+        runs[label] = [step, state, float("inf")]
+    for block in range(max(iterations // 2, 1)):
+        for label in ("a", "b") if block % 2 == 0 else ("b", "a"):
+            step, state, best = runs[label]
+            t0 = time.perf_counter()
+            for _ in range(2):
+                state, m = step(state)
+            jax.block_until_ready(m)
+            runs[label][1:] = [state, min(best, (time.perf_counter() - t0) / 2)]
+    a, b = runs["a"][2], runs["b"][2]
     return {"s_per_iteration_a": a, "s_per_iteration_b": b, "ratio_b_over_a": b / a,
             "sizes": f"{n} episodes x {t} steps, CNN {feat}, hidden {hidden}"}
 
