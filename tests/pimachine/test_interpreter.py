@@ -225,25 +225,24 @@ def test_adagrad_accumulator_resets_when_a_variable_snaps():
     new = jnp.ones((2, 4), bool)  # full learning rate
     ecfg = EvalConfig(FNS, cap.S)
 
-    def run(steps):
-        cfg = OptConfig(ecfg, steps=steps, learning_rate=1.0, snap_steps=2, var_lr=0.5,
-                        final_lr_factor=0.25)
-        return optimise(tape, jnp.asarray(params), jnp.asarray(vidx), new, tr, cfg)
-
-    one, two = run(1), run(2)
-    np.testing.assert_array_equal(np.asarray(one.switches), [1, 0])
-    np.testing.assert_array_equal(np.asarray(one.vidx)[:, 0, 0], [1, 1])
+    cfg = OptConfig(ecfg, steps=2, learning_rate=1.0, snap_steps=2, var_lr=0.5,
+                    final_lr_factor=0.25)
+    two = optimise(tape, jnp.asarray(params), jnp.asarray(vidx), new, tr, cfg)  # one compile
+    # step 1 by hand: both candidates' parameters from g0, and candidate 0 snaps from x to v
     # (candidate 0 may switch again in step 2: that resets only what step 3 would use)
-    assert int(two.switches[1]) == 0
+    assert int(two.switches[0]) >= 1 and int(two.switches[1]) == 0
     g0 = np.asarray(value_and_grads(tape, jnp.asarray(params), jnp.asarray(vidx), tr, ecfg)[1][0])
-    p1 = np.asarray(one.params)
-    g1 = np.asarray(value_and_grads(tape, one.params, one.vidx, tr, ecfg)[1][0])
+    p1 = params - g0 / np.sqrt(0.1 + g0**2 + 1e-7)                     # lr_0 = 1
+    vidx1 = np.array(vidx)
+    vidx1[:, 0, 0] = 1                                                   # both read v
+    g1 = np.asarray(value_and_grads(tape, jnp.asarray(p1), jnp.asarray(vidx1), tr, ecfg)[1][0])
     assert np.all(np.abs(g0[:, 0, 0]) > 0.1) and np.all(np.abs(g1[:, 0, 0]) > 0.1)
-    want_p1 = params - g0 / np.sqrt(0.1 + g0**2 + 1e-7)
-    np.testing.assert_allclose(p1, want_p1, rtol=1e-5, atol=1e-6)  # float32, ~10 eps
     acc = np.stack([0.1 + g1[0] ** 2, 0.1 + g0[1] ** 2 + g1[1] ** 2])  # reset / kept
-    want_p2 = p1 - 0.5 * g1 / np.sqrt(acc + 1e-7)
-    np.testing.assert_allclose(np.asarray(two.params), want_p2, rtol=1e-5, atol=1e-6)
+    want_p2 = p1 - 0.5 * g1 / np.sqrt(acc + 1e-7)                        # lr_1 = 0.5
+    np.testing.assert_allclose(np.asarray(two.params), want_p2, rtol=1e-5, atol=1e-6)  # ~10 eps
+    # a kept accumulator would give candidate 0 a different second step
+    kept0 = p1[0] - 0.5 * g1[0] / np.sqrt(0.1 + g0[0] ** 2 + g1[0] ** 2 + 1e-7)
+    assert np.abs(kept0 - want_p2[0]).max() > 1e-3
 
 
 def test_bucket_is_the_next_power_of_two():
