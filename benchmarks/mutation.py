@@ -61,6 +61,7 @@ EQUIVALENTS = Path(__file__).with_name("mutation_equivalents.json")
 _KNOWN = "tests/glide/test_known_answers.py"
 _GLIDE = ["tests/glide/test_dp.py", "tests/glide/test_model.py"]
 _ROBUST = "tests/glide/test_robustness.py"   # impossible plans, priors, scale invariance
+_IS = "tests/glide/test_mutation_kills_infer.py"   # IS summaries by hand
 _RL = ["tests/perceptor/test_known_answers_rl.py", "tests/perceptor/test_loss_pieces.py"]
 TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_train.py": [*_RL, "tests/perceptor/test_train.py"],
@@ -68,21 +69,23 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_symbols.py": ["tests/perceptor/test_symbols.py",
                                      "tests/perceptor/test_loss_pieces.py"],
     "jaxabs/pimachine/_interpreter.py": ["tests/pimachine/test_interpreter.py"],
-    "jaxabs/pimachine/_tape.py": ["tests/pimachine/test_interpreter.py"],
+    "jaxabs/pimachine/_tape.py": ["tests/pimachine/test_mutation_kills_tape.py",
+                                  "tests/pimachine/test_interpreter.py"],
     "jaxabs/pimachine/_optimise.py": ["tests/pimachine/test_interpreter.py",
                                       "tests/pimachine/test_search.py"],
     "jaxabs/pimachine/_search.py": ["tests/pimachine/test_search.py",
                                     "tests/pimachine/test_search_checkpoint.py"],
     "jaxabs/pimachine/_batched.py": ["tests/pimachine/test_mutation_kills_batched.py",
                                      "tests/pimachine/test_batched.py"],
-    "jaxabs/pimachine/_dsl.py": ["tests/pimachine/test_dsl.py",
+    "jaxabs/pimachine/_dsl.py": ["tests/pimachine/test_mutation_kills_dsl.py",
+                                 "tests/pimachine/test_dsl.py",
                                  "tests/pimachine/test_validation.py"],
     "jaxabs/glide/_model.py": _GLIDE,
     "jaxabs/glide/_dp.py": [_KNOWN, "tests/glide/test_dp.py"],
     "jaxabs/glide/_infer.py": [*_GLIDE, _ROBUST],
-    "jaxabs/glide/_infer_alg1.py": [_KNOWN, *_GLIDE, _ROBUST],
+    "jaxabs/glide/_infer_alg1.py": [_IS, _KNOWN, *_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_dp.py": [_KNOWN, *_GLIDE, _ROBUST],
-    "jaxabs/glide/_infer_is_dp.py": [*_GLIDE, _ROBUST],
+    "jaxabs/glide/_infer_is_dp.py": [_IS, *_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE, "tests/glide/test_robustness.py",
                                        "tests/glide/test_pipeline.py"],
     "jaxabs/glide/_localise.py": [_KNOWN, "tests/glide/test_model.py",
