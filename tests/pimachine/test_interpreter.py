@@ -243,6 +243,15 @@ def test_adagrad_accumulator_resets_when_a_variable_snaps():
     # a kept accumulator would give candidate 0 a different second step
     kept0 = p1[0] - 0.5 * g1[0] / np.sqrt(0.1 + g0[0] ** 2 + g1[0] ** 2 + 1e-7)
     assert np.abs(kept0 - want_p2[0]).max() > 1e-3
+    # eq. 57's gradient norms and the loss are those at the final parameters and variables:
+    # ||dL/dp|| over the width, ||dL/dv|| over (time, width), 0 for unused variable slots
+    loss2, (gp2, gv2) = value_and_grads(tape, two.params, two.vidx, tr, ecfg)
+    np.testing.assert_allclose(np.asarray(two.loss), np.asarray(loss2), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(two.gnorm_p),
+                               np.sqrt(np.sum(np.asarray(gp2) ** 2, -1)), rtol=1e-5)
+    want_gv = np.sqrt(np.sum(np.asarray(gv2) ** 2, axis=(-1, -2))) * (np.asarray(tape.vdim) > 0)
+    np.testing.assert_allclose(np.asarray(two.gnorm_v), want_gv, rtol=1e-5)
+    assert np.all(want_gv[:, 0, 0] > 0.1) and np.all(want_gv[:, :, 1:] == 0)
 
 
 def test_bucket_is_the_next_power_of_two():
