@@ -66,7 +66,8 @@ _RL = ["tests/perceptor/test_known_answers_rl.py", "tests/perceptor/test_loss_pi
 TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_train.py": [*_RL, "tests/perceptor/test_train.py"],
     "jaxabs/perceptor/_ppo.py": [*_RL, "tests/perceptor/test_baselines.py"],
-    "jaxabs/perceptor/_symbols.py": ["tests/perceptor/test_symbols.py",
+    "jaxabs/perceptor/_symbols.py": ["tests/perceptor/test_mutation_kills_symbols.py",
+                                     "tests/perceptor/test_symbols.py",
                                      "tests/perceptor/test_loss_pieces.py"],
     "jaxabs/pimachine/_interpreter.py": [
         "tests/pimachine/test_interpreter.py",
