@@ -62,6 +62,7 @@ _KNOWN = "tests/glide/test_known_answers.py"
 _GLIDE = ["tests/glide/test_dp.py", "tests/glide/test_model.py"]
 _ROBUST = "tests/glide/test_robustness.py"   # impossible plans, priors, scale invariance
 _IS = "tests/glide/test_mutation_kills_infer.py"   # IS summaries by hand
+_INFER = "tests/infer/test_mutation_kills_infer.py"   # accessors, scaled sites, exact errors
 _RL = ["tests/perceptor/test_known_answers_rl.py", "tests/perceptor/test_loss_pieces.py"]
 TESTS: dict[str, list[str]] = {
     "jaxabs/perceptor/_train.py": [*_RL, "tests/perceptor/test_train.py"],
@@ -93,11 +94,12 @@ TESTS: dict[str, list[str]] = {
                                        "tests/glide/test_pipeline.py"],
     "jaxabs/glide/_localise.py": [_KNOWN, "tests/glide/test_model.py",
                                   "tests/glide/test_pipeline.py"],
-    "jaxabs/infer/_importance.py": ["tests/infer/test_importance.py",
+    "jaxabs/infer/_importance.py": [_INFER, "tests/infer/test_importance.py",
                                     "tests/infer/test_nonfinite.py"],
-    "jaxabs/infer/_weights.py": ["tests/infer/test_weights.py"],
+    "jaxabs/infer/_weights.py": [_INFER, "tests/infer/test_weights.py",
+                                 "tests/infer/test_nonfinite.py"],
     "jaxabs/infer/_enumerate.py": [
-        "tests/infer/test_enumerate_known.py",
+        _INFER, "tests/infer/test_enumerate_known.py",
         "tests/infer/test_importance.py::test_enumerate_masked_model_matches_exact_marginals",
         "tests/infer/test_importance.py::test_enumerate_shape_changing_model"],
     "jaxabs/infer/_examples.py": ["tests/infer/test_importance.py"],
