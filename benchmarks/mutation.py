@@ -103,7 +103,7 @@ TESTS: dict[str, list[str]] = {
         "tests/infer/test_importance.py::test_enumerate_masked_model_matches_exact_marginals",
         "tests/infer/test_importance.py::test_enumerate_shape_changing_model"],
     "jaxabs/infer/_examples.py": ["tests/infer/test_importance.py"],
-    "jaxabs/_checkpoint.py": ["tests/test_utilities.py",
+    "jaxabs/_checkpoint.py": ["tests/test_mutation_kills_checkpoint.py", "tests/test_utilities.py",
                               "tests/reliability/test_checkpoint_trust.py"],
     "jaxabs/_host_program.py": ["tests/test_host_program.py"],
 }
