@@ -105,7 +105,8 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/infer/_examples.py": ["tests/infer/test_importance.py"],
     "jaxabs/_checkpoint.py": ["tests/test_mutation_kills_checkpoint.py", "tests/test_utilities.py",
                               "tests/reliability/test_checkpoint_trust.py"],
-    "jaxabs/_host_program.py": ["tests/test_host_program.py"],
+    "jaxabs/_host_program.py": ["tests/test_mutation_kills_host_program.py",
+                                "tests/test_host_program.py"],
 }
 
 _CMP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq,
