@@ -90,7 +90,7 @@ TESTS: dict[str, list[str]] = {
     "jaxabs/glide/_infer_alg1.py": [_IS, _KNOWN, *_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_dp.py": [_KNOWN, *_GLIDE, _ROBUST],
     "jaxabs/glide/_infer_is_dp.py": [_IS, *_GLIDE, _ROBUST],
-    "jaxabs/glide/_infer_mixture.py": [_KNOWN, *_GLIDE, "tests/glide/test_robustness.py",
+    "jaxabs/glide/_infer_mixture.py": ["tests/glide/test_mutation_kills_mixture.py", _KNOWN, *_GLIDE, "tests/glide/test_robustness.py",
                                        "tests/glide/test_pipeline.py"],
     "jaxabs/glide/_localise.py": [_KNOWN, "tests/glide/test_model.py",
                                   "tests/glide/test_pipeline.py"],
