@@ -66,3 +66,20 @@ def test_save_and_latest_refuse_bad_meta_and_directories(tmp_path):
                 "latest_checkpoint: `directory` must be a directory path (str or "
                 "os.PathLike), got")):
             jaxabs.latest_checkpoint(bad)
+
+
+def test_a_bool_leaf_is_not_restored_into_a_number_and_back(tmp_path):
+    msg = "the target expects {} (a cast between kinds, e.g. float into int, is refused)"
+    path = jaxabs.save_checkpoint(tmp_path / "b.msgpack", {"x": np.array([True, False])})
+    for dtype in (np.int32, np.float32):
+        with pytest.raises(ValueError, match=re.escape("field `tree['x']` has dtype bool, "
+                                                       + msg.format(np.dtype(dtype)))):
+            jaxabs.restore_checkpoint(path, {"x": np.zeros(2, dtype)})
+    path = jaxabs.save_checkpoint(tmp_path / "i.msgpack", {"x": np.array([1, 0], np.int32)})
+    with pytest.raises(ValueError, match=re.escape("field `tree['x']` has dtype int32, "
+                                                   + msg.format("bool"))):
+        jaxabs.restore_checkpoint(path, {"x": np.zeros(2, bool)})
+    tree, _, _ = jaxabs.restore_checkpoint(
+        jaxabs.save_checkpoint(tmp_path / "b2.msgpack", {"x": np.array([True, False])}),
+        {"x": np.zeros(2, bool)})
+    assert tree["x"].dtype == np.bool_ and tree["x"].tolist() == [True, False]
