@@ -13,7 +13,7 @@ from typing import Any
 
 from benchmarks._settings import Setting
 
-__all__ = ["Suite", "get", "register", "suites", "unavailable"]
+__all__ = ["Suite", "get", "load", "register", "suites", "unavailable"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +23,8 @@ class Suite:
     description: str
     thesis: str = ""  # the thesis figure/table it reproduces
     settings: Mapping[str, Setting] = field(default_factory=dict)  # `--set key=value`
+    exclusive: bool = False  # its results are wall-clock measurements: it runs alone
+    cost: float = 0.0  # rough quick-mode seconds, to start long suites first (a hint only)
 
 
 _SUITES: dict[str, Suite] = {}
@@ -31,7 +33,8 @@ _BROKEN: dict[str, str] = {}  # suite module -> import error
 
 
 def register(name: str, *, description: str, thesis: str = "",
-             settings: Mapping[str, Setting] | None = None):
+             settings: Mapping[str, Setting] | None = None, exclusive: bool = False,
+             cost: float = 0.0):
     """Decorator: `@register("bridge", description=...)` on `def run(ctx) -> dict`.
 
     `settings` declares the suite's settings (name -> `Setting(quick, full, help)`); a run
@@ -53,7 +56,8 @@ def register(name: str, *, description: str, thesis: str = "",
                 raise TypeError(f"benchmark suite {name!r}: setting {key!r} must be an "
                                 f"identifier mapped to a Setting, got {s!r}.")
         _SUITES[name] = Suite(name, fn, description, thesis,
-                              types.MappingProxyType(dict(settings or {})))
+                              types.MappingProxyType(dict(settings or {})), bool(exclusive),
+                              float(cost))
         return fn
 
     return deco
@@ -77,6 +81,14 @@ def _discover() -> None:
                 _BROKEN[mod.name] = f"{type(e).__name__}: {e}"
                 print(f"benchmarks: suite module {mod.name!r} is unavailable: {e}", file=sys.stderr)
     _DISCOVERED = True
+
+
+def load(module: str) -> dict[str, Suite]:
+    """The suites registered after importing only `module` (a `--jobs` child's fast start:
+    the other suites' imports, brax and mujoco among them, are skipped)."""
+    with contextlib.redirect_stdout(sys.stderr):
+        importlib.import_module(module)
+    return dict(sorted(_SUITES.items()))
 
 
 def suites() -> dict[str, Suite]:
