@@ -43,8 +43,8 @@ from jaxabs.perceptor._latent import dci as dci
 from jaxabs.perceptor._latent import linear_probe as linear_probe
 from jaxabs.perceptor._latent import mae as mae
 from jaxabs.perceptor._latent import r2_score as r2_score
-from jaxabs.perceptor._networks import PerceptorNet as PerceptorNet
 from jaxabs.perceptor._networks import PartsPerceptorNet as PartsPerceptorNet
+from jaxabs.perceptor._networks import PerceptorNet as PerceptorNet
 from jaxabs.perceptor._ppo import PPOConfig as PPOConfig
 from jaxabs.perceptor._ppo import train_ppo as train_ppo
 from jaxabs.perceptor._symbols import CategoricalSymbols as CategoricalSymbols
