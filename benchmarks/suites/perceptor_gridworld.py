@@ -69,6 +69,8 @@ SETTINGS = {
                            "learning rate is in stacked training"),
     "refine_steps": Setting(100, 2000, "Adam steps of the decoder refit before re-perception"),
     "ablation": Setting(False, True, "also run the feedforward-perceptor ablation (Fig. 35-36)"),
+    "collect_wood": Setting(False, True, "also train collect wood: stacked perceptors and "
+                            "policy gradients (Fig. 32-34, 36-37)"),
 }
 
 
@@ -91,6 +93,8 @@ def _settings(quick: bool, values=None) -> dict:
         if not ok:
             raise ValueError(f"benchmark suite 'perceptor-gridworld': setting {key!r} must be "
                              f"{what}, got {v[key]!r}.")
+    if not v["collect_wood"]:
+        s["it_wood"] = s["it_wood_ff"] = s["it_wood_pg"] = 0
     s.update(recon=v["recon"], recon_cw=v["recon_cw"], n=v["episodes"],
              refine_steps=v["refine_steps"], pose_lr_div=v["pose_lr_div"])
     for k in [k for k in s if k.startswith("it_")]:
@@ -166,10 +170,11 @@ def _plot_curves(ctx, curves: dict, optimum: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    tasks = [t for t in ("go_to_pose", "collect_wood") if curves[t]]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False)
     # One colour per kind of agent in both panels (autoencoding, feedforward, policy gradients).
     colours = {"autoencoding": "C0", "feedforward": "C2", "policy gradients": "C1"}
-    for ax, task in zip(axes, ("go_to_pose", "collect_wood"), strict=True):
+    for ax, task in zip(axes[0], tasks, strict=True):
         for label, hist in curves[task].items():
             r = np.asarray(hist["mean_return"])
             c = next((v for k, v in colours.items() if k in label), None)
@@ -323,14 +328,14 @@ def run(ctx):
     go_env = ProgramEnv(go, astar_jax("go_to_pose"))
     cw_env = ProgramEnv(cw, astar_jax("collect_wood"))
     len_go, len_cw = go.max_steps, cw.max_steps
-    optimum = {
-        "go_to_pose": OPTIMAL_RETURN_GO_TO_POSE,
-        "collect_wood": _oracle_return(GridWorld("collect_wood", observation="symbols"),
-                                       astar_jax("collect_wood"), key=next(keys),
-                                       episodes=20000, length=len_cw),
-    }
+    wood = s["it_wood"] > 0
+    optimum = {"go_to_pose": OPTIMAL_RETURN_GO_TO_POSE}
+    if wood:
+        optimum["collect_wood"] = _oracle_return(
+            GridWorld("collect_wood", observation="symbols"), astar_jax("collect_wood"),
+            key=next(keys), episodes=20000, length=len_cw)
+        metrics["optimal_return_collect_wood"] = optimum["collect_wood"]
     metrics["optimal_return_go_to_pose"] = optimum["go_to_pose"]
-    metrics["optimal_return_collect_wood"] = optimum["collect_wood"]
     ctx.log(f"optimal returns: {optimum}")
 
     def record(task, label, hist, wall):
@@ -377,11 +382,13 @@ def run(ctx):
                             pretrained_learning_rate=s["lr"] / s["pose_lr_div"])
         return train_stacked(cw_env, key=next(keys), config=cfg, pose_params=pose_state.params)
 
-    t0 = time.perf_counter()
-    ae_cw, h = stacked(ae_go, s["it_wood"], True)
-    reach_cw = record("collect_wood", "stacked perceptors (autoencoding)", h,
-                      time.perf_counter() - t0)
-    ff_cw = None
+    ae_cw = ff_cw = None
+    reach_cw = (None, None)
+    if wood:
+        t0 = time.perf_counter()
+        ae_cw, h = stacked(ae_go, s["it_wood"], True)
+        reach_cw = record("collect_wood", "stacked perceptors (autoencoding)", h,
+                          time.perf_counter() - t0)
     if s["it_wood_ff"] and ff_go is not None:
         t0 = time.perf_counter()
         ff_cw, h = stacked(ff_go, s["it_wood_ff"], False)
@@ -432,19 +439,22 @@ def run(ctx):
                                                                           jnp.int32)))
     m_go, _ = reperception("go_to_pose", go_env, ae_go, key=next(keys),
                            refine_steps=s["refine_steps"])
-    m_cw, img_cw = reperception("collect_wood", cw_env, ae_cw, key=next(keys),
-                                refine_steps=s["refine_steps"])
     metrics.update(m_go)
-    metrics.update(m_cw)
-    ctx.log(f"re-perception: {m_go} {m_cw}")
-    joint = specifications("collect_wood")
+    ctx.log(f"re-perception: {m_go}")
     title = spec_title
     _plot_images(ctx, [("decoder", gen_go, [f"t={i} {title(r)}" for i, r in enumerate(traj)]),
                        ("renderer", real_go, [title(r) for r in traj])], "generated_trajectory")
-    _plot_images(ctx, [("decoder", img_cw["generated"][:8], [title(r) for r in joint[:8]]),
-                       ("refitted decoder", img_cw["refined"][:8], [title(r) for r in joint[:8]]),
-                       ("renderer", img_cw["rendered"][:8], [title(r) for r in joint[:8]])],
-                 "generated_joint")
+    if wood:
+        m_cw, img_cw = reperception("collect_wood", cw_env, ae_cw, key=next(keys),
+                                    refine_steps=s["refine_steps"])
+        metrics.update(m_cw)
+        ctx.log(f"re-perception: {m_cw}")
+        joint = specifications("collect_wood")
+        _plot_images(ctx, [("decoder", img_cw["generated"][:8], [title(r) for r in joint[:8]]),
+                           ("refitted decoder", img_cw["refined"][:8],
+                            [title(r) for r in joint[:8]]),
+                           ("renderer", img_cw["rendered"][:8], [title(r) for r in joint[:8]])],
+                     "generated_joint")
 
     # 7. Host A* vs pure-JAX planner inside the same greedy evaluation.
     host_env = ProgramEnv(go, astar("go_to_pose"))
@@ -472,7 +482,8 @@ def run(ctx):
     if steps_ae is not None:
         metrics["go_to_pose_env_step_speedup_vs_pg(lower bound if pg not reached)"] = (
             (steps_pg if steps_pg is not None else pg_steps_total) / steps_ae)
-    metrics["collect_wood_iters_to_98%opt"] = reach_cw[0]
+    if wood:
+        metrics["collect_wood_iters_to_98%opt"] = reach_cw[0]
     timings["suite_s"] = time.perf_counter() - t_suite
     notes.append(f"images {spec.shape}, CNN {s['feats']}, hidden {s['hidden']}, "
                  f"{s['n']} episodes/iteration, the library's default learning rule (discount "

@@ -35,9 +35,20 @@ def test_defaults_and_scaling(monkeypatch):
 
 
 def test_ablation_switch_adds_the_feedforward_runs_to_quick():
-    s = _sized(True, ablation="true")
+    s = _sized(True, ablation="true", collect_wood="true")
     assert s["it_ff"] == s["it_pose"] > 0 and s["it_wood_ff"] == s["it_wood"] > 0
     assert _sized(False, ablation="false")["it_ff"] == 0
+
+
+def test_collect_wood_is_full_modes_unless_asked_for():
+    quick = _sized(True)
+    assert quick["it_pose"] > 0 and quick["it_wood"] == quick["it_wood_pg"] == 0
+    assert _sized(True, collect_wood="true")["it_wood"] > 0
+    full = grid._settings(False)
+    assert full["it_wood"] == 1500 and full["it_wood_pg"] == 1500
+    # with collect wood off, the ablation adds only go to pose's feedforward run
+    s = _sized(True, ablation="true")
+    assert s["it_ff"] == s["it_pose"] and s["it_wood_ff"] == 0
 
 
 @pytest.mark.parametrize("name,value,match", [("iters_scale", "0", "> 0"),
