@@ -107,8 +107,12 @@ def test_parse_never_fails_obscurely(text):
         assert e.line in range(1, len(lines) + 1)
         assert e.column in range(1, len(lines[e.line - 1]) + 2)
         assert sum(len(ln) + 1 for ln in lines[:e.line - 1]) + e.column - 1 == e.pos
-        caret = str(e).splitlines()[-1]
-        assert caret.index("^") - 2 == e.column - 1
+        shown, caret = str(e).splitlines()[-2:]
+        i = caret.index("^") - 2
+        if not shown.startswith("  ..."):  # the whole line: the caret under the column
+            assert i == e.column - 1
+        # a long line is shown as a window around the position: the caret under that text
+        assert shown[2 + i:].startswith(text[e.pos:e.pos + 1].replace("\n", ""))
     except pm.ProgramTypeError:
         raise
     except ValueError as e:  # the only other documented failure: Program-level validation
